@@ -12,10 +12,15 @@ better; the human-vs-human baseline over these meshes is about 0.096).
 
 For each mesh the segmenter runs with the paper's automatic number of
 clusters (the G(h) rule) and with k given (k = the number of segments of
-``<id>_0.seg``), once with the paper's preset (``assignment="centroid"``:
-eq. 4 between a vertex and each centroid) and once with the option
-``assignment="path"`` (eq. 4 summed along the path). One Markdown table per
-category row, the mean over the 19 meshes at the bottom.
+``<id>_0.seg``), in three configurations (:data:`CONFIGS`): the preset
+(``assignment="nearest"``: eq. 4 to the nearest sharp vertex of each cluster,
+curvature in units of its 95th percentile), the centroid reading
+(``assignment="centroid", curvature_scale=None``: eq. 4 between a vertex and
+each cluster's medoid, raw curvature; the preset of the first version) and
+the option ``assignment="path"`` (eq. 4 summed along the path); and the preset with
+``n_clusters_rule="knee"`` (k from the knee of G instead of its largest
+jump; with k given it is the preset). One Markdown
+table row per category, the mean over the 19 meshes at the bottom.
 
 Then the paper's four animal-like models (Table 3: fish 15, bird 18, tiger 13,
 human head 11 clusters; 11-18 overall): the benchmark has no tiger and no
@@ -55,6 +60,12 @@ PAPER = {"fish": (221, "Fish", 1604, 51, 1, 55, 15), "bird": (241, "Bird", 567, 
          "human head (bust)": (301, "Bust", 428, 19, 12, 64, 11)}
 
 
+#: name -> parameters of the configurations compared
+CONFIGS = {"preset": {}, "knee": {"n_clusters_rule": "knee"},
+           "centroid": {"assignment": "centroid", "curvature_scale": None},
+           "path": {"assignment": "path"}}
+
+
 def decimated(mesh, n_vertices: int):
     """Quadric decimation of a closed mesh to about ``n_vertices`` vertices (2n − 4 faces)."""
     import open3d as o3d
@@ -77,32 +88,35 @@ def main(argv=None):
         mesh = next(iter(cms.read(off)))
         k0 = len(np.unique(read_seg(segs[0])))
         r = dict(id=mid, cat=psb_category(mid), m=mesh.n_faces, k0=k0, human=psb_human_rand_index(segs))
-        for assign in ("centroid", "path"):
-            auto = SharpVertexHierarchical(assignment=assign, tolerance_angle=args.tolerance_angle).fit(mesh)
-            given = SharpVertexHierarchical(assignment=assign, tolerance_angle=args.tolerance_angle,
-                                            n_segments=k0).fit(mesh)
-            r[f"{assign}_auto"] = psb_rand_index(auto.labels_, segs)
-            r[f"{assign}_k"] = psb_rand_index(given.labels_, segs)
+        for name, params in CONFIGS.items():
+            auto = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, **params).fit(mesh)
+            given = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, n_segments=k0,
+                                            **params).fit(mesh)
+            r[f"{name}_auto"] = psb_rand_index(auto.labels_, segs)
+            r[f"{name}_k"] = psb_rand_index(given.labels_, segs)
             r["kauto"] = auto.n_clusters_auto_
-            fitted[mid] = (mesh, auto)
+            if name == "preset":
+                fitted[mid] = (mesh, auto)
         rows.append(r)
         print(f"{mid:>4} {r['cat']:10s} faces={r['m']:6d} k0={k0:2d} auto k={r['kauto']:2d} "
-              f"preset auto={r['centroid_auto']:.3f} k={r['centroid_k']:.3f}  "
-              f"path auto={r['path_auto']:.3f} k={r['path_k']:.3f}", file=sys.stderr, flush=True)
+              + "  ".join(f"{name} auto={r[name + '_auto']:.3f} k={r[name + '_k']:.3f}" for name in CONFIGS),
+              file=sys.stderr, flush=True)
     print(f"\n{len(rows)} meshes in {time.perf_counter() - t0:.0f} s; tolerance_angle = "
           f"{args.tolerance_angle}°\n")
     print("Rand Index error (1 − RI, face count, mean over the human segmentations; lower is better)\n")
-    print("| category | mesh | faces | k of _0.seg | automatic k | preset, automatic k | preset, k given "
-          "| path, automatic k | path, k given | human vs human |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    keys = [f"{name}_{kind}" for name in CONFIGS for kind in ("auto", "k")]
+    print("| category | mesh | faces | k of _0.seg | automatic k | "
+          + " | ".join(f"{name}, {'automatic k' if kind == 'auto' else 'k given'}"
+                       for name in CONFIGS for kind in ("auto", "k")) + " | human vs human |")
+    print("|---|---:|---:|---:|---:|" + "---:|" * len(keys) + "---:|")
     for r in rows:
-        print(f"| {r['cat']} | {r['id']} | {r['m']} | {r['k0']} | {r['kauto']} | {r['centroid_auto']:.3f} "
-              f"| {r['centroid_k']:.3f} | {r['path_auto']:.3f} | {r['path_k']:.3f} | {r['human']:.3f} |")
-    mean = {key: float(np.mean([r[key] for r in rows]))
-            for key in ("centroid_auto", "centroid_k", "path_auto", "path_k", "human")}
-    print(f"| **mean** | {len(rows)} | | | | **{mean['centroid_auto']:.3f}** | **{mean['centroid_k']:.3f}** "
-          f"| **{mean['path_auto']:.3f}** | **{mean['path_k']:.3f}** | {mean['human']:.3f} |")
-    print(f"\ntarget with k given: <= 0.25; preset {mean['centroid_k']:.3f}, path option {mean['path_k']:.3f}\n")
+        print(f"| {r['cat']} | {r['id']} | {r['m']} | {r['k0']} | {r['kauto']} | "
+              + " | ".join(f"{r[key]:.3f}" for key in keys) + f" | {r['human']:.3f} |")
+    mean = {key: float(np.mean([r[key] for r in rows])) for key in keys + ["human"]}
+    print(f"| **mean** | {len(rows)} | | | | " + " | ".join(f"**{mean[key]:.3f}**" for key in keys)
+          + f" | {mean['human']:.3f} |")
+    print("\ntarget with k given: <= 0.25; " + ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS)
+          + "\n")
 
     print("The paper's animal-like models (Table 3) and the benchmark meshes used for them\n")
     print("| paper model | benchmark mesh (category) | vertices (paper) | priority 1 / 2 / 3 (paper) "

@@ -24,7 +24,8 @@ function of this module so it can be tested (and reused) on its own:
 7. :func:`choose_n_clusters` — the number of clusters from G(h) (§4), unless
    ``n_segments`` is given.
 8. priority-3 vertices join a cluster, then every other vertex joins the
-   cluster minimizing eq. 4, ``d = w1·gd + w2·|C_vp − C_vq|``.
+   cluster minimizing eq. 4, ``d = w1·gd + w2·|C_vp − C_vq|``, to the
+   cluster's nearest sharp vertex (:func:`nearest_member_distances`).
 9. faces take the majority label of their three vertices.
 
 All distances and curvatures are computed on the normalized mesh
@@ -132,40 +133,90 @@ Clustering and centroids (step 6, eqs. 2-3)
     h clusters, for h = s, s−1, …, 2 (s = number of priority-1/2 vertices).
 
 Number of clusters (step 7, §4)
-    "find the place when the measure is increased the most rapidly", as in
-    Katz & Tal (2003), who maximize the first derivative of their G: with the
-    jump ``ΔG(h) = G(h) − G(h+1)`` (the increase of G caused by the merge that
-    leaves h clusters), ``k = argmax ΔG(h)`` over h = 2 … s−1 (ties: the
-    largest h, the first met while merging). s ≤ 2 gives k = s. A given
-    ``n_segments`` replaces the rule; when it exceeds s, the s priority-1/2
-    vertices are all kept as clusters and a warning is logged. On the
-    benchmark's meshes G grows fastest over the last few merges, where the
-    centroids are far apart, so the rule picks k = 2-6 (also on copies
-    decimated to the paper's vertex counts), where the paper reports 11-18
-    on its four animals: its plots of G are not in the text, and the rule as
-    stated cannot be checked against them.
+    "find the place when the measure is increased the most rapidly" (as in
+    Katz & Tal 2003, who maximize the first derivative of their G). G(h)
+    grows as clusters merge (the centroids left are farther apart), slowly
+    while near-by sharp vertices merge and steeply at the end. Two readings
+    are implemented (:func:`choose_n_clusters`):
+
+    * ``n_clusters_rule="jump"`` (the preset, the first derivative): the
+      largest single increase, ``k = argmax ΔG(h)``, ``ΔG(h) = G(h) − G(h+1)``
+      (the increase caused by the merge that leaves h clusters) over
+      h = 2 … s−1;
+    * ``"knee"``: the h where the increase of G speeds up the most, the knee
+      of the curve (the point farthest below the chord from h = 2 to h = s,
+      both axes scaled to [0, 1]; no point below the chord falls back to the
+      jump).
+
+    Ties go to the largest h (the first met while merging); s ≤ 2 gives k = s.
+    The jump finds the three parts of two cubes joined by a bar (the knee
+    finds 6: the two cubes and four pieces of the bar, where G stops being
+    flat). On the benchmark's 19 meshes it picks the last merges, where the
+    centroids are far apart and every increase is large: k = 2-6 (2 on 13 of
+    them, also on copies decimated to the paper's vertex counts), where the
+    paper's Fig. 2 chooses 13 of 49 and 15 of 52 initial clusters and its
+    Table 3 reports 11-18; the knee gives k = 12-46 on 17 of the 19 meshes,
+    the paper's order of magnitude, and lowers the mean Rand Index error with
+    automatic k from 0.349 to 0.276 (``benchmarks/psb_sharp_vertex.py``). The
+    paper's plots of G are not in the text, so neither reading can be checked
+    against them. A given ``n_segments`` replaces the rule; when it exceeds
+    s, the s priority-1/2 vertices are all kept as clusters and a warning is
+    logged.
 
 Priority-3 and other vertices (step 8, eq. 4)
     "Sharp vertices with the priority 3 are used for the detailed
     segmentation as the secondary vertices": each priority-3 vertex joins the
     cluster with the smallest average geodesic distance to its members (the
-    clustering's own metric, eq. 2), before and independently of eq. 4. The
-    centroids stay those of §4, the medoids of the priority-1/2 members (the
-    paper defines no other; recomputing them over the priority-3 members as
-    well was tried and scores worse on the benchmark, 0.322 against 0.290
-    mean Rand Index error with k given, and needs Dijkstra from every
-    priority-3 vertex). Every other vertex v
-    joins the cluster c minimizing
-    ``d(v, c) = w1·gd(v, m_c) + w2·|C_v − C_{m_c}|`` with m_c the centroid
-    (ties: the lowest cluster index). C is the **mean curvature**
-    ``(k_min + k_max) / 2`` of :func:`citymesh_seg.curvature.vertex_curvatures`
-    (normal-cycle tensor, one ring) on the normalized, outward-oriented mesh:
-    it is the usual scalar "vertex curvature" of a curvature tensor and, being
-    signed, tells convex parts (C > 0) from the concave creases between them
-    (C < 0), the minima rule the paper cites ([16], [17]); the curvedness
+    clustering's own metric, eq. 2), before and independently of eq. 4.
+
+    Which vertex ``v_q`` of a cluster eq. 4 measures to is not said outright.
+    §3.3 says the priority-1/2 vertices "are hierarchically clustered by being
+    regarded as the centroids" (of the features), and §4 that the borders
+    depend on "the geodesic distance between the non-sharp vertices and the
+    centroids of clusters of sharp vertices", while eq. 3 names one centroid
+    per cluster. The preset (``assignment="nearest"``) reads "the centroids of
+    clusters" as the sharp vertices the clusters are made of and "merged into
+    the nearest cluster" as eq. 2's *minimum* metric applied to eq. 4: every
+    other vertex v joins the cluster c minimizing
+    ``d(v, c) = min over sharp vertices q of c (priorities 1-3) of
+    w1·gd(v, q) + w2·|C_v − C_q|`` (ties: the lowest cluster index).
+    ``assignment="centroid"`` takes eq. 4 to the one medoid of eq. 3 instead,
+    ``d(v, c) = w1·gd(v, m_c) + w2·|C_v − C_{m_c}|``: the borders are then
+    geodesic bisectors between medoids, which cut across limbs (see
+    ``benchmarks/psb_sharp_vertex.py``: mean Rand Index error with k given
+    0.290 for the centroid reading with raw curvature, 0.231 for the preset).
+    The cost is one more Dijkstra run per sharp vertex (priorities 1-3),
+    reduced to the (k × n) per-cluster minima chunk by chunk
+    (:func:`nearest_member_distances`).
+
+    C is the **mean curvature** ``(k_min + k_max) / 2`` of
+    :func:`citymesh_seg.curvature.vertex_curvatures` (normal-cycle tensor, one
+    ring) on the normalized, outward-oriented mesh: it is the usual scalar
+    "vertex curvature" of a curvature tensor and, being signed, tells convex
+    parts (C > 0) from the concave creases between them (C < 0), the minima
+    rule the paper cites ([16], [17]); the curvedness
     ``sqrt((k_min² + k_max²)/2)`` is unsigned and would put a concave crease
     next to a convex tip of the same magnitude. ``curvature="curvedness"`` is
     kept as an option. Sharp vertices keep their cluster.
+
+Curvature unit (eq. 4's weights)
+    The weights 0.4 and 0.6 only mean something when both terms are of
+    comparable size; the paper does not give units (its meshes are the
+    benchmark's, in their own units). Normalizing the mesh (unit max radius)
+    makes geodesic distances dimensionless, ≤ ~3, but not the curvature: a
+    one-ring estimate grows as 1 / edge length at creases, and on the
+    normalized benchmark meshes ``|C|`` spans ~1-80, so the raw second term
+    outweighs the first by one to two orders and the assignment follows the
+    curvature alone. The preset divides C by its own scale,
+    ``curvature_scale = 0.95``: the 95th percentile of ``|C|`` over the mesh
+    (:func:`curvature_unit`, fitted as ``curvature_unit_``), so that ``|C|``
+    is ≤ 1 on 95 % of the vertices, like the distances; a flat mesh (the
+    percentile is 0) is not scaled. ``curvature_scale=None`` keeps the raw
+    curvature. Measured with k given (mean Rand Index error over the 19
+    benchmark meshes): nearest reading 0.262 raw, 0.231 scaled; centroid
+    reading 0.290 raw, 0.260 scaled; the choice of percentile matters little
+    (0.90: 0.232, 0.95: 0.231, 0.99: 0.232; twice or half the 95 % unit:
+    0.234, 0.238).
 
 Faces (step 9)
     A face takes the label of at least two of its vertices; when all three
@@ -179,13 +230,9 @@ Fallbacks (not in the paper)
 Options beyond the paper (off in the preset)
     ``assignment="path"``: eq. 4 summed along the path instead of taken
     between the two end points, ``d(v, c) = min over paths Σ_e (w1·ℓ_e +
-    w2·|C_i − C_j|)`` (Dijkstra from the k centroids on these edge weights).
-    On the normalized benchmark meshes the mean curvature is ~1-80 while
-    geodesic distances are ≤ ~3, so the literal eq. 4 assigns vertices mostly
-    by how close their curvature is to the centroid's, and the borders
-    between segments are geodesic bisectors between centroids, not creases;
-    summed along the path, every change of curvature on the way costs, which
-    puts the borders on the creases. ``curvature="curvedness"``,
+    w2·|C_i − C_j|)`` (Dijkstra from the k centroids on these edge weights):
+    every change of curvature on the way costs, which puts the borders on the
+    creases (0.237 with k given). ``curvature="curvedness"``,
     ``linkage="single"`` / ``"complete"`` (eq. 2's other two metrics).
 
 Fitted attributes
@@ -196,7 +243,8 @@ Fitted attributes
 face), ``sharp_ (s,) int64`` (priority-1/2 vertices, the leaves of the
 clustering), ``linkage_ (s−1, 4)``, ``merge_curve_ (s+1,)`` (``G[h]``, NaN for
 h < 2), ``n_clusters_auto_`` (the k of the G rule, also when ``n_segments``
-is given), ``centroids_ (k,) int64`` vertex indices.
+is given), ``centroids_ (k,) int64`` vertex indices, ``curvature_unit_`` (float, the
+unit eq. 4's curvature is divided by).
 
 Cost
 ----
@@ -204,8 +252,10 @@ Vectorized numpy / scipy.sparse; Python loops run over ACPs (one qhull call
 each, single triangles excluded), over Dijkstra chunks and over the s − 1
 merges, never over faces or vertices. The largest dense arrays are the
 (s × sharp) geodesic block, a (chunk × n) Dijkstra chunk with
-chunk·n ≤ 4·10⁶ and the (k × n) distances to the centroids; no dense array is
-larger than (sharp vertices × vertices).
+chunk·n ≤ 4·10⁶ and the (k × n) eq. 4 distances to the clusters; no dense
+array is larger than (sharp vertices × vertices). Time: two Dijkstra passes,
+one per priority-1/2 vertex (the clustering) and one per sharp vertex
+(eq. 4), O((s12 + s) · n log n).
 """
 from __future__ import annotations
 
@@ -226,7 +276,8 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["Mark", "SharpVertexHierarchical", "convex_edges", "approximate_convex_patches",
            "vertex_marks", "sharp_priorities", "edge_table", "face_pairs", "vertex_graph", "geodesic_distances",
-           "merge_curve", "choose_n_clusters", "cut_tree", "medoids"]
+           "merge_curve", "choose_n_clusters", "cut_tree", "medoids", "curvature_unit",
+           "nearest_member_distances"]
 
 #: relative tolerance (of a patch's extent) for "on a hull plane" and "flat patch"
 _PLANE_RTOL = 1e-9
@@ -684,16 +735,34 @@ def merge_curve(D: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return G
 
 
-def choose_n_clusters(G: np.ndarray) -> int:
-    """Number of clusters from G(h) (step 7): the h after the largest jump ``G(h) − G(h+1)``.
+def choose_n_clusters(G: np.ndarray, rule: str = "jump") -> int:
+    """Number of clusters from G(h) (step 7).
 
-    ``G`` as returned by :func:`merge_curve` (``G[h]`` for h = 2..s); ties go
-    to the largest h. s ≤ 2 returns s.
+    ``G`` as returned by :func:`merge_curve` (``G[h]`` for h = 2..s).
+
+    * ``rule="jump"`` (the preset): the h after the largest single increase,
+      ``argmax G(h) − G(h+1)`` over h = 2..s−1.
+    * ``rule="knee"``: the h where the increase of G speeds up the most, the
+      knee of the curve: with h and G both scaled to [0, 1] over h = 2..s,
+      the point farthest below the chord from (2, G(2)) to (s, G(s)). When no
+      point is below the chord (G not convex in h) or G is constant, the
+      ``"jump"`` rule decides.
+
+    Ties go to the largest h (the first met while merging). s ≤ 2 returns s.
     """
     s = len(G) - 1
     if s <= 2:
         return max(s, 0)
-    jump = G[2:s] - G[3:s + 1]                         # jump[h - 2] = G(h) − G(h + 1), h = 2..s-1
+    if rule not in ("knee", "jump"):
+        raise ValueError(f"rule={rule!r} must be 'knee' or 'jump'")
+    g = np.asarray(G[2:s + 1], dtype=np.float64)          # g[h - 2] = G(h), h = 2..s
+    if rule == "knee" and np.isfinite(g).all() and g.max() > g.min():
+        x = np.arange(len(g)) / (len(g) - 1.0)
+        y = (g - g.min()) / (g.max() - g.min())
+        below = (y[0] + (y[-1] - y[0]) * x) - y
+        if below.max() > 1e-12:
+            return int(np.flatnonzero(below >= below.max() - 1e-12).max()) + 2
+    jump = g[:-1] - g[1:]                                  # jump[h - 2] = G(h) − G(h + 1), h = 2..s-1
     jump = np.where(np.isfinite(jump), jump, -np.inf)
     best = np.flatnonzero(jump >= jump.max())
     return int(best.max()) + 2
@@ -719,6 +788,70 @@ def cut_tree(Z: np.ndarray, s: int, k: int) -> np.ndarray:
     return rank[np.unique(lab, return_inverse=True)[1].reshape(-1)]
 
 
+# ------------------------------------------------------------ 8. assignment
+def curvature_unit(C: np.ndarray, quantile) -> float:
+    """The unit by which eq. 4's curvature is divided: the ``quantile`` of ``|C|``.
+
+    ``C`` (n,) vertex curvatures (1 / length on the normalized mesh);
+    ``quantile`` in (0, 1], or None for no scaling (returns 1.0). A mesh whose
+    quantile is 0 (flat) or not finite also gets 1.0.
+    """
+    if quantile is None or len(C) == 0:
+        return 1.0
+    q = float(np.quantile(np.abs(C[np.isfinite(C)]), float(quantile))) if np.isfinite(C).any() else 0.0
+    return q if np.isfinite(q) and q > 0 else 1.0
+
+
+def nearest_member_distances(graph: sp.csr_matrix, members, member_labels, n_clusters: int,
+                             C: np.ndarray, w1: float, w2: float, vertices=None,
+                             progress=None, fraction=(0.0, 1.0)) -> np.ndarray:
+    """Eq. 4 from every vertex to its nearest member of each cluster: (k, n) float64.
+
+    ``d[c, v] = min over members q of cluster c of w1·gd(v, q) + w2·|C_v − C_q|``.
+
+    Parameters
+    ----------
+    graph : (n, n) sparse, :func:`vertex_graph`
+    members : (s,) int vertex indices (the sharp vertices), ``member_labels``
+        (s,) their clusters 0..k-1
+    C : (n,) float64 vertex curvatures; w1, w2 the weights of eq. 4
+    vertices : (n, 3) or None; when given, a vertex with no path to any
+        member (another shell) gets eq. 4 with the Euclidean distance
+
+    Dijkstra runs from the members in chunks sorted by cluster; each (chunk,
+    n) block is reduced to per-cluster minima at once (``np.minimum.reduceat``),
+    so memory is one block (chunk·n ≤ 4·10⁶) plus the (k, n) result.
+    """
+    members = np.asarray(members, dtype=np.int64)
+    member_labels = np.asarray(member_labels, dtype=np.int64)
+    n = graph.shape[0]
+    order = np.argsort(member_labels, kind="stable")
+    src_all, lab_all = members[order], member_labels[order]
+    out = np.full((n_clusters, n), np.inf)
+    chunk = max(1, _CHUNK_ELEMENTS // max(n, 1))
+    f0, f1 = fraction
+    for i in range(0, len(src_all), chunk):             # loop over chunks of sources
+        if progress is not None:
+            report(progress, f0 + (f1 - f0) * i / max(len(src_all), 1), f"assignment {i}/{len(src_all)}")
+        src, lab = src_all[i:i + chunk], lab_all[i:i + chunk]
+        blk = w1 * dijkstra(graph, directed=True, indices=src)
+        blk += w2 * np.abs(C[None, :] - C[src][:, None])
+        starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+        red = np.minimum.reduceat(blk, starts, axis=0)
+        cl = lab[starts]
+        out[cl] = np.minimum(out[cl], red)
+    if vertices is not None:
+        lost = ~np.isfinite(out).any(axis=0)
+        if lost.any():                                  # shells without a member: Euclidean
+            c = np.flatnonzero(lost)
+            e = w1 * cdist(vertices[members], vertices[c]) + w2 * np.abs(C[c][None, :] - C[members][:, None])
+            for j in range(n_clusters):                 # loop over clusters
+                sel = member_labels == j
+                if sel.any():
+                    out[j, c] = e[sel].min(axis=0)
+    return out
+
+
 # -------------------------------------------------------------- the segmenter
 @register("sharp-vertex")
 class SharpVertexHierarchical(Segmenter):
@@ -731,20 +864,27 @@ class SharpVertexHierarchical(Segmenter):
     w1, w2 : float, weights of geodesic distance and curvature difference in eq. 4
     linkage : "average" (the paper), "single" or "complete": eq. 2's average, minimum or maximum
     curvature : "mean" (the preset) or "curvedness": the vertex curvature C of eq. 4
-    assignment : "centroid" (the paper: eq. 4 between a vertex and each centroid) or
-        "path" (not in the paper: eq. 4 summed over the edges of the path,
-        ``min Σ w1·ℓ_e + w2·|ΔC_e|``, so that crossing a crease costs)
+    curvature_scale : float in (0, 1] or None; C is divided by this quantile of |C| (0.95)
+        so that eq. 4's two terms are comparable; None keeps the raw curvature
+    assignment : "nearest" (the preset: eq. 4 to the nearest sharp vertex of each cluster),
+        "centroid" (eq. 4 to each cluster's medoid) or "path" (not in the paper: eq. 4
+        summed over the edges of the path, ``min Σ w1·ℓ_e + w2·|ΔC_e|``)
+    n_clusters_rule : "jump" (the preset) or "knee": how k is read from G(h) when
+        ``n_segments`` is None (:func:`choose_n_clusters`)
     """
 
     def __init__(self, *, n_segments=None, tolerance_angle=10.0, w1=0.4, w2=0.6,
-                 linkage="average", curvature="mean", assignment="centroid"):
+                 linkage="average", curvature="mean", curvature_scale=0.95, assignment="nearest",
+                 n_clusters_rule="jump"):
         self.n_segments = n_segments
         self.tolerance_angle = tolerance_angle
         self.w1 = w1
         self.w2 = w2
         self.linkage = linkage
         self.curvature = curvature
+        self.curvature_scale = curvature_scale
         self.assignment = assignment
+        self.n_clusters_rule = n_clusters_rule
 
     def _validate_params(self):
         k = self.n_segments
@@ -758,11 +898,16 @@ class SharpVertexHierarchical(Segmenter):
             raise ValueError(f"linkage={self.linkage!r} must be 'average', 'single' or 'complete'")
         if self.curvature not in ("mean", "curvedness"):
             raise ValueError(f"curvature={self.curvature!r} must be 'mean' or 'curvedness'")
-        if self.assignment not in ("centroid", "path"):
-            raise ValueError(f"assignment={self.assignment!r} must be 'centroid' (the paper) or 'path'")
+        if self.assignment not in ("nearest", "centroid", "path"):
+            raise ValueError(f"assignment={self.assignment!r} must be 'nearest' (the preset), 'centroid' or 'path'")
+        if self.n_clusters_rule not in ("knee", "jump"):
+            raise ValueError(f"n_clusters_rule={self.n_clusters_rule!r} must be 'jump' (the preset) or 'knee'")
+        q = self.curvature_scale
+        if q is not None and (isinstance(q, bool) or not isinstance(q, (int, float, np.floating))
+                              or not 0 < float(q) <= 1):
+            raise ValueError(f"curvature_scale={q!r} must be a quantile in (0, 1] or None (raw curvature)")
 
     def _fit(self, mesh, progress):
-        from ..curvature import vertex_curvatures
         from ..normalize import normalize
         from ..orient import orient
 
@@ -820,7 +965,7 @@ class SharpVertexHierarchical(Segmenter):
         else:
             Z, G = np.empty((0, 4)), np.full(2, np.nan)
         self.linkage_, self.merge_curve_ = Z, G
-        self.n_clusters_auto_ = k_auto = choose_n_clusters(G)
+        self.n_clusters_auto_ = k_auto = choose_n_clusters(G, self.n_clusters_rule)
         if self.n_segments is None:
             k = k_auto
         else:
@@ -843,25 +988,44 @@ class SharpVertexHierarchical(Segmenter):
         self.centroids_ = cent
         report(progress, 0.75, "priority-3 vertices joined")
 
-        # 8b. every other vertex: eq. 4 to the centroids
+        return self._assign(v, f, edges, graph, sharp_all, sharp_lab, cent, progress)
+
+    def _assign(self, v, f, edges, graph, sharp_all, sharp_lab, cent, progress):
+        """Steps 8b-9: every non-sharp vertex joins a cluster by eq. 4, faces by majority.
+
+        ``v`` (n, 3) normalized vertices, ``f`` (m, 3) outward faces, ``edges``
+        (e, 2), ``graph`` (n, n) of :func:`vertex_graph`, ``sharp_all`` (s,) the
+        sharp vertices with their labels ``sharp_lab`` (s,), ``cent`` (k,) the
+        centroid vertices. Returns face labels (m,) int64.
+        """
+        from ..curvature import vertex_curvatures
+
+        n, m = len(v), len(f)
+        # 8b. every other vertex: eq. 4
         kmin, kmax, _, _ = vertex_curvatures(v, f)
         C = 0.5 * (kmin + kmax) if self.curvature == "mean" else np.sqrt(0.5 * (kmin ** 2 + kmax ** 2))
+        self.curvature_unit_ = unit = curvature_unit(C, self.curvature_scale)
+        C = C / unit
         w1, w2 = float(self.w1), float(self.w2)
-        dC = np.abs(C[None, :] - C[cent][:, None])                              # (k, n)
-        if self.assignment == "centroid":
-            d = w1 * geodesic_distances(graph, cent, None, None, progress, (0.75, 0.9))
-            d += w2 * dC
-        else:                                       # "path": eq. 4 summed along the path
-            a, b = edges[:, 0], edges[:, 1]
-            w = w1 * np.linalg.norm(v[b] - v[a], axis=1) + w2 * np.abs(C[b] - C[a])
-            w = np.maximum(w, 1e-12 * max(float(w.max()) if len(w) else 1.0, 1e-300))
-            pg = sp.coo_matrix((w, (a, b)), shape=(n, n))
-            d = geodesic_distances((pg + pg.T).tocsr(), cent, None, None, progress, (0.75, 0.9))
-        lost = ~np.isfinite(d).any(axis=0)          # shells without a centroid: Euclidean
-        if lost.any():
-            c = np.flatnonzero(lost)
-            d[:, c] = w1 * cdist(v[cent], v[c]) + w2 * dC[:, c]
-        del dC
+        k = len(cent)
+        if self.assignment == "nearest":
+            d = nearest_member_distances(graph, sharp_all, sharp_lab, k, C, w1, w2, v, progress, (0.75, 0.9))
+        else:
+            dC = np.abs(C[None, :] - C[cent][:, None])                          # (k, n)
+            if self.assignment == "centroid":
+                d = w1 * geodesic_distances(graph, cent, None, None, progress, (0.75, 0.9))
+                d += w2 * dC
+            else:                                   # "path": eq. 4 summed along the path
+                a, b = edges[:, 0], edges[:, 1]
+                w = w1 * np.linalg.norm(v[b] - v[a], axis=1) + w2 * np.abs(C[b] - C[a])
+                w = np.maximum(w, 1e-12 * max(float(w.max()) if len(w) else 1.0, 1e-300))
+                pg = sp.coo_matrix((w, (a, b)), shape=(n, n))
+                d = geodesic_distances((pg + pg.T).tocsr(), cent, None, None, progress, (0.75, 0.9))
+            lost = ~np.isfinite(d).any(axis=0)      # shells without a centroid: Euclidean
+            if lost.any():
+                c = np.flatnonzero(lost)
+                d[:, c] = w1 * cdist(v[cent], v[c]) + w2 * dC[:, c]
+            del dC
         vlab = np.argmin(d, axis=0)
         vlab[sharp_all] = sharp_lab
         d_own = d[vlab, np.arange(n)]

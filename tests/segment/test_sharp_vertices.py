@@ -16,8 +16,9 @@ from citymesh_seg.features import edge_face_incidence, face_adjacency
 from citymesh_seg.segment import SEGMENTERS, Cancelled, get_segmenter
 from citymesh_seg.segment.sharp_vertices import (Mark, SharpVertexHierarchical, approximate_convex_patches,
                                                  choose_n_clusters, convex_edges, cut_tree, edge_table,
-                                                 face_pairs, geodesic_distances, medoids, merge_curve,
-                                                 sharp_priorities, vertex_graph, vertex_marks)
+                                                 curvature_unit, face_pairs, geodesic_distances, medoids,
+                                                 merge_curve, nearest_member_distances, sharp_priorities,
+                                                 vertex_graph, vertex_marks)
 
 FZK = "citygml/fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml"
 
@@ -134,13 +135,17 @@ def test_registered():
     seg = get_segmenter("sharp-vertex", n_segments=4)
     assert isinstance(seg, SharpVertexHierarchical) and seg.n_segments == 4
     assert seg.get_params() == {"n_segments": 4, "tolerance_angle": 10.0, "w1": 0.4, "w2": 0.6,
-                                "linkage": "average", "curvature": "mean", "assignment": "centroid"}
+                                "linkage": "average", "curvature": "mean", "curvature_scale": 0.95,
+                                "assignment": "nearest", "n_clusters_rule": "jump"}
 
 
 @pytest.mark.parametrize("params", [{"n_segments": 0}, {"n_segments": 2.5}, {"n_segments": True},
                                     {"tolerance_angle": -1}, {"tolerance_angle": 180},
                                     {"w1": -0.1}, {"w1": 0, "w2": 0}, {"linkage": "ward"},
-                                    {"curvature": "gauss"}, {"assignment": "nearest"}])
+                                    {"curvature": "gauss"}, {"assignment": "medoid"},
+                                    {"curvature_scale": 0}, {"curvature_scale": 1.5},
+                                    {"curvature_scale": True}, {"curvature_scale": "p95"},
+                                    {"n_clusters_rule": "elbow"}])
 def test_bad_params(params):
     with pytest.raises(ValueError):
         SharpVertexHierarchical(**params).fit(cube12())
@@ -317,6 +322,52 @@ def test_geodesic_other_component_is_euclidean():
     assert np.isinf(geodesic_distances(g, [0])[0, len(v)])
 
 
+# ----------------------------------------------------------------- 8. eq. 4
+def test_nearest_member_distances_brute_force():
+    """Eq. 4 to the nearest member of each cluster, chunked and reduced, equals the brute force."""
+    v, f, _ = grid(9, 7, h=0.5)
+    v = v + np.c_[np.zeros((len(v), 2)), 0.1 * np.sin(v[:, 0])]     # not flat: curvature varies
+    g = vertex_graph(v, f)
+    rng = np.random.default_rng(5)
+    members = rng.choice(len(v), 12, replace=False)
+    labels = np.r_[np.arange(4), rng.integers(0, 4, 8)]
+    C = rng.normal(size=len(v))
+    D = geodesic_distances(g, members)                              # (12, n)
+    brute = np.stack([(0.4 * D[labels == c] + 0.6 * abs(C[None] - C[members[labels == c], None])).min(0)
+                      for c in range(4)])
+    old = sv._CHUNK_ELEMENTS
+    try:
+        for chunk in (old, 3 * len(v), 1):                          # one block, several, one row each
+            sv._CHUNK_ELEMENTS = chunk
+            got = nearest_member_distances(g, members, labels, 4, C, 0.4, 0.6)
+            np.testing.assert_allclose(got, brute, rtol=1e-12, atol=1e-12)
+    finally:
+        sv._CHUNK_ELEMENTS = old
+    # a second shell without members: Euclidean distances stand in
+    v2 = np.r_[v, v + [20, 0, 0]]
+    f2 = np.r_[f, f + len(v)]
+    C2 = np.r_[C, C]
+    got = nearest_member_distances(vertex_graph(v2, f2), members, labels, 4, C2, 0.4, 0.6, v2)
+    far = len(v) + 7
+    e = 0.4 * np.linalg.norm(v2[members] - v2[far], axis=1) + 0.6 * abs(C2[far] - C2[members])
+    np.testing.assert_allclose(got[:, far], [e[labels == c].min() for c in range(4)])
+    assert np.isfinite(got).all()
+
+
+def test_curvature_unit():
+    C = np.r_[np.linspace(-1.0, 1.0, 101), 50.0, -80.0]              # two spikes at creases
+    assert curvature_unit(C, 0.95) == pytest.approx(np.quantile(abs(C), 0.95))
+    assert curvature_unit(C, 1.0) == 80.0
+    assert curvature_unit(C, None) == 1.0
+    assert curvature_unit(np.zeros(10), 0.95) == 1.0                 # flat: no scaling
+    assert curvature_unit(np.array([np.nan, np.inf, 2.0]), 0.5) == 2.0
+    # the fitted unit makes eq. 4 scale-free: the same for a mesh in mm and in m
+    m = dumbbell(L=6.0)
+    a = SharpVertexHierarchical().fit(m)
+    b = SharpVertexHierarchical().fit(BuildingMesh("mm", m.vertices * 1000.0, m.faces))
+    assert a.curvature_unit_ == pytest.approx(b.curvature_unit_, rel=1e-9) and a.curvature_unit_ > 0
+
+
 # ------------------------------------------------------------ 6-7. clustering, G(h)
 def test_merge_curve_by_hand():
     """Leaves on a line at 0, 1, 3, 10, 12.6 (distance |x - y|), average linkage:
@@ -345,6 +396,28 @@ def test_choose_n_clusters_rule():
     assert choose_n_clusters(np.array([nan, nan, 1.0, 4.0, 0.5])) == 3
     assert choose_n_clusters(np.array([nan, nan, 2.0])) == 2
     assert choose_n_clusters(np.array([nan, nan])) == 1
+    assert choose_n_clusters(np.array([nan, nan, 5.0, 4.0, 1.0]), "jump") == 3
+    with pytest.raises(ValueError):
+        choose_n_clusters(np.array([nan, nan, 5.0, 4.0, 1.0]), "elbow")
+
+
+def test_choose_n_clusters_knee():
+    nan = np.nan
+    # G(2..8) = 10, 5, 1, .9, .8, .7, .6: scaled, the chord from h=2 to h=8 is y = 1 - x and the
+    # curve is farthest below it at h=4 (0.624, against 0.408 at h=3 and 0.468 at h=5)
+    G = np.array([nan, nan, 10.0, 5.0, 1.0, 0.9, 0.8, 0.7, 0.6])
+    assert choose_n_clusters(G, "knee") == 4
+    assert choose_n_clusters(G, "jump") == 2
+    # the chord runs between the end points, whatever G's extremes: a rise at the far end
+    G2 = np.array([nan, nan, 10.0, 5.0, 1.0, 0.9, 0.8, 0.7, 2.0])
+    x = np.arange(7) / 6.0
+    y = (G2[2:] - 0.7) / 9.3
+    below = y[0] + (y[-1] - y[0]) * x - y
+    assert choose_n_clusters(G2, "knee") == int(np.argmax(below)) + 2 == 4
+    # nothing below the chord (concave or straight) or constant: the jump decides
+    assert choose_n_clusters(np.array([nan, nan, 3.0, 2.0, 1.0]), "knee") == 3
+    assert choose_n_clusters(np.array([nan, nan, 1.0, 1.0, 1.0, 1.0]), "knee") == 4
+    assert choose_n_clusters(np.array([nan, nan, 2.0]), "knee") == 2
 
 
 def test_merge_curve_against_brute_force():
@@ -367,6 +440,8 @@ def test_dumbbell_three_parts():
     assert signed_volume(m) > 0 and len(face_adjacency(m.faces)[0]) * 2 == 3 * m.n_faces   # closed, outward
     seg = SharpVertexHierarchical().fit(m)
     assert seg.n_clusters_auto_ == 3 and seg.n_segments_ == 3
+    # the knee reading stops where G stops being flat: both cubes and four pieces of the bar
+    assert SharpVertexHierarchical(n_clusters_rule="knee").fit(m).n_clusters_auto_ == 6
     assert len(np.unique(seg.acp_)) == 3
     x = m.vertices[:, 0]
     sharp = seg.sharp_
@@ -374,20 +449,24 @@ def test_dumbbell_three_parts():
     assert [p.sum() for p in parts] == [8, 28, 8]       # cube corners; the bar's 7 inner rings
     lab = [np.unique(seg.vertex_labels_[sharp[p]]) for p in parts]
     assert all(len(lb) == 1 for lb in lab) and len({int(lb[0]) for lb in lab}) == 3
-    # faces: every part's majority is its own cluster (the preset's eq. 4 lets the curvature
-    # term pull some cube faces to the bar: see the module docstring)
+    # faces: every part is one cluster but for the faces at the joints, in the preset (eq. 4 to
+    # the nearest sharp vertex of each cluster) and with the curvature summed along paths
     cx = m.face_centroids[:, 0]
     fparts = [cx < 3, (cx > 3) & (cx < 9), cx > 9]
-    maj = [np.bincount(seg.labels_[p]).argmax() for p in fparts]
-    assert len(set(maj)) == 3
-    # with the curvature summed along paths the parts are exact but for the faces at the joints
-    path = SharpVertexHierarchical(assignment="path").fit(m)
-    assert path.n_segments_ == 3
     end_ring = np.isclose(x, 3) | np.isclose(x, 9)
     joint = end_ring[m.faces].any(axis=1) & fparts[1]
-    for p in fparts:
-        assert len(np.unique(path.labels_[p & ~joint])) == 1
-    assert len({int(path.labels_[p & ~joint][0]) for p in fparts}) == 3
+    for seg_ in (seg, SharpVertexHierarchical(assignment="path").fit(m)):
+        assert seg_.n_segments_ == 3
+        for p in fparts:
+            assert len(np.unique(seg_.labels_[p & ~joint])) == 1
+        assert len({int(seg_.labels_[p & ~joint][0]) for p in fparts}) == 3
+    # eq. 4 to each cluster's medoid with raw curvature lets the curvature term pull cube faces
+    # to the bar (the module docstring: why the preset reads eq. 4 to the nearest member)
+    cen = SharpVertexHierarchical(assignment="centroid", curvature_scale=None).fit(m)
+    bar = np.bincount(cen.labels_[fparts[1] & ~joint]).argmax()
+    assert (cen.labels_[fparts[0]] == bar).any() and (cen.labels_[fparts[2]] == bar).any()
+    maj = [np.bincount(cen.labels_[p]).argmax() for p in fparts]
+    assert len(set(maj)) == 3
 
 
 def test_scale_and_translation_invariant():
