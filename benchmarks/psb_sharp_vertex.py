@@ -50,7 +50,7 @@ sys.path.insert(0, str(ROOT))
 import citymesh_seg as cms  # noqa: E402
 from citymesh_seg.evaluate import psb_category, psb_human_rand_index, psb_meshes, psb_rand_index  # noqa: E402
 from citymesh_seg.io.segfile import read_seg  # noqa: E402
-from citymesh_seg.segment.sharp_vertices import SharpVertexHierarchical  # noqa: E402
+from citymesh_seg.segment.sharp_vertices import SharpVertexHierarchical, choose_n_clusters  # noqa: E402
 
 SHARED = Path(os.environ.get("CITYMESH_SHARED", ROOT.parent / "shared"))
 
@@ -94,23 +94,25 @@ def main(argv=None):
                                             **params).fit(mesh)
             r[f"{name}_auto"] = psb_rand_index(auto.labels_, segs)
             r[f"{name}_k"] = psb_rand_index(given.labels_, segs)
-            r["kauto"] = auto.n_clusters_auto_
             if name == "preset":
+                r["kauto"] = auto.n_clusters_auto_
                 fitted[mid] = (mesh, auto)
+            elif name == "knee":
+                r["kknee"] = auto.n_clusters_auto_
         rows.append(r)
-        print(f"{mid:>4} {r['cat']:10s} faces={r['m']:6d} k0={k0:2d} auto k={r['kauto']:2d} "
+        print(f"{mid:>4} {r['cat']:10s} faces={r['m']:6d} k0={k0:2d} auto k={r['kauto']:2d} (knee {r['kknee']:3d}) "
               + "  ".join(f"{name} auto={r[name + '_auto']:.3f} k={r[name + '_k']:.3f}" for name in CONFIGS),
               file=sys.stderr, flush=True)
     print(f"\n{len(rows)} meshes in {time.perf_counter() - t0:.0f} s; tolerance_angle = "
           f"{args.tolerance_angle}°\n")
     print("Rand Index error (1 − RI, face count, mean over the human segmentations; lower is better)\n")
     keys = [f"{name}_{kind}" for name in CONFIGS for kind in ("auto", "k")]
-    print("| category | mesh | faces | k of _0.seg | automatic k | "
+    print("| category | mesh | faces | k of _0.seg | automatic k (jump / knee) | "
           + " | ".join(f"{name}, {'automatic k' if kind == 'auto' else 'k given'}"
                        for name in CONFIGS for kind in ("auto", "k")) + " | human vs human |")
     print("|---|---:|---:|---:|---:|" + "---:|" * len(keys) + "---:|")
     for r in rows:
-        print(f"| {r['cat']} | {r['id']} | {r['m']} | {r['k0']} | {r['kauto']} | "
+        print(f"| {r['cat']} | {r['id']} | {r['m']} | {r['k0']} | {r['kauto']} / {r['kknee']} | "
               + " | ".join(f"{r[key]:.3f}" for key in keys) + f" | {r['human']:.3f} |")
     mean = {key: float(np.mean([r[key] for r in rows])) for key in keys + ["human"]}
     print(f"| **mean** | {len(rows)} | | | | " + " | ".join(f"**{mean[key]:.3f}**" for key in keys)
@@ -120,8 +122,8 @@ def main(argv=None):
 
     print("The paper's animal-like models (Table 3) and the benchmark meshes used for them\n")
     print("| paper model | benchmark mesh (category) | vertices (paper) | priority 1 / 2 / 3 (paper) "
-          "| sharp % (paper) | initial clusters h (paper) | automatic k (paper) "
-          "| automatic k, decimated to the paper's vertices |")
+          "| sharp % (paper) | initial clusters h (paper) | automatic k, jump / knee (paper) "
+          "| automatic k, jump / knee, decimated to the paper's vertices |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for name, (mid, cat, nv, p1, p2, p3, kp) in PAPER.items():
         if str(mid) not in fitted:
@@ -131,10 +133,12 @@ def main(argv=None):
         pr = seg.priority_
         a, b, c = (int((pr == i).sum()) for i in (1, 2, 3))
         dec = decimated(mesh, nv)
-        kd = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle).fit(dec).n_clusters_auto_
+        sd = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle).fit(dec)
+        kd = f"{sd.n_clusters_auto_} / {choose_n_clusters(sd.merge_curve_, 'knee')}"
+        kk = f"{seg.n_clusters_auto_} / {choose_n_clusters(seg.merge_curve_, 'knee')}"
         print(f"| {name} | {mid} ({cat}) | {mesh.n_vertices} ({nv}) | {a} / {b} / {c} ({p1} / {p2} / {p3}) "
               f"| {100 * (a + b + c) / mesh.n_vertices:.1f} ({100 * (p1 + p2 + p3) / nv:.1f}) "
-              f"| {a + b} ({p1 + p2}) | {seg.n_clusters_auto_} ({kp}) | {kd} ({dec.n_vertices} vertices) |")
+              f"| {a + b} ({p1 + p2}) | {kk} ({kp}) | {kd} ({dec.n_vertices} vertices) |")
 
 
 if __name__ == "__main__":
