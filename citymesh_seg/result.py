@@ -12,12 +12,16 @@ from .mesh import BuildingMesh
 def slope_azimuth(normals: np.ndarray):
     """Slope (degrees from horizontal of the surface, 0 = flat, 90 = vertical) and
     azimuth (degrees clockwise from grid north of the horizontal normal component,
-    NaN for horizontal surfaces) of (s, 3) unit normals."""
+    NaN for horizontal surfaces) of (s, 3) unit normals. A zero normal (a face of
+    zero area has none) gets NaN for both."""
     n = np.asarray(normals, dtype=np.float64)
     slope = np.degrees(np.arccos(np.clip(np.abs(n[:, 2]), 0, 1)))
     horiz = np.hypot(n[:, 0], n[:, 1])
     az = np.degrees(np.arctan2(n[:, 0], n[:, 1])) % 360.0
     az[horiz < 1e-9] = np.nan
+    none = np.einsum("ij,ij->i", n, n) < 0.25
+    slope[none] = np.nan
+    az[none] = np.nan
     return slope, az
 
 

@@ -98,3 +98,30 @@ def test_segment_method_params(sample_dir, tmp_path, capsys):
     assert len(gpd.read_file(out)) == 143  # every source polygon is its own facet
     assert main(["segment", src, "-o", str(out), "--method", "planar", "--param", "bogus=1"]) == 2
     assert "has no parameter 'bogus'" in capsys.readouterr().err
+
+
+def test_segment_sharp_vertex_berlin(data_dir, tmp_path, capsys):
+    """--method sharp-vertex with its own parameters on real CityGML: faces labelled, classes by geometry."""
+    import geopandas as gpd
+    import numpy as np
+
+    import citymesh_seg as cms
+
+    src = data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"
+    out = tmp_path / "sv.gpkg"
+    assert main(["segment", str(src), "-o", str(out), "--method", "sharp-vertex", "--level", "face",
+                 "--param", "n_clusters_rule=knee"]) == 0
+    assert "(sharp-vertex)" in capsys.readouterr().out
+    g = gpd.read_file(out)
+    meshes = list(cms.read(src))
+    assert set(g["method"]) == {"sharp-vertex"} and len(g) == sum(m.n_faces for m in meshes)
+    assert g["building_id"].nunique() == len(meshes)
+    assert (g.groupby("building_id")["segment"].nunique() >= 1).all()
+    assert g.groupby("building_id")["segment"].nunique().max() >= 2
+    # every face within 2° of vertical is a wall, every face tilted by less than 80° faces up or down
+    assert (g.loc[(g["slope"] - 90).abs() <= 2, "class"] == "WallSurface").all()
+    assert set(g.loc[g["slope"] < 80, "class"]) <= {"RoofSurface", "GroundSurface", "OuterCeilingSurface"}
+    np.testing.assert_allclose(g["area"].sum(), sum(m.face_areas.sum() for m in meshes), rtol=1e-6)
+    # a face of zero area has no normal: no slope, no azimuth (not "vertical")
+    zero = g["area"] == 0
+    assert zero.any() and g.loc[zero, "slope"].isna().all() and g.loc[zero, "azimuth"].isna().all()
