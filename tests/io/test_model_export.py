@@ -107,3 +107,25 @@ def test_seg_file_one_line_per_face_in_file_order(data_dir, tmp_path):
         if n_file is not None:
             assert len(back) == n_file
         np.testing.assert_array_equal(back, seg.labels)
+
+
+def test_cli_citygml_version(sample_dir, tmp_path, schemas, capsys):
+    """`citymesh-seg segment --citygml-version 3.0` writes schema-valid CityGML 3.0; 2.0 stays the default."""
+    from citymesh_seg.cli import main
+
+    src = str(sample_dir / "neighbourhood.city.json")
+    for version, flag in (("3.0", ["--citygml-version", "3.0"]), ("2.0", [])):
+        out = tmp_path / f"v{version}.gml"
+        assert main(["segment", src, "-o", str(out), "--method", "planar", *flag]) == 0
+        doc = etree.parse(str(out))
+        assert f"http://www.opengis.net/citygml/{version}" in doc.getroot().nsmap.values()
+        assert schemas[version].validate(doc), schemas[version].error_log
+        stream = cms.io.open_stream(out)
+        back = list(stream)
+        assert stream.meta["version"] == version and len(back) == 15
+        truth = {p.truth for b in back for p in b.polygons}
+        assert {"RoofSurface", "WallSurface", "GroundSurface"} <= truth
+    # the switch is refused for other formats, and nothing is written
+    bad = tmp_path / "x.gpkg"
+    assert main(["segment", src, "-o", str(bad), "--citygml-version", "3.0"]) == 2
+    assert "applies to CityGML output" in capsys.readouterr().err and not bad.exists()
