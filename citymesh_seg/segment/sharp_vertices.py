@@ -115,12 +115,14 @@ Geodesic distance (step 5, eq. 1)
     Dijkstra (``scipy.sparse.csgraph.dijkstra``) over the mesh edges weighted by
     their length, run from the priority-1/2 vertices in chunks, of which only
     the (s × sharp) block towards the sharp vertices of priorities 1-3 is
-    kept, and later from the k cluster centroids (k × n). Vertices of different connected components (shells)
-    have no path (not in the paper, whose meshes are connected): between
-    sharp vertices the Euclidean distance stands in, so that the clustering
-    sees finite distances; in step 8 a vertex joins only clusters whose
-    centroid is on its own shell, and a shell without any centroid uses the
-    Euclidean distance to the centroids in eq. 4.
+    kept; for eq. 4 again from every sharp vertex, reduced chunk by chunk to
+    the (k × n) per-cluster minima (preset), or from the k medoids
+    (``assignment="centroid"`` / ``"path"``). Vertices of different connected
+    components (shells) have no path (not in the paper, whose meshes are
+    connected): between sharp vertices the Euclidean distance stands in, so
+    that the clustering sees finite distances; in step 8 a vertex joins only
+    clusters with a sharp vertex (a medoid) on its own shell, and a shell
+    without any uses the Euclidean distance in eq. 4.
 
 Clustering and centroids (step 6, eqs. 2-3)
     ``scipy.cluster.hierarchy.linkage(method="average")`` on the condensed
