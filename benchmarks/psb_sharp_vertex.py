@@ -90,10 +90,13 @@ def main(argv=None):
         r = dict(id=mid, cat=psb_category(mid), m=mesh.n_faces, k0=k0, human=psb_human_rand_index(segs))
         for name, params in CONFIGS.items():
             auto = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, **params).fit(mesh)
-            given = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, n_segments=k0,
-                                            **params).fit(mesh)
             r[f"{name}_auto"] = psb_rand_index(auto.labels_, segs)
-            r[f"{name}_k"] = psb_rand_index(given.labels_, segs)
+            if name == "knee":              # the rule is not used when k is given: the preset's
+                r["knee_k"] = r["preset_k"]
+            else:
+                given = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, n_segments=k0,
+                                                **params).fit(mesh)
+                r[f"{name}_k"] = psb_rand_index(given.labels_, segs)
             if name == "preset":
                 r["kauto"] = auto.n_clusters_auto_
                 fitted[mid] = (mesh, auto)

@@ -110,7 +110,7 @@ def cmd_segment(args) -> int:
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.citygml_version != "2.0" and writer.format != "CityGML":
+    if args.citygml_version and writer.format != "CityGML":
         print(f"error: --citygml-version applies to CityGML output; {out} is written as {writer.format}",
               file=sys.stderr)
         return 2
@@ -133,7 +133,7 @@ def cmd_segment(args) -> int:
         bar.close()
     if results:
         opts = {"level": args.level}
-        if writer.format == "CityGML":
+        if args.citygml_version:
             opts["version"] = args.citygml_version
         if args.to_crs:
             opts["to_crs"] = args.to_crs
@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="class per face, or area-weighted vote per segment")
     sg.add_argument("--to-crs", help="CRS of the output (default: the input's)")
     sg.add_argument("--format", choices=sorted(FORMATS), help="output format (default: from OUT's suffix)")
-    sg.add_argument("--citygml-version", default="2.0", choices=["2.0", "3.0"],
+    sg.add_argument("--citygml-version", choices=["2.0", "3.0"],
                     help="CityGML version of a .gml output (default 2.0)")
     sg.add_argument("--lod", type=int, help="CityGML LoD to read")
     sg.add_argument("--crs", help="CRS to assume instead of the file's")

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import inspect
 import logging
+import numbers
 from typing import Callable, ClassVar, Protocol, TypeVar
 
 import numpy as np
@@ -37,7 +38,7 @@ from ..mesh import BuildingMesh
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Segmenter", "Progress", "Cancelled", "report", "contiguous_labels",
+__all__ = ["Segmenter", "Progress", "Cancelled", "report", "contiguous_labels", "check_count",
            "SEGMENTERS", "register", "get_segmenter", "available_methods"]
 
 
@@ -58,6 +59,16 @@ def report(progress: Progress | None, fraction: float, message: str) -> None:
     """
     if progress is not None and progress(min(max(float(fraction), 0.0), 1.0), message) is False:
         raise Cancelled(f"cancelled: {message}")
+
+
+def check_count(name: str, value, *, automatic: bool = False) -> None:
+    """Raise ``ValueError`` unless ``value`` is an integer >= 1 (not a bool), or
+    None when ``automatic`` (the segmenter then chooses it)."""
+    if automatic and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        alt = " or None (automatic)" if automatic else ""
+        raise ValueError(f"{name} must be an integer >= 1{alt}, got {value!r}")
 
 
 def contiguous_labels(labels: np.ndarray) -> np.ndarray:

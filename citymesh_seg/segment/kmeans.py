@@ -93,7 +93,7 @@ import numpy as np
 
 from ..mesh import BuildingMesh
 from ..normalize import normalize
-from .base import Progress, Segmenter, register, report
+from .base import Progress, Segmenter, check_count, register, report
 
 logger = logging.getLogger(__name__)
 
@@ -161,8 +161,7 @@ def _as_weights(weights, n: int) -> np.ndarray | None:
 
 
 def _check_k(k, n: int) -> int:
-    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
-        raise ValueError(f"k must be an integer >= 1, got {k!r}")
+    check_count("k", k)
     if k > n:
         raise ValueError(f"k={k} exceeds the {n} rows to cluster")
     return int(k)
@@ -486,8 +485,7 @@ def kmeans_pp(X, k: int, *, seeding: str = "paper", weights=None, max_iter: int 
     k = _check_k(k, n)
     seeding = _check_seeding(seeding)
     w = _as_weights(weights, n)
-    if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) or max_iter < 1:
-        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    check_count("max_iter", max_iter)
     if not (isinstance(tol, numbers.Real) and np.isfinite(tol) and tol >= 0):
         raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
     rng = np.random.default_rng(rng)
@@ -561,12 +559,8 @@ class KMeansPP(Segmenter):
         self.normal_weight = normal_weight
 
     def _validate_params(self):
-        def positive_int(name):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         for name in ("n_segments", "n_init", "max_iter"):
-            positive_int(name)
+            check_count(name, getattr(self, name))
         _check_seeding(self.seeding)
         if self.features not in FEATURES:
             raise ValueError(f"features={self.features!r} is not one of {', '.join(map(repr, FEATURES))}")

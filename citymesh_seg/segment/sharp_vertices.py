@@ -272,7 +272,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import cdist, squareform
 
-from .base import Segmenter, register, report
+from .base import Segmenter, check_count, register, report
 
 logger = logging.getLogger(__name__)
 
@@ -798,10 +798,11 @@ def curvature_unit(C: np.ndarray, quantile) -> float:
     ``quantile`` in (0, 1], or None for no scaling (returns 1.0). A mesh whose
     quantile is 0 (flat) or not finite also gets 1.0.
     """
-    if quantile is None or len(C) == 0:
+    finite = np.abs(C[np.isfinite(C)])
+    if quantile is None or len(finite) == 0:
         return 1.0
-    q = float(np.quantile(np.abs(C[np.isfinite(C)]), float(quantile))) if np.isfinite(C).any() else 0.0
-    return q if np.isfinite(q) and q > 0 else 1.0
+    q = float(np.quantile(finite, float(quantile)))
+    return q if q > 0 else 1.0
 
 
 def nearest_member_distances(graph: sp.csr_matrix, members, member_labels, n_clusters: int,
@@ -889,9 +890,7 @@ class SharpVertexHierarchical(Segmenter):
         self.n_clusters_rule = n_clusters_rule
 
     def _validate_params(self):
-        k = self.n_segments
-        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1):
-            raise ValueError(f"n_segments={k!r} must be a positive integer or None (automatic)")
+        check_count("n_segments", self.n_segments, automatic=True)
         if not 0 <= float(self.tolerance_angle) < 180:
             raise ValueError(f"tolerance_angle={self.tolerance_angle} must be in [0, 180) degrees")
         if float(self.w1) < 0 or float(self.w2) < 0 or float(self.w1) + float(self.w2) <= 0:

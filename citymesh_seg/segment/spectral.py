@@ -130,7 +130,7 @@ from ..curvature import face_curvatures
 from ..mesh import BuildingMesh
 from ..normalize import normalize
 from ..orient import orient, oriented_normals
-from .base import Segmenter, register, report
+from .base import Segmenter, check_count, register, report
 
 logger = logging.getLogger(__name__)
 
@@ -502,9 +502,7 @@ class SpectralNCC(Segmenter):
 
     def _validate_params(self):
         p = self.resolved_params()
-        k = self.n_segments
-        if k is not None and (isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1):
-            raise ValueError(f"n_segments must be None (automatic) or an integer >= 1, got {k!r}")
+        check_count("n_segments", self.n_segments, automatic=True)
         for name in ("theta_min", "theta_max"):
             v = p[name]
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= v <= 180:
@@ -521,9 +519,7 @@ class SpectralNCC(Segmenter):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not v > 0:
                 raise ValueError(f"{name} must be a number > 0, got {v!r}")
-        ms = self.max_segments
-        if isinstance(ms, bool) or not isinstance(ms, numbers.Integral) or ms < 1:
-            raise ValueError(f"max_segments must be an integer >= 1, got {ms!r}")
+        check_count("max_segments", self.max_segments)
         if self.solver not in SOLVERS:
             raise ValueError(f"solver={self.solver!r} is not one of {', '.join(map(repr, SOLVERS))}")
         if not isinstance(self.warm_start, (bool, np.bool_)):
