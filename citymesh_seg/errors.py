@@ -45,3 +45,9 @@ class CRSError(InputError):
 
 class GeometryError(InputError):
     """Coordinates are missing, odd in number, or not finite."""
+
+
+class NotACityModelError(InputError):
+    """A file with a city-model suffix (``.xml``, ``.json``) whose content is not a
+    city model (metadata, codelists, schema catalogues of a delivery). A folder
+    run skips such files with a notice instead of reporting a failure."""

@@ -45,17 +45,40 @@ class Srs:
     crs : pyproj.CRS
     lat_first : bool   the file gives latitude before longitude (geographic CRS
                        named in URN/URL form, read in the authority's axis order)
+    dropped : tuple[str, ...]  components of a compound name that were left out
+                       because they do not resolve to a CRS (e.g. a vertical
+                       *datum* code where a vertical CRS belongs); Z is kept as given
     """
 
     crs: pyproj.CRS
     lat_first: bool
+    dropped: tuple = ()
 
 
-def _compound(codes: list[int]) -> pyproj.CRS:
-    crss = [pyproj.CRS.from_epsg(c) for c in codes]
+def _compound(codes: list[int]) -> tuple[pyproj.CRS, tuple]:
+    """CRS of EPSG codes (one, or horizontal + vertical), and the codes left out.
+
+    The first code must resolve; a later one that does not (a datum code, a
+    code the database lacks, a second horizontal CRS) is dropped and named.
+    """
+    first = pyproj.CRS.from_epsg(codes[0])
+    crss, dropped = [first], []
+    for c in codes[1:]:
+        try:
+            sub = pyproj.CRS.from_epsg(c)
+        except pyproj.exceptions.CRSError:
+            dropped.append(f"EPSG:{c} (does not name a CRS: a datum or an unknown code)")
+            continue
+        if not sub.is_vertical or len(crss) > 1:
+            dropped.append(f"EPSG:{c} ({sub.name}: not a vertical CRS)")
+            continue
+        crss.append(sub)
     if len(crss) == 1:
-        return crss[0]
-    return CompoundCRS(name=" + ".join(c.name for c in crss), components=crss)
+        return first, tuple(dropped)
+    try:
+        return CompoundCRS(name=" + ".join(c.name for c in crss), components=crss), tuple(dropped)
+    except pyproj.exceptions.CRSError as exc:
+        return first, tuple(dropped) + (f"EPSG:{codes[1]} ({exc})",)
 
 
 @lru_cache(maxsize=256)
@@ -82,11 +105,13 @@ def parse_srs(name: str) -> Srs:
             if h is None:
                 raise CRSError(None, f"unknown AdV CRS {s!r}", fix="give the CRS with crs='EPSG:…'")
             vs = [_ADV_VERTICAL[p] for p in parts[1:] if p in _ADV_VERTICAL]
-            return Srs(_compound([h] + vs[:1]), False)
+            unknown = tuple(f"{p} (unknown AdV height system)" for p in parts[1:] if p not in _ADV_VERTICAL)
+            crs, dropped = _compound([h] + vs[:1])
+            return Srs(crs, False, dropped + unknown)
         if codes and ("epsg" in low):
-            crs = _compound(codes)
+            crs, dropped = _compound(codes)
             long_form = low.startswith("urn:") or low.startswith("http")
-            return Srs(crs, long_form and _lat_first(crs))
+            return Srs(crs, long_form and _lat_first(crs), dropped)
         crs = pyproj.CRS.from_user_input(s)
         return Srs(crs, False)
     except CRSError:
@@ -94,6 +119,18 @@ def parse_srs(name: str) -> Srs:
     except Exception as exc:  # pyproj raises several types
         raise CRSError(None, f"unknown CRS {s!r} ({exc})",
                        fix="give the CRS explicitly, e.g. crs='EPSG:25832'") from None
+
+
+_WARNED: set = set()
+
+
+def warn_dropped(path, name: str, srs: Srs) -> None:
+    """Log once per (file, srsName) which components of a compound name were left out."""
+    if not srs.dropped or (str(path), name) in _WARNED:
+        return
+    _WARNED.add((str(path), name))
+    log.warning("%s: srsName %r: %s left out; read in %s with Z as given",
+                path, name, ", ".join(srs.dropped), srs.crs.name)
 
 
 def _lat_first(crs: pyproj.CRS) -> bool:
@@ -139,6 +176,32 @@ def epsg_label(crs) -> dict | None:
         code2 = crs.to_2d().to_epsg()
         code = None if code2 is None else str(code2)
     return {"epsg": code, "name": crs.name}
+
+
+def gis_crs(crs):
+    """The CRS to write into a GIS layer (GeoPackage, GeoJSON, FlatGeobuf) for ``crs``.
+
+    Layers carry heights as Z, so a CRS that GDAL cannot export (a projected CRS
+    made 3D for ellipsoidal heights, as Collada / KML placement produces, has no
+    WKT1 form and no EPSG code) is replaced by its horizontal part with an EPSG
+    code; a CRS with an EPSG code, or a compound of EPSG codes, is kept. None
+    stays None.
+    """
+    if crs is None:
+        return None
+    if crs.to_epsg() is not None:
+        return crs
+    if crs.is_compound and all(c.to_epsg() is not None for c in crs.sub_crs_list):
+        return crs
+    for cand in ([horizontal(crs)] if crs.is_compound else []) + [crs]:
+        try:
+            c2 = cand.to_2d()
+        except Exception:  # pragma: no cover - CRS without a 2D form
+            continue
+        code = c2.to_epsg()
+        if code is not None:
+            return pyproj.CRS.from_epsg(code)
+    return crs
 
 
 @lru_cache(maxsize=64)

@@ -41,7 +41,7 @@ import pyproj
 from lxml import etree
 
 from .. import georef
-from ..errors import CRSError, GeometryError, InputError
+from ..errors import CRSError, GeometryError, InputError, NotACityModelError
 from ..mesh import BuildingMesh
 from ..polygons import SourcePolygon, open_ring
 from . import register_reader, register_writer
@@ -175,7 +175,7 @@ def _check_root(st: _File, root):
     name = _local(root.tag)
     ns = etree.QName(root).namespace or ""
     if name not in {"CityModel", *OWNERS}:
-        raise InputError(st.path, f"unknown root element <{root.tag}>",
+        raise NotACityModelError(st.path, f"unknown root element <{root.tag}>",
                          where=f"line {root.sourceline}",
                          fix="a CityGML file has a core:CityModel root")
     m = _VERSION_NS.match(ns)
@@ -224,10 +224,12 @@ def _top_buildings(member):
 
 def _srs(st: _File, name: str, el) -> georef.Srs:
     try:
-        return georef.parse_srs(name)
+        srs = georef.parse_srs(name)
     except CRSError as exc:
         raise CRSError(st.path, exc.what, where=_where(el),
                        fix="pass crs='EPSG:…' to read the file with a known CRS") from None
+    georef.warn_dropped(st.path, name, srs)
+    return srs
 
 
 def _read_building(st: _File, bldg):

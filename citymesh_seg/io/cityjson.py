@@ -60,7 +60,7 @@ import numpy as np
 import pyproj
 
 from .. import georef
-from ..errors import CRSError, GeometryError, InputError
+from ..errors import CRSError, GeometryError, InputError, NotACityModelError
 from ..mesh import SURFACE_CLASSES, BuildingMesh
 from ..polygons import SourcePolygon
 from .results import as_meshes
@@ -174,7 +174,7 @@ def _version(doc: dict, path, where=None) -> str | None:
 
 def _check_type(doc, path, where=None, expected="CityJSON"):
     if not isinstance(doc, dict):
-        raise InputError(path, f"the JSON is a {type(doc).__name__}, not a CityJSON object", where=where,
+        raise NotACityModelError(path, f"the JSON is a {type(doc).__name__}, not a CityJSON object", where=where,
                          fix='a CityJSON file is one object with "type": "CityJSON"')
     t = doc.get("type")
     if t == expected:
@@ -187,11 +187,14 @@ def _check_type(doc, path, where=None, expected="CityJSON"):
         raise InputError(path, "this is a CityJSONFeature, not a CityJSON object", where=where,
                          fix="a CityJSONSeq file (.jsonl) starts with its CityJSON header line; "
                              "read the whole .jsonl file")
+    # a JSON document that is no CityJSON at all (metadata, a codelist, GeoJSON):
+    # the package's "not a city model" error, which folder runs skip with a notice
+    err = NotACityModelError if where is None and "CityObjects" not in doc else InputError
     if t is None:
-        raise InputError(path, f'not a CityJSON file: no "type": "{expected}"', where=where,
-                         fix="this JSON is something else (GeoJSON, 3D Tiles, ...); convert it to CityJSON")
-    raise InputError(path, f'not a CityJSON file: "type" is {t!r}, not "{expected}"', where=where,
-                     fix="convert the file to CityJSON")
+        raise err(path, f'not a CityJSON file: no "type": "{expected}"', where=where,
+                  fix="this JSON is something else (GeoJSON, 3D Tiles, ...); convert it to CityJSON")
+    raise err(path, f'not a CityJSON file: "type" is {t!r}, not "{expected}"', where=where,
+              fix="convert the file to CityJSON")
 
 
 def _decode_transform(tr, path, where="transform"):
@@ -252,9 +255,11 @@ def _to_crs(value, path, name="crs"):
     if value is None or isinstance(value, pyproj.CRS):
         return value
     try:
-        return georef.parse_srs(str(value)).crs
+        srs = georef.parse_srs(str(value))
     except CRSError as exc:
         raise CRSError(path, f"{name}={value!r}: {exc.what}", fix=exc.fix) from None
+    georef.warn_dropped(path, str(value), srs)
+    return srs.crs
 
 
 def _file_crs(doc: dict, path, override, where_prefix=""):
@@ -277,11 +282,13 @@ def _file_crs(doc: dict, path, override, where_prefix=""):
         raise CRSError(path, f"referenceSystem is {rs!r}, not a string", where=f"{where_prefix}metadata.referenceSystem",
                        fix="pass crs='EPSG:…' to read the file with the right CRS")
     try:
-        return georef.parse_srs(rs).crs
+        srs = georef.parse_srs(rs)
     except CRSError as exc:
         raise CRSError(path, f"referenceSystem {rs!r} is not a CRS pyproj knows ({exc.what})",
                        where=f"{where_prefix}metadata.referenceSystem",
                        fix="pass crs='EPSG:…' to read the file with the right CRS") from None
+    georef.warn_dropped(path, rs, srs)
+    return srs.crs
 
 
 def _templates(doc: dict, path, where_prefix=""):
