@@ -16,20 +16,23 @@ behind.
 """
 from __future__ import annotations
 
+import logging
 import os
 from typing import Iterable
 
-from .errors import CityMeshError
+from .errors import CityMeshError, CRSError, NotACityModelError
 from .io import open_stream, readable_suffixes, save
 from .io.vector import COLUMNS, LEVELS, to_geodataframe
 from .pipeline import segment_mesh
 from .render import CLASS_COLORS, OTHER_COLOR
 from .segment import Cancelled, Progress, available_methods, report
 
-__all__ = ["segment_files", "read_files", "expand_paths", "to_layer", "output_crs", "crs_string",
+__all__ = ["segment_files", "read_files", "expand_paths", "expand_paths_found", "skip_notice", "common_crs", "to_layer", "output_crs", "crs_string",
            "available_methods", "to_geodataframe", "save",
            "readable_suffixes", "Cancelled", "CityMeshError", "CLASS_COLORS", "OTHER_COLOR", "LEVELS",
            "COLUMNS", "READ_SHARE"]
+
+log = logging.getLogger(__name__)
 
 #: share of the progress range spent reading the files (the rest: segmenting)
 READ_SHARE = 0.1
@@ -37,6 +40,17 @@ READ_SHARE = 0.1
 
 def expand_paths(paths: Iterable) -> list[str]:
     """Files of ``paths`` (a folder gives its readable files, recursively, sorted), absolute."""
+    return [p for p, _ in expand_paths_found(paths)]
+
+
+def expand_paths_found(paths: Iterable) -> list[tuple[str, bool]]:
+    """``(absolute path, found_in_folder)`` for the files of ``paths``.
+
+    ``found_in_folder`` is True for files a folder gave (not named by the user):
+    such a file that turns out not to be a city model (an ``.xml`` / ``.json``
+    of metadata, codelists or schema catalogues in a delivery) is skipped with a
+    notice instead of being reported as a failure (:func:`skip_notice`).
+    """
     suffixes = readable_suffixes()
     out = []
     for p in paths:
@@ -44,10 +58,18 @@ def expand_paths(paths: Iterable) -> list[str]:
         if os.path.isdir(p):
             for root, dirs, files in os.walk(p):
                 dirs.sort()
-                out.extend(os.path.join(root, f) for f in sorted(files) if f.lower().endswith(suffixes))
+                out.extend((os.path.join(root, f), True) for f in sorted(files) if f.lower().endswith(suffixes))
         else:
-            out.append(p)
-    return [os.path.abspath(p) for p in out]
+            out.append((p, False))
+    return [(os.path.abspath(p), found) for p, found in out]
+
+
+def skip_notice(path, exc) -> str | None:
+    """The one-line notice for a folder's file that is not a city model, or None
+    when ``exc`` is a real failure to report."""
+    if isinstance(exc, NotACityModelError):
+        return f"skipped {path}: not a city model ({exc.what})"
+    return None
 
 
 def _reader_options(lod=None, crs=None, **options) -> dict:
@@ -67,10 +89,12 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
     ``(path, message)`` for each file that could not be read (the others go on).
     ``progress`` gets fractions in [0, ``share``]; returning False raises Cancelled.
     """
-    files = expand_paths(paths)
+    found = expand_paths_found(paths)
+    files = [p for p, _ in found]
     meshes, failures = [], []
+    skipped = 0
     opts = _reader_options(lod, crs, **options)
-    for i, path in enumerate(files):
+    for i, (path, in_folder) in enumerate(found):
         report(progress, share * i / max(len(files), 1), f"reading {os.path.basename(path)}")
         try:
             got = []
@@ -82,8 +106,13 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
         except Cancelled:
             raise
         except CityMeshError as exc:
-            failures.append((path, str(exc)))
-    report(progress, share, f"read {len(meshes)} buildings from {len(files) - len(failures)} files")
+            notice = skip_notice(path, exc) if in_folder else None
+            if notice:
+                log.warning("%s", notice)
+                skipped += 1
+            else:
+                failures.append((path, str(exc)))
+    report(progress, share, f"read {len(meshes)} buildings from {len(files) - len(failures) - skipped} files")
     return meshes, failures
 
 
@@ -163,19 +192,43 @@ def output_crs(results, to_crs=None):
     return None
 
 
-def to_layer(results, level: str = "segment", to_crs=None):
-    """``to_geodataframe`` with every building in one CRS.
+def common_crs(items, to_crs=None):
+    """The one CRS a run's output is written in, or None to keep the input's.
 
-    Without ``to_crs``, buildings whose input CRS differs from the first
-    building's (files in different UTM zones, say) are transformed into the
-    first building's CRS, so the frame's single CRS is right for all features.
+    ``items`` are Segmentation or BuildingMesh objects. ``to_crs`` wins. When the
+    inputs are in different CRSs (files in different UTM zones, say), they are
+    not silently merged: everything is reprojected to the first file's CRS, with
+    one warning that names each file's CRS and says ``--to-crs`` chooses another.
+    Georeferenced buildings mixed with buildings without CRS are refused
+    (CRSError): the output could only place one of the two.
     """
+    import pyproj
+
+    if to_crs is not None:
+        return to_crs if isinstance(to_crs, pyproj.CRS) else pyproj.CRS.from_user_input(to_crs)
+    by_file: dict = {}
+    for it in items:
+        mesh = getattr(it, "mesh", it)
+        src = mesh.attributes.get("source_path") or mesh.attributes.get("source_file") or mesh.id
+        by_file.setdefault(src, mesh.source_crs or mesh.crs)
+    crss = list(by_file.values())
+    known = [c for c in crss if c is not None]
+    if known and len(known) < len(crss):
+        none = [f for f, c in by_file.items() if c is None]
+        raise CRSError(none[0], f"has no CRS, unlike {len(known)} other input(s) of this run",
+                       fix="give its CRS with --crs (Python: crs=), or write it to another output")
+    if not known or all(c == known[0] for c in known):
+        return None
+    names = "; ".join(f"{os.path.basename(str(f))}: {crs_string(c)}" for f, c in by_file.items())
+    log.warning("inputs in %d different CRSs (%s): all written in %s, the first file's; "
+                "--to-crs chooses another", len({c.to_wkt() for c in known}), names, crs_string(known[0]))
+    return known[0]
+
+
+def to_layer(results, level: str = "segment", to_crs=None):
+    """``to_geodataframe`` with every building in one CRS (see :func:`common_crs`)."""
     results = list(results)
-    if to_crs is None:
-        first = output_crs(results)
-        if first is not None and any((r.mesh.source_crs or r.mesh.crs) not in (None, first) for r in results):
-            to_crs = first
-    return to_geodataframe(results, level=level, to_crs=to_crs)
+    return to_geodataframe(results, level=level, to_crs=common_crs(results, to_crs))
 
 
 def crs_string(crs) -> str | None:

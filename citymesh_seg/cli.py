@@ -37,14 +37,18 @@ def _reader_options(args) -> dict:
 
 
 def cmd_info(args) -> int:
-    from .api import expand_paths
+    from .api import expand_paths_found, skip_notice
     from .info import file_info, format_info
 
     failed = 0
-    for path in expand_paths(args.paths):
+    for path, in_folder in expand_paths_found(args.paths):
         try:
             info = file_info(path, **_reader_options(args))
         except CityMeshError as exc:
+            notice = skip_notice(path, exc) if in_folder else None
+            if notice:
+                print(notice, file=sys.stderr)
+                continue
             failed += 1
             print(f"error: {exc}", file=sys.stderr)
             continue
@@ -98,7 +102,7 @@ def _method_params(items) -> dict:
 
 def cmd_segment(args) -> int:
     from . import io as cio
-    from .api import expand_paths, segment_files
+    from .api import common_crs, expand_paths, segment_files
 
     out = args.output
     if args.format:
@@ -135,9 +139,12 @@ def cmd_segment(args) -> int:
         opts = {"level": args.level}
         if args.citygml_version:
             opts["version"] = args.citygml_version
-        if args.to_crs:
-            opts["to_crs"] = args.to_crs
+        if args.attributes:
+            opts["attributes"] = True
         try:
+            to_crs = common_crs(results, args.to_crs)
+            if to_crs is not None:
+                opts["to_crs"] = to_crs
             cio.save(results, out, **opts)
         except CityMeshError as exc:
             print(f"error: {exc}", file=sys.stderr)
@@ -186,7 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="GIS layers: one feature per segment, source polygon piece or face")
     sg.add_argument("--per", default="face", choices=["face", "segment"],
                     help="class per face, or area-weighted vote per segment")
-    sg.add_argument("--to-crs", help="CRS of the output (default: the input's)")
+    sg.add_argument("--to-crs", help="CRS of the output (default: the input's; inputs in several CRSs "
+                                     "are written in the first file's, with a warning)")
+    sg.add_argument("--attributes", action="store_true",
+                    help="GIS layers: add the input's attributes (CityGML / CityJSON) as columns")
     sg.add_argument("--format", choices=sorted(FORMATS), help="output format (default: from OUT's suffix)")
     sg.add_argument("--citygml-version", choices=["2.0", "3.0"],
                     help="CityGML version of a .gml output (default 2.0)")

@@ -13,7 +13,9 @@ Conventions
 from __future__ import annotations
 
 import logging
+import os
 import re
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -22,6 +24,7 @@ import pyproj
 from pyproj.aoi import AreaOfInterest
 from pyproj.crs import CompoundCRS
 from pyproj.database import query_utm_crs_info
+from pyproj.transformer import TransformerGroup
 
 from .errors import CRSError
 
@@ -204,9 +207,59 @@ def gis_crs(crs):
     return crs
 
 
+#: PROJ data directories of the system (where Debian's proj-data and QGIS keep
+#: their grids); added to pyproj's search path so that the command line finds
+#: the same datum-shift grids as QGIS. ``CITYMESH_SYSTEM_PROJ_GRIDS=0`` turns it off.
+SYSTEM_PROJ_DIRS = ("/usr/share/proj", "/usr/local/share/proj")
+_grids_added = False
+_WARNED_GRIDS: set = set()
+
+
+def _add_system_grids() -> None:
+    global _grids_added
+    if _grids_added:
+        return
+    _grids_added = True
+    if os.environ.get("CITYMESH_SYSTEM_PROJ_GRIDS", "1") == "0":
+        return
+    own = [os.path.realpath(d) for d in pyproj.datadir.get_data_dir().split(os.pathsep)]
+    for d in SYSTEM_PROJ_DIRS:
+        if os.path.isdir(d) and os.path.realpath(d) not in own:
+            pyproj.datadir.append_data_dir(d)
+            log.debug("PROJ grids are also looked up in %s", d)
+
+
+def _missing_grid_note(group, src, dst) -> str | None:
+    """What to tell the user when the best transformation's grids are not installed."""
+    if group.best_available or not group.unavailable_operations:
+        return None
+    op = group.unavailable_operations[0]
+    grids = [g.short_name for g in op.grids if not g.available]
+    used = group.transformers[0].description if group.transformers else "none"
+    acc = group.transformers[0].accuracy if group.transformers else -1
+    return (f"{src.name} -> {dst.name}: the most accurate transformation needs the grid(s) "
+            f"{', '.join(grids) or op.name}, which are not installed; using '{used}'"
+            f"{f' (accuracy {acc} m)' if acc and acc > 0 else ''}. Get them with `pyproj sync --file "
+            f"{grids[0] if grids else 'NAME'}` (or PROJ_NETWORK=ON, or the system PROJ data directory: "
+            f"Debian's proj-data package in /usr/share/proj)")
+
+
 @lru_cache(maxsize=64)
 def _transformer(src_wkt: str, dst_wkt: str) -> pyproj.Transformer:
-    return pyproj.Transformer.from_crs(pyproj.CRS(src_wkt), pyproj.CRS(dst_wkt), always_xy=True)
+    _add_system_grids()
+    src, dst = pyproj.CRS(src_wkt), pyproj.CRS(dst_wkt)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)   # pyproj's own "best transformation" warning
+        group = TransformerGroup(src, dst, always_xy=True)
+    note = _missing_grid_note(group, src, dst)
+    if note and note not in _WARNED_GRIDS:
+        _WARNED_GRIDS.add(note)
+        log.warning("%s", note)
+    # from_crs, not the group's first: PROJ then picks per point among the
+    # operations by their area of use (as QGIS does), e.g. a regional grid
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return pyproj.Transformer.from_crs(src, dst, always_xy=True)
 
 
 def transformer(src: pyproj.CRS, dst: pyproj.CRS) -> pyproj.Transformer:

@@ -21,6 +21,7 @@ def file_info(path, **options) -> dict:
     """
     stream = open_stream(path, **options)
     n_b = n_p = n_t = n_skip = 0
+    skipped_geoms: list = []
     classes: dict[str, int] = {}
     skipped: list = []
     lo = np.full(3, np.inf)
@@ -32,6 +33,7 @@ def file_info(path, **options) -> dict:
         n_t += mesh.n_faces
         n_skip += len(mesh.skipped)
         skipped.extend(mesh.skipped[: max(0, 20 - len(skipped))])
+        skipped_geoms.extend((mesh.id, *g) for g in mesh.attributes.get("skipped_geometries", ()))
         for k, v in mesh.truth_polygon_counts().items():
             classes[k] = classes.get(k, 0) + v
         if mesh.n_vertices:
@@ -55,6 +57,8 @@ def file_info(path, **options) -> dict:
         "truth_classes": dict(sorted(classes.items())),
         "skipped": n_skip,
         "skipped_polygons": [list(s) for s in skipped],
+        "skipped_geometries": len(skipped_geoms),
+        "skipped_geometry_list": [list(map(str, g)) for g in skipped_geoms[:20]],
     }
 
 
@@ -85,6 +89,11 @@ def format_info(info: dict) -> str:
     lines.append(f"  skipped    {info['skipped']} degenerate polygon(s)")
     for pid, reason in info["skipped_polygons"][:5]:
         lines.append(f"             {pid}: {reason}")
+    if info.get("skipped_geometries"):
+        lines.append(f"             {info['skipped_geometries']} duplicate geometr"
+                     f"{'y' if info['skipped_geometries'] == 1 else 'ies'} (same surfaces at the same LoD)")
+        for row in info["skipped_geometry_list"][:5]:
+            lines.append("             " + ": ".join(row))
     return "\n".join(lines)
 
 

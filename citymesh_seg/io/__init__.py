@@ -11,11 +11,17 @@ registered with ``@register_reader("CityGML", ".gml", ".citygml", ...)``.
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
-from ..errors import InputError, UnknownFormatError
+import pyproj
+
+from .. import georef
+from ..errors import CRSError, InputError, UnknownFormatError
+
+log = logging.getLogger(__name__)
 
 _READERS: dict[str, "Reader"] = {}
 _WRITERS: dict[str, "Writer"] = {}
@@ -93,6 +99,10 @@ class MeshStream:
 
     meta keys: ``format``, ``version``, ``crs`` (pyproj.CRS of the file or None),
     and whatever else the reader records.
+
+    A file whose buildings have no CRS (no ``srsName``, ``referenceSystem`` or
+    geolocation) and no ``crs=`` from the caller is read with ``crs=None`` and
+    one warning per file that says how to give it one.
     """
 
     def __init__(self, path, **options):
@@ -101,7 +111,29 @@ class MeshStream:
             raise InputError(self.path, "no such file" if not os.path.exists(self.path) else "not a file")
         self.reader = reader_for(self.path)
         self.meta: dict = {"format": self.reader.format, "version": None, "crs": None}
-        self._it = self.reader.func(self.path, self.meta, **options)
+        self._it = self._checked(self.reader.func(self.path, self.meta, **options), options.get("crs"))
+
+    def _checked(self, it, crs):
+        """The reader's meshes; ``crs=`` given to a format that has no CRS of its own
+        (OBJ / PLY / a Collada model without geolocation) is applied here."""
+        if crs is not None and not isinstance(crs, pyproj.CRS):
+            crs = georef.parse_srs(str(crs)).crs
+        warned = False
+        for mesh in it:
+            if mesh.crs is None and crs is not None:
+                if georef.is_geographic(crs):
+                    raise CRSError(self.path, f"crs={crs.name} is geographic, but the file's "
+                                   "coordinates are not read as degrees",
+                                   fix="give the metric CRS the coordinates are in, e.g. EPSG:25832")
+                mesh = mesh.replace(crs=crs, source_crs=crs)
+                if self.meta.get("crs") is None:
+                    self.meta["crs"] = crs
+            elif mesh.crs is None and not warned:
+                warned = True
+                log.warning("%s: no CRS in the file (no srsName, referenceSystem or geolocation): "
+                            "read with crs=None; give the CRS with --crs EPSG:XXXX (Python: crs=, "
+                            "QGIS: the CRS parameter) to georeference the output", self.path)
+            yield mesh
 
     def __iter__(self) -> Iterator:
         return self._it

@@ -723,8 +723,9 @@ def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: 
         kind = "collada_geographic_location"
     else:
         kind = "none"
-        log.warning("%s: the model is not georeferenced (no <geographic_location>); "
-                    "coordinates are local metres", path)
+        # the registry warns once per file that has no CRS (and says how to give one)
+        log.info("%s: the model is not georeferenced (no <geographic_location>); "
+                 "coordinates are local metres", path)
     meta.update(version=model.version, crs=crs, unit_meter=model.unit_meter, up_axis=model.up_axis,
                 georef=kind)
     base = {"format": "Collada", "version": model.version, "unit_meter": model.unit_meter,

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from citymesh_seg import BuildingMesh, SourcePolygon
-from citymesh_seg.errors import InputError
+from citymesh_seg.errors import CRSError, InputError
 from citymesh_seg.io import open_stream, read
 from citymesh_seg.georef import crs_to_enu
 from citymesh_seg.io.collada import UP_AXIS_ROTATION, write_collada
@@ -326,11 +326,28 @@ def test_collada_15_geographic_location(tmp_path):
 
 def test_not_georeferenced_is_logged(tmp_path, caplog):
     p, polys = house()
-    with caplog.at_level("WARNING", logger="citymesh_seg.io.collada"):
+    with caplog.at_level("WARNING", logger="citymesh_seg.io"):
         s = open_stream(write(tmp_path, "local.dae", dae(p, polys)))
         (m,) = list(s)
     assert m.crs is None and s.meta["crs"] is None and m.attributes["georef"] == "none"
-    assert "not georeferenced" in caplog.text
+    # one warning for the file, and it says how to give a CRS
+    msgs = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(msgs) == 1 and "no CRS" in msgs[0] and "--crs" in msgs[0]
+
+
+def test_crs_option_georeferences_a_local_model(tmp_path, caplog):
+    """--crs for a model without geolocation: the coordinates are taken as in that CRS."""
+    p, polys = house()
+    path = write(tmp_path, "local.dae", dae(p, polys))
+    with caplog.at_level("WARNING", logger="citymesh_seg.io"):
+        s = open_stream(path, crs="EPSG:25832")
+        (m,) = list(s)
+    assert m.crs.to_epsg() == 25832 and m.source_crs.to_epsg() == 25832 and s.meta["crs"].to_epsg() == 25832
+    assert "no CRS" not in caplog.text
+    (plain,) = list(open_stream(path))
+    np.testing.assert_array_equal(m.real_vertices, plain.real_vertices)
+    with pytest.raises(CRSError, match="geographic"):
+        list(open_stream(path, crs="EPSG:4326"))
 
 
 def test_material_names_give_truth(tmp_path):
