@@ -126,7 +126,7 @@ def cmd_segment(args) -> int:
     bar = ProgressBar()
     try:
         results, failures = segment_files(
-            inputs, args.method, k=args.k, per=args.per, lod=args.lod, crs=args.crs,
+            args.inputs, args.method, k=args.k, per=args.per, lod=args.lod, crs=args.crs,
             random_state=args.seed, progress=bar,
             reader_options={"missing": "skip"} if args.skip_missing else None,
             **_method_params(args.param))

@@ -1,0 +1,87 @@
+"""Runs over real deliveries: folders with non-city-model files, inputs in several CRSs."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pyogrio
+import pytest
+
+from citymesh_seg.api import crs_string
+from citymesh_seg.cli import main
+from citymesh_seg.io import read
+
+
+@pytest.fixture
+def delivery(data_dir, tmp_path):
+    """A folder as cities deliver it: models beside metadata, a codelist and a catalogue."""
+    d = tmp_path / "delivery"
+    (d / "codelists").mkdir(parents=True)
+    shutil.copy(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml", d / "bldg.gml")
+    shutil.copy(data_dir / "cityjson/denhaag/DH_01_subs.city.json", d / "dh.city.json")
+    (d / "metadata.xml").write_text('<?xml version="1.0"?><gmd:MD_Metadata xmlns:gmd="http://www.isotc211.org/2005/gmd">'
+                                    '<gmd:fileIdentifier/></gmd:MD_Metadata>')
+    (d / "codelists" / "Building_usage.xml").write_text(
+        '<?xml version="1.0"?><gml:Dictionary xmlns:gml="http://www.opengis.net/gml" gml:id="usage">'
+        '<gml:name>usage</gml:name></gml:Dictionary>')
+    (d / "catalog.json").write_text(json.dumps({"datasets": [{"name": "bldg", "file": "bldg.gml"}]}))
+    return d
+
+
+def test_folder_skips_files_that_are_not_city_models(delivery, capsys):
+    assert main(["info", "--json", str(delivery)]) == 0
+    cap = capsys.readouterr()
+    rows = [json.loads(line) for line in cap.out.splitlines()]
+    assert sorted(r["format"] for r in rows) == ["CityGML", "CityJSON"] and all(r["buildings"] > 0 for r in rows)
+    notes = [line for line in cap.err.splitlines() if "not a city model" in line]
+    assert len(notes) == 3 and all(line.startswith("skipped ") for line in notes)
+    assert "error" not in cap.err
+
+
+def test_folder_segment_exits_0_and_named_non_model_fails(delivery, tmp_path, capsys, caplog):
+    out = tmp_path / "o.gpkg"
+    with caplog.at_level("WARNING", logger="citymesh_seg.api"):
+        assert main(["segment", str(delivery / "bldg.gml"), str(delivery / "codelists"), "-o", str(out),
+                     "--to-crs", "EPSG:25832"]) == 0
+    assert [r.getMessage() for r in caplog.records if "not a city model" in r.getMessage()]
+    assert "failed" not in capsys.readouterr().err
+    # a file the user names is not skipped silently: it is an error
+    assert main(["info", str(delivery / "metadata.xml")]) == 1
+    assert "unknown root element" in capsys.readouterr().err
+
+
+def test_inputs_in_different_crss_are_reprojected_to_the_first(data_dir, tmp_path, caplog):
+    """EPSG:25832 and EPSG:25833 files in one run: written in the first file's CRS,
+    with a warning naming each file's CRS; the second file's features land where
+    the same file written alone and reprojected lands."""
+    a = data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml"
+    b = data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"
+    both, alone = tmp_path / "both.gpkg", tmp_path / "alone.gpkg"
+    with caplog.at_level("WARNING", logger="citymesh_seg.api"):
+        assert main(["segment", str(a), str(b), "-o", str(both)]) == 0
+    warn = [r.getMessage() for r in caplog.records if "different CRSs" in r.getMessage()]
+    first = crs_string(next(read(a)).source_crs)         # EPSG:5555 (UTM 32N + DHHN92)
+    assert len(warn) == 1 and first in warn[0] and "EPSG:25833" in warn[0]
+    assert main(["segment", str(b), "-o", str(alone), "--to-crs", first]) == 0
+    assert pyogrio.read_info(both)["crs"] == first
+    g = pyogrio.read_dataframe(both)
+    ref = pyogrio.read_dataframe(alone)
+    berlin = g[g["building_id"].isin(set(ref["building_id"]))]
+    assert len(berlin) == len(ref)
+    np.testing.assert_allclose(berlin.total_bounds, ref.total_bounds, atol=1e-6)
+    # CityJSON has one referenceSystem: the same rule applies (it refused before)
+    cj = tmp_path / "both.city.json"
+    assert main(["segment", str(a), str(b), "-o", str(cj)]) == 0
+    assert json.loads(cj.read_text())["metadata"]["referenceSystem"].endswith("/" + first.split(":")[1])
+
+
+def test_georeferenced_and_local_inputs_are_not_merged(data_dir, sample_dir, tmp_path, capsys):
+    local = tmp_path / "local.off"
+    local.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+    out = tmp_path / "o.gpkg"
+    rc = main(["segment", str(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml"), str(local),
+               "-o", str(out), "--k", "2"])
+    assert rc == 1 and not out.exists()
+    err = capsys.readouterr().err
+    assert str(local) in err and "has no CRS" in err and "--crs" in err
