@@ -80,6 +80,61 @@ def _ring_newell_vectors(points: np.ndarray, ring_start: np.ndarray) -> np.ndarr
     return np.add.reduceat(c, ring_start, axis=0) if n else np.zeros((0, 3))
 
 
+_MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64)
+
+
+def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndarray:
+    """For each of ``n`` polygons the index of the polygon with the same points that is kept, or -1.
+
+    q : (N, 3) int64 points quantized to the merge tolerance, all rings of all polygons
+    point_poly : (N,) int64 polygon of each point (non-decreasing)
+    polys : the n SourcePolygons (of equal polygons the first with a ``truth``
+        class is kept, else the first)
+
+    "The same points" is the same multiset of quantized points over all rings, so a
+    face listed twice (double-sided, or front and back of a SketchUp export) or
+    repeated with other ids is found whatever its start vertex and orientation.
+    Candidates come from an order-independent 64-bit hash per polygon (sum and xor
+    of mixed point hashes, and the count) and are confirmed exactly.
+    """
+    out = np.full(n, -1, dtype=np.int64)
+    if n < 2:
+        return out
+    with np.errstate(over="ignore"):
+        h = (q.astype(np.uint64) * _MIX).sum(axis=1, dtype=np.uint64)
+        h ^= h >> np.uint64(29)
+        h *= np.uint64(0xBF58476D1CE4E5B9)
+        h ^= h >> np.uint64(32)
+    hsum = np.zeros(n, dtype=np.uint64)
+    np.add.at(hsum, point_poly, h)
+    hxor = np.zeros(n, dtype=np.uint64)
+    np.bitwise_xor.at(hxor, point_poly, h)
+    count = np.bincount(point_poly, minlength=n)
+    keys = np.stack([hsum, hxor, count.astype(np.uint64)], axis=1)
+    _, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    if (cnt == 1).all():
+        return out
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    for g in np.flatnonzero(cnt > 1):          # only polygons that collide (rare): exact check
+        classes: list[tuple[np.ndarray, list]] = []   # (sorted points, members) of equal polygons
+        for j in np.flatnonzero(inv == g):
+            a = q[starts[j]:starts[j] + count[j]]
+            a = a[np.lexsort(a.T[::-1])]
+            for pts_, mem in classes:
+                if np.array_equal(pts_, a):
+                    mem.append(j)
+                    break
+            else:
+                classes.append((a, [j]))
+        for _, mem in classes:
+            keep = next((j for j in mem if polys[j].truth), mem[0])   # keep a labeled copy
+            for j in mem:
+                if j != keep:
+                    out[j] = keep
+    return out
+
+
 def triangulate(polygons: list[SourcePolygon], tol: float):
     """Triangulate polygons; merge coincident points into shared vertices.
 
@@ -140,10 +195,17 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
 
     poly_first_ring = ext_idx
     poly_ring_end = np.r_[ext_idx[1:], len(rings)]
+    q = np.round(pts / tol).astype(np.int64)
+    dup_of = _duplicates(q, rp, len(cand), [polygons[i] for i in cand])
     tri_chunks, tri_poly, kept = [], [], []
     for j, i in enumerate(cand):
         if not area[j] > area_tol[j]:
             skipped.append((i, f"zero area ({area[j]:.3g})"))
+            continue
+        if dup_of[j] >= 0:
+            o = cand[dup_of[j]]
+            skipped.append((i, f"duplicate of polygon {polygons[o].id or o} (the same points: "
+                               "a double-sided or repeated face)"))
             continue
         r0, r1 = poly_first_ring[j], poly_ring_end[j]
         p0 = ring_start[r0]
@@ -162,8 +224,7 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     if not kept:
         return (np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), [], sorted(skipped))
     tri = np.concatenate(tri_chunks)
-    # merge coincident points: quantize to the tolerance grid
-    q = np.round(pts / tol).astype(np.int64)
+    # merge coincident points: quantize to the tolerance grid (q above)
     _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
     vertices = pts[first]
     faces = inverse.ravel()[tri]

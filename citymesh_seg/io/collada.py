@@ -796,22 +796,27 @@ def _flip_masks(meshes, flip_faces, random_state):
 
 @register_writer("Collada", ".dae")
 def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.0,
-                  geographic_location=None, altitude_mode: str = "absolute", flip_faces=None,
+                  geographic_location="auto", altitude_mode: str = "absolute", flip_faces=None,
                   materials: bool = True, random_state=None, created=None, **options):
     """Write BuildingMesh objects as a COLLADA 1.4.1 document.
 
     Parameters
     ----------
-    meshes : BuildingMesh or iterable of them (objects with a ``.mesh`` are unwrapped)
-    path : output .dae
+    meshes : BuildingMesh, Segmentation, or an iterable of them. A Segmentation's
+        faces get the classes found (one material per class), a mesh's its ``truth``
+    path : output .dae; written to a temporary name and moved into place, refused
+        if it is one of the inputs
     up_axis : "Z_UP" | "Y_UP" | "X_UP", the axis convention of the written coordinates
     unit_meter : metres per file unit (0.01: centimetres; coordinates are divided by it)
-    geographic_location : (lon, lat, alt) degrees WGS84 / metres, or None. When given
-        it is written to ``<asset><coverage><geographic_location>`` (a 1.5 element,
-        written in this 1.4.1 file as SketchUp-era tools do) and vertices are written
-        in east-north-up metres about that point (``crs_to_enu``); every mesh needs a
-        ``crs`` then. Without it, real coordinates are written: each mesh's node
-        carries its ``origin`` as ``<translate>`` and the vertices relative to it.
+    geographic_location : ``"auto"`` (default), (lon, lat, alt) degrees WGS84 / metres,
+        or None. When given it is written to ``<asset><coverage><geographic_location>``
+        (a 1.5 element, written in this 1.4.1 file as SketchUp-era tools do) and
+        vertices are written in east-north-up metres about that point
+        (``crs_to_enu``); every mesh needs a ``crs`` then. ``"auto"``: when every
+        mesh has a ``crs``, the WGS84 position of the centre of their bounding box
+        at its lowest height (so the file stays georeferenced), else None. None:
+        real coordinates are written: each mesh's node carries its ``origin`` as
+        ``<translate>`` and the vertices relative to it.
     altitude_mode : ``mode`` attribute of ``<altitude>``
     flip_faces : None, a fraction in [0, 1] of each mesh's faces picked at random
         (``random_state``), or a boolean mask over all faces of all meshes in order;
@@ -824,7 +829,18 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
     """
     if isinstance(meshes, BuildingMesh) or hasattr(meshes, "mesh"):
         meshes = [meshes]
-    meshes = [getattr(m, "mesh", m) for m in meshes]
+    items = list(meshes)
+    meshes = [getattr(m, "mesh", m) for m in items]
+    # per face: the classes found (Segmentation) or the file's (BuildingMesh)
+    face_classes = [np.asarray(it.classes) if hasattr(it, "classes") else it.truth for it in items]
+    for mesh in meshes:
+        src = mesh.attributes.get("source_path") or mesh.attributes.get("source_file")
+        if src and os.path.abspath(src) == os.path.abspath(os.fspath(path)):
+            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
+    if isinstance(geographic_location, str):
+        if geographic_location != "auto":
+            raise ValueError(f"geographic_location={geographic_location!r}: 'auto', (lon, lat, alt) or None")
+        geographic_location = _auto_location(meshes)
     up_axis = up_axis.upper()
     if up_axis not in UP_AXIS_ROTATION:
         raise ValueError(f"up_axis={up_axis!r}: choose Z_UP, Y_UP or X_UP")
@@ -848,7 +864,7 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
     scene = E.visual_scene(id="Scene", name="Scene")
     used_ids: set = {"Scene"}
     classes_written: dict = {}
-    for i, (mesh, flip) in enumerate(zip(meshes, masks)):
+    for i, (mesh, flip, fclass) in enumerate(zip(meshes, masks, face_classes)):
         faces = np.array(mesh.faces)
         faces[flip] = faces[flip][:, ::-1]
         if geographic_location is not None:
@@ -870,8 +886,8 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
         mesh_el = E.mesh(src, E.vertices(E.input(semantic="POSITION", source=f"#{gid}-positions"),
                                          id=f"{gid}-vertices"))
         binds = []
-        if materials and mesh.truth is not None:
-            classes = np.where(mesh.truth == "", "unclassified", mesh.truth)
+        if materials and fclass is not None:
+            classes = np.where(fclass == "", "unclassified", fclass)
             groups = [(c, np.flatnonzero(classes == c)) for c in np.unique(classes)]
         else:
             groups = [(None, np.arange(len(faces)))]
@@ -905,5 +921,22 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
     if len(lib_mat):
         root.append(lib_mat)
     root.extend([lib_geom, E.library_visual_scenes(scene), E.scene(E.instance_visual_scene(url="#Scene"))])
-    etree.ElementTree(root).write(str(path), xml_declaration=True, encoding="utf-8", pretty_print=True)
+    path = os.fspath(path)
+    tmp = path + ".part"
+    etree.ElementTree(root).write(tmp, xml_declaration=True, encoding="utf-8", pretty_print=True)
+    os.replace(tmp, path)
     return str(path)
+
+
+def _auto_location(meshes):
+    """(lon, lat, alt) WGS84 of the centre of the meshes' bounding box at its lowest
+    height, or None when a mesh has no CRS (then real coordinates are written)."""
+    if not meshes or any(m.crs is None for m in meshes) or not any(m.n_vertices for m in meshes):
+        return None
+    lo = np.min([m.bounds[0] for m in meshes if m.n_vertices], axis=0)
+    hi = np.max([m.bounds[1] for m in meshes if m.n_vertices], axis=0)
+    centre = np.array([[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]]])
+    src = georef.horizontal(meshes[0].crs)
+    src = src if len(src.axis_info) == 3 else src.to_3d()   # heights taken as ellipsoidal, as crs_to_enu does
+    lon, lat, alt = georef.transform(centre, src, georef._WGS84_3D)[0]
+    return float(lon), float(lat), float(alt)

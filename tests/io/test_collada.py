@@ -382,10 +382,26 @@ def utm_house(offset=(512345.678, 5432109.876, 101.25), crs=None):
     return BuildingMesh.from_polygons("bldg-1", polys_sp, crs=crs)
 
 
+def test_writer_georeferences_by_default(tmp_path):
+    """A georeferenced mesh written without geographic_location stays georeferenced:
+    placed at its bounding box's centre, it reads back where it was (within 1 mm)."""
+    m = utm_house()
+    path = tmp_path / "auto.dae"
+    write_collada(m, path)
+    (r,) = list(open_stream(path))
+    assert r.attributes["georef"] == "collada_geographic_location" and "UTM zone 32N" in r.crs.name
+    lon, lat, _ = r.attributes["geographic_location"]
+    c = georef.transform(((m.bounds[0] + m.bounds[1]) / 2)[None], m.crs, pyproj.CRS.from_epsg(4979))[0]
+    assert abs(lon - c[0]) < 1e-9 and abs(lat - c[1]) < 1e-9
+    assert np.abs(np.sort(r.real_vertices, axis=0) - np.sort(m.real_vertices, axis=0)).max() < 1e-3
+    with pytest.raises(InputError, match="overwrite"):
+        write_collada(r, path)
+
+
 @pytest.mark.parametrize("kw", [
-    dict(),
-    dict(up_axis="Y_UP", unit_meter=0.01),
-    dict(up_axis="X_UP", unit_meter=0.0254),
+    dict(geographic_location=None),
+    dict(up_axis="Y_UP", unit_meter=0.01, geographic_location=None),
+    dict(up_axis="X_UP", unit_meter=0.0254, geographic_location=None),
     dict(geographic_location=(9.17, 49.02, 250.0)),
     dict(geographic_location=(9.17, 49.02, 250.0), up_axis="Y_UP", unit_meter=0.01),
 ])
@@ -403,7 +419,7 @@ def test_writer_round_trip(tmp_path, kw):
     tr = np.sort(r.real_vertices[r.faces].reshape(-1, 9), axis=0)
     tm = np.sort(m.real_vertices[m.faces].reshape(-1, 9), axis=0)
     assert np.abs(tr - tm).max() < 1e-3
-    if "geographic_location" in kw:
+    if kw.get("geographic_location"):
         assert r.attributes["georef"] == "collada_geographic_location"
         assert r.attributes["geographic_location"] == kw["geographic_location"]
         assert "UTM zone 32N" in r.crs.name
