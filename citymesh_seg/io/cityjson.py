@@ -26,9 +26,36 @@ surface each polygon belongs to; ``truth_surface`` is the surface's ``id``
 member when it has one, else ``"<object id>/surface<i>"``. Polygon ids are
 ``"<object id>/<geometry index>/<flat surface index>"``.
 
-LoD: per object the highest LoD that has surfaces (all geometries at that LoD),
-``lod="2.2"`` exactly that one, ``lod=2`` the highest 2.x present. Objects without
-the LoD asked for are left out and listed in ``meta["skipped_objects"]``.
+LoD: per object the highest LoD that has surfaces, ``lod="2.2"`` exactly that
+one, ``lod=2`` the highest 2.x present. Objects without the LoD asked for are left
+out and listed in ``meta["skipped_objects"]``.
+
+One geometry per object and LoD: an object may carry several geometries at the
+chosen LoD, and public models give the same surfaces twice (a MultiSurface *and* a
+Solid at LoD 2); reading both would double every polygon and area. The rule (the
+same in the CityGML reader): rank the object's geometries at that LoD -- the one
+with semantics first, else a Solid (CompositeSolid / MultiSolid too), else the
+first in the file (ties: file order) -- and take the best-ranked. A further
+geometry is left out when its surfaces duplicate those already taken: the same
+rings up to start vertex, orientation and ``DUPLICATE_TOL`` (1 mm, vertices snapped
+in the metric CRS); one that duplicates only some of them keeps its other
+surfaces; one with other surfaces (complementary, e.g. a canopy beside the shell)
+is kept whole. What was left out is recorded in ``attributes["skipped_geometries"]``
+as (description, reason) pairs and counted in ``meta["skipped_geometries"]``, with
+one warning per file. The installations joined to a building follow the same rule.
+
+Mesh attributes (the keys every reader fills and the writers use):
+``format``, ``version``, ``source_path``; ``type`` (Building / BuildingPart);
+``lod`` (the string of the file: "2", "2.2"); ``lods`` (all LoDs of the object);
+``geometry_types`` (types of the geometries taken, in file order, plus "Solid"
+when a Solid was left out as a duplicate: the input was a closed shell);
+``attributes`` (the object's ``attributes`` member as is); ``parent`` (first of
+``parents``), ``parent_type`` and ``parent_attributes`` (of the parent object, so
+that a writer can write a parent without geometry); ``children``; ``address``
+(the object's ``address`` member, when it has one); ``installations``;
+``skipped_geometries``; for CityJSONSeq ``feature`` and ``line``. When more than
+one geometry is taken, each polygon's ``attributes["geometry"]`` names the type of
+the geometry it came from.
 
 CRS: ``metadata.referenceSystem`` (any spelling ``georef.parse_srs`` knows; the
 CityJSON 0.x ``metadata.crs.epsg`` too) or ``crs=`` given by the caller, which
@@ -38,13 +65,35 @@ chosen once per file, or ``target_crs``); ``source_crs`` keeps the file's CRS.
 
 Writing
 -------
-``write_cityjson`` writes CityJSON 2.0: one Building per mesh (a mesh read from a
-BuildingPart stays a BuildingPart of its parent unless ``parts="flatten"``), one
-MultiSurface (or Solid) geometry from the mesh's source polygons, holes kept,
-``semantics`` with one surface per thematic surface, integer vertices with a
-``transform``, deduplicated, and ``metadata.referenceSystem``. The file is written
-to a temporary file beside the target and moved into place, so an error leaves
-nothing half-written; an input file of the meshes is never overwritten.
+``write_cityjson`` writes CityJSON 2.0 from the mesh attributes above, whichever
+reader made the mesh (CityGML, CityJSON, or none):
+
+* objects: one per mesh, of its ``type`` (a BuildingPart with a parent stays a
+  BuildingPart unless ``parts="flatten"``; anything else is a Building), with its
+  ``attributes`` (and ``address``), ``parents`` and ``children`` (the input's
+  children that were written and name it as parent, and its written parts and
+  installations; the order of children carries no meaning in CityJSON). A parent
+  that is no mesh (no geometry of its own, or none at the LoD read: the 3D BAG,
+  Zurich and Den Haag Buildings) is written once, without geometry, from
+  ``parent_type`` and ``parent_attributes``; a parent type that CityJSON 2.0 does not
+  allow for a BuildingPart is written as Building with a warning. Polygons of a joined
+  BuildingInstallation become that installation again (a MultiSurface, parent = the
+  building);
+* geometry: at the LoD the mesh was read with (``attributes["lod"]`` as is, "2.2"
+  stays "2.2"; "2" for a mesh without one; ``lod=`` wins), a ``Solid`` with semantics
+  (``boundaries [shell][surface][ring]``, ``semantics.values [shell][surface]``) when
+  ``geometry_types`` contains "Solid" (polygons of a complementary geometry of another
+  type beside it are written as a second, MultiSurface geometry), else a MultiSurface;
+  ``geometry=`` forces one type for all. Holes are kept; ``semantics`` has one surface
+  per thematic surface; integer vertices with a ``transform``, deduplicated;
+* ``metadata.referenceSystem``: an OGC CRS URL for every CRS with an EPSG code in its
+  horizontal part (see ``epsg_url``: registered compounds by their own code, other
+  compounds and 3D projected CRSs without code by the horizontal code), and
+  ``geographicalExtent``.
+
+The file is written to a temporary file beside the target and moved into place, so
+an error leaves nothing half-written; an input file of the meshes is never
+overwritten.
 """
 from __future__ import annotations
 
@@ -75,6 +124,10 @@ JOIN_PARENT_TYPES = ("BuildingInstallation",)
 #: Levels of arrays above a surface in ``boundaries``, per geometry type.
 SURFACE_NESTING = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2, "MultiSolid": 3, "CompositeSolid": 3}
 VERSIONS = ("1.0", "1.1", "2.0")
+#: Geometry types that bound a volume: ranked after a geometry with semantics, before the others.
+SOLID_TYPES = ("Solid", "CompositeSolid", "MultiSolid")
+#: Metres: vertices closer than this are the same when two geometries' surfaces are compared.
+DUPLICATE_TOL = 1e-3
 _LOD_RE = re.compile(r"^\d(\.\d)?$")
 
 
@@ -552,6 +605,130 @@ def _geometry_polygons(ctx: _Ctx, oid: str, gi: int, geom: dict, surf_prefix: st
     return out
 
 
+class _Geom:
+    """One geometry object of a CityObject at the chosen LoD and its source polygons.
+
+    oid, gi : object id and index in its ``geometry`` array
+    gtype : the surface geometry type (a GeometryInstance's template type)
+    outer_type : the type as written in the object ("GeometryInstance" for an instance)
+    polys : list of SourcePolygon, one per surface of the file (degenerate ones included)
+    """
+
+    __slots__ = ("oid", "gi", "gtype", "outer_type", "polys")
+
+    def __init__(self, oid, gi, gtype, outer_type, polys):
+        self.oid, self.gi, self.gtype, self.outer_type, self.polys = oid, gi, gtype, outer_type, polys
+
+    @property
+    def semantic(self) -> bool:
+        return any(p.truth for p in self.polys)
+
+    @property
+    def name(self) -> str:
+        sem = "with semantics" if self.semantic else "without semantics"
+        return f"{self.oid}/geometry[{self.gi}] ({self.gtype}, {len(self.polys)} surfaces, {sem})"
+
+
+def _snap_labels(points: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) int64: one label per point, equal for points closer than ``tol`` (chained)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    pairs = cKDTree(points).query_pairs(tol, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1].astype(np.int64)
+
+
+def _ring_key(labels: np.ndarray) -> tuple:
+    """A ring's vertex labels up to start vertex and orientation (repeats collapsed)."""
+    if len(labels) > 1:
+        keep = labels != np.roll(labels, 1)
+        labels = labels[keep] if keep.any() else labels[:1]
+    best = None
+    for seq in (labels, labels[::-1]):
+        for k in np.flatnonzero(seq == seq.min()):
+            cand = tuple(np.roll(seq, -int(k)).tolist())
+            best = cand if best is None or cand < best else best
+    return best or ()
+
+
+def _surface_keys(geoms: list, tol: float = DUPLICATE_TOL) -> list[list[tuple]]:
+    """Per geometry, per polygon: (exterior key, sorted hole keys) after snapping the
+    vertices of all the geometries together at ``tol`` (metres)."""
+    rings = [r for g in geoms for p in g.polys for r in p.rings]
+    if not rings:
+        return [[] for _ in geoms]
+    labels = _snap_labels(np.concatenate(rings), tol)
+    bounds = np.cumsum([0] + [len(r) for r in rings])
+    out, k = [], 0
+    for g in geoms:
+        keys = []
+        for p in g.polys:
+            rk = [_ring_key(labels[bounds[k + i]:bounds[k + i + 1]]) for i in range(len(p.rings))]
+            k += len(p.rings)
+            keys.append((rk[0] if rk else (), tuple(sorted(rk[1:]))))
+        out.append(keys)
+    return out
+
+
+def _one_geometry(geoms: list) -> tuple[list, list, list]:
+    """Apply the one-geometry rule to the geometries of one object at one LoD.
+
+    Returns (kept geometries in file order, skipped [(description, reason)], types
+    of the volumetric geometries left out as duplicates).
+    """
+    if len(geoms) < 2:
+        return geoms, [], []
+    keys = _surface_keys(geoms)
+    order = sorted(range(len(geoms)),
+                   key=lambda i: (not geoms[i].semantic, geoms[i].gtype not in SOLID_TYPES, i))
+    taken: dict = {}
+    kept: dict = {}
+    skipped, extra = [], []
+    for rank, i in enumerate(order):
+        g, ks = geoms[i], keys[i]
+        dup = np.array([k in taken for k in ks], dtype=bool)
+        if rank and dup.any():
+            by = ", ".join(geoms[j].name for j in sorted({taken[k] for k, d in zip(ks, dup) if d}))
+            if dup.all():
+                skipped.append((g.name, f"its surfaces are those of {by}, taken first "
+                                        f"(rule: semantics, then Solid, then file order)"))
+                if g.gtype in SOLID_TYPES and g.gtype not in extra:
+                    extra.append(g.gtype)
+                continue
+            skipped.append((f"{int(dup.sum())} of the {len(ks)} surfaces of {g.name}",
+                            f"duplicates of surfaces of {by}, taken first; its other surfaces are kept"))
+            g = _Geom(g.oid, g.gi, g.gtype, g.outer_type, [p for p, d in zip(g.polys, dup) if not d])
+        for k in ks:
+            taken.setdefault(k, i)
+        kept[i] = g
+    return [kept[i] for i in sorted(kept)], skipped, extra
+
+
+def _surface_type(ctx: _Ctx, geom: dict, where: str) -> str | None:
+    """The geometry type of a geometry object, a GeometryInstance's template type."""
+    if geom.get("type") == "GeometryInstance":
+        return _resolve_template(ctx, geom, where)[1].get("type")
+    return geom.get("type")
+
+
+def _object_geoms(ctx: _Ctx, oid: str, sel: list, attributes=None) -> list:
+    """_Geom objects (polygons in the file's CRS) of the geometries ``sel`` of one object."""
+    multi = len(sel) > 1
+    out = []
+    for gi, g, _ in sel:
+        polys = _geometry_polygons(ctx, oid, gi, g, f"{oid}/{gi}" if multi else oid)
+        if attributes:
+            polys = [SourcePolygon(p.id, p.rings, p.truth, p.truth_surface, dict(attributes)) for p in polys]
+        gt = _surface_type(ctx, g, f"{ctx.where}CityObjects[{oid!r}].geometry[{gi}]")
+        out.append(_Geom(oid, gi, gt, g.get("type"), polys))
+    return out
+
+
 def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[BuildingMesh]:
     """The meshes of one CityObjects dictionary (a file or one feature)."""
     if not isinstance(objs, dict):
@@ -585,43 +762,71 @@ def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[
                 meta["ignored_types"][t] = meta["ignored_types"].get(t, 0) + 1
             continue
         sel = _select(ctx, oid, o, matcher)
-        multi = len(sel) > 1
-        polys: list[SourcePolygon] = []
         lods = sorted({l for l in (_geometry_info(ctx, g, "")[1] for g in (o.get("geometry") or [])) if l},
                       key=_lod_key)
-        for gi, g, _ in sel:
-            polys += _geometry_polygons(ctx, oid, gi, g, f"{oid}/{gi}" if multi else oid)
+        own = _object_geoms(ctx, oid, sel)
         chosen = sel[0][2] if sel else None
-        inst_ids = []
+        inst_ids, inst_geoms = [], []
         for iid in joins.get(oid, []):
             io = objs[iid]
             isel = _select(ctx, iid, io, matcher, prefer=_lod_key(chosen) if sel else None)
-            for gi, g, _ in isel:
-                ip = _geometry_polygons(ctx, iid, gi, g, f"{iid}/{gi}" if len(isel) > 1 else iid)
-                polys += [SourcePolygon(p.id, p.rings, p.truth, p.truth_surface,
-                                        {"object": iid, "object_type": io.get("type")}) for p in ip]
             if isel:
+                inst_geoms.append(_object_geoms(ctx, iid, isel, {"object": iid, "object_type": io.get("type")}))
                 inst_ids.append(iid)
                 chosen = chosen or isel[0][2]
-        if not polys and not sel and not inst_ids:
+        if not sel and not inst_ids:
             if o.get("geometry") or joins.get(oid):
                 reason = (f"no surface geometry at LoD {opts['lod']} (has {', '.join(lods) or 'none'})"
                           if matcher is not None else "no surface geometry")
                 meta["skipped_objects"].append((oid, reason))
                 log.info("%s: %s %r: %s; left out", ctx.path, t, oid, reason)
             continue
+        # one vectorized CRS conversion for every polygon of the object, then the rule in metres
+        groups = [own] + inst_geoms
+        flat = geo.convert([p for gl in groups for g in gl for p in g.polys])
+        k = 0
+        for gl in groups:
+            for g in gl:
+                g.polys, k = flat[k:k + len(g.polys)], k + len(g.polys)
+        kept, skipped, extra = _one_geometry(own)
+        polys: list[SourcePolygon] = []
+        for g in kept:
+            if len(kept) > 1:  # complementary geometries: say which polygon came from which type
+                polys += [SourcePolygon(p.id, p.rings, p.truth, p.truth_surface, {**p.attributes, "geometry": g.gtype})
+                          for p in g.polys]
+            else:
+                polys += g.polys
+        for gl in inst_geoms:
+            ikept, iskipped, _ = _one_geometry(gl)
+            polys += [p for g in ikept for p in g.polys]
+            skipped += iskipped
+        gtypes = [g.outer_type for g in kept]
+        gtypes += [x for x in extra if x not in gtypes]
+        own_attrs = o.get("attributes")
         attrs = {"format": "CityJSON", "version": ctx.version, "type": t, "lod": chosen, "lods": lods,
-                 "geometry_types": [g.get("type") for _, g, _ in sel],
-                 "attributes": o.get("attributes") or {}, "source_path": os.path.abspath(ctx.path)}
+                 "geometry_types": gtypes, "attributes": own_attrs if isinstance(own_attrs, dict) else {},
+                 "source_path": os.path.abspath(ctx.path)}
+        if skipped:
+            attrs["skipped_geometries"] = skipped
+            meta["skipped_geometries"] += len(skipped)
+            if meta["skipped_geometry_example"] is None:
+                meta["skipped_geometry_example"] = skipped[0]
         parents = o.get("parents") or []
         if t == "BuildingPart" or parents:
-            attrs["parent"] = parents[0] if parents else None
+            pid = parents[0] if parents else None
+            attrs["parent"] = pid
+            po = objs.get(pid) if isinstance(pid, str) else None
+            if isinstance(po, dict):
+                attrs["parent_type"] = po.get("type")
+                pa = po.get("attributes")
+                attrs["parent_attributes"] = pa if isinstance(pa, dict) else {}
         if o.get("children"):
             attrs["children"] = list(o["children"])
+        if isinstance(o.get("address"), (list, dict)) and o["address"]:
+            attrs["address"] = o["address"]
         if inst_ids:
             attrs["installations"] = inst_ids
         attrs.update(ctx.extra_attrs)
-        polys = geo.convert(polys)
         mesh = BuildingMesh.from_polygons(oid, polys, crs=geo.metric, source_crs=geo.src, attributes=attrs)
         meta["n_buildings"] += 1
         if chosen is not None and chosen not in meta["lods"]:
@@ -647,7 +852,7 @@ def _options(path, options: dict) -> dict:
 
 def _init_meta(meta: dict):
     meta.update({"format": "CityJSON", "n_objects": 0, "n_buildings": 0, "skipped_objects": [],
-                 "ignored_types": {}, "lods": []})
+                 "ignored_types": {}, "lods": [], "skipped_geometries": 0, "skipped_geometry_example": None})
 
 
 @register_reader("CityJSON", ".json", ".city.json", ".jsonl", ".city.jsonl")
@@ -662,6 +867,8 @@ def read_cityjson(path, meta: dict, **options) -> Iterator[BuildingMesh]:
         the file or None), ``metric_crs`` (the CRS of the meshes), ``transform``
         ((scale, translate) or None), ``n_objects``, ``n_buildings``, ``lods``,
         ``skipped_objects`` [(id, reason)], ``ignored_types`` {type: count},
+        ``skipped_geometries`` (count of geometries left out by the one-geometry
+        rule; ``skipped_geometry_example`` the first (description, reason)),
         and ``n_features`` for CityJSONSeq
     lod : None | int | str | float
         None: per object the highest LoD with surfaces; ``2`` the highest 2.x;
@@ -729,6 +936,11 @@ def _read_document(path, meta, opts, text: str | None = None):
 
 
 def _finish(path, meta):
+    if meta["skipped_geometries"]:
+        n = meta["skipped_geometries"]
+        log.warning("%s: %d geometr%s left out as duplicates of another geometry of the same object and LoD "
+                    "(one geometry per object and LoD), e.g. %s: %s", path, n, "y" if n == 1 else "ies",
+                    *meta["skipped_geometry_example"])
     if meta["n_buildings"] == 0:
         if meta["skipped_objects"]:
             log.warning("%s: no building read; %d left out, e.g. %s: %s", path, len(meta["skipped_objects"]),
@@ -854,22 +1066,55 @@ def _per_polygon(arg, mesh, k: int, n_meshes: int, name: str):
     return vals
 
 
+_OGC_EPSG = "https://www.opengis.net/def/crs/EPSG/0/"
+
+
+def _horizontal_epsg(crs) -> int | None:
+    """EPSG code of the horizontal part of a CRS (of its 2D form for a 3D projected CRS), or None."""
+    h = georef.horizontal(crs)
+    code = h.to_epsg()
+    if code is None:
+        gis = georef.gis_crs(h)
+        code = gis.to_epsg() if gis is not None else None
+    return code
+
+
 def epsg_url(crs) -> str | None:
-    """``https://www.opengis.net/def/crs/EPSG/0/<code>`` for a CRS (a compound CRS's own code when it
-    has one, else its horizontal code, with a warning), or None when it has no EPSG code."""
+    """The ``metadata.referenceSystem`` URL of a CRS, or None.
+
+    CityJSON 2.0 takes one OGC CRS URL ``https://www.opengis.net/def/crs/{authority}/
+    {version}/{code}`` (its schema's pattern is ``^(http|https)://www.opengis.net/def/crs/``);
+    it has no form for an ad-hoc compound of two codes (cityjson/specs issue 181 and
+    pull request 193: proposed for a next major version). So:
+
+    * a CRS with an EPSG code, a registered compound included (EPSG:28992 + EPSG:5709
+      is EPSG:7415, EPSG:25832 + EPSG:5783 is EPSG:5555): that code;
+    * a compound without a code of its own (EPSG:25832 + EPSG:7837): its horizontal
+      code, with a warning naming the vertical CRS that the file cannot record;
+    * a CRS without an EPSG code whose horizontal part has one (a projected CRS made
+      3D for ellipsoidal heights, as Collada / KML placement makes): that horizontal
+      code (as ``georef.gis_crs`` gives it), heights written as given;
+    * a CRS without any EPSG code: None, with a warning.
+    """
     if crs is None:
         return None
     code = crs.to_epsg()
-    if code is None and crs.is_compound:
-        h = georef.horizontal(crs).to_epsg()
-        if h is not None:
-            log.warning("compound CRS %r has no EPSG code of its own; referenceSystem gets its horizontal "
-                        "EPSG:%s (CityJSON has one code)", crs.name, h)
-            code = h
+    if code is not None:
+        return f"{_OGC_EPSG}{code}"
+    code = _horizontal_epsg(crs)
     if code is None:
         log.warning("CRS %r has no EPSG code; no referenceSystem written", crs.name)
         return None
-    return f"https://www.opengis.net/def/crs/EPSG/0/{code}"
+    vert = georef.vertical(crs)
+    if vert is not None:
+        v = vert.to_epsg()
+        log.warning("compound CRS %r has no EPSG code of its own and CityJSON 2.0 has one CRS URL: "
+                    "referenceSystem names its horizontal CRS EPSG:%s; the vertical CRS %s%s is not recorded "
+                    "(heights are written as given)", crs.name, code, vert.name, f" (EPSG:{v})" if v else "")
+    else:
+        log.info("CRS %r has no EPSG code; referenceSystem names its horizontal CRS EPSG:%s "
+                 "(heights are written as given)", crs.name, code)
+    return f"{_OGC_EPSG}{code}"
 
 
 def _jsonable(x):
@@ -892,8 +1137,43 @@ def _same_file(a, b) -> bool:
         return os.path.abspath(a) == os.path.abspath(b)
 
 
+#: Parent types a BuildingPart may have in CityJSON 2.0 (besides extension types "+...").
+_PART_PARENTS = ("Building", "BuildingPart")
+#: LoD written for a mesh that carries none (Collada, meshes, sample data).
+DEFAULT_LOD = "2"
+
+
+def _mesh_lod(m, lod_s: str | None) -> str:
+    """The LoD string to write for mesh ``m``: ``lod=`` when given, else the LoD it was read with."""
+    if lod_s is not None:
+        return lod_s
+    v = m.attributes.get("lod")
+    s = _norm_lod(v)
+    if s is not None and _LOD_RE.match(s):
+        return s
+    if v is not None:
+        log.info("building %r: LoD %r is not a CityJSON LoD; written as LoD %s", m.id, v, DEFAULT_LOD)
+    return DEFAULT_LOD
+
+
+def _mesh_geometry(m, geometry: str | None) -> str:
+    """The geometry type to write: ``geometry=`` when given, else Solid for a closed input shell."""
+    if geometry is not None:
+        return geometry
+    return "Solid" if "Solid" in (m.attributes.get("geometry_types") or ()) else "MultiSurface"
+
+
+def _geometry_object(gtype: str, lod_s: str, boundaries: list, values: list, surfaces: list) -> dict:
+    """A CityJSON geometry object; a Solid gets one shell: [shell][surface][ring], values [shell][surface]."""
+    solid = gtype == "Solid"
+    geom = {"type": gtype, "lod": lod_s, "boundaries": [boundaries] if solid else boundaries}
+    if surfaces:
+        geom["semantics"] = {"surfaces": surfaces, "values": [values] if solid else values}
+    return geom
+
+
 @register_writer("CityJSON", ".json", ".city.json")
-def write_cityjson(meshes, path, *, lod="2", geometry="MultiSurface", classes=None, surface_ids=None,
+def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surface_ids=None,
                    to_crs=None, scale=None, parts="keep", attributes=True, metadata=None, indent=None,
                    **_ignored) -> dict:
     """Write buildings as CityJSON 2.0 with semantic surfaces.
@@ -902,12 +1182,15 @@ def write_cityjson(meshes, path, *, lod="2", geometry="MultiSurface", classes=No
     ----------
     meshes : BuildingMesh, Segmentation or an iterable of them; their source
         ``polygons`` (local rings + ``origin``, holes kept) are written, with the
-        classes of the segmentation when given (see ``io/results.py``)
+        classes of the segmentation when given (see ``io/results.py``). Meshes of any
+        reader: only ``mesh.attributes`` keys are used (see the module docstring)
     path : output ``.json`` / ``.city.json``; refused (InputError) when it is the file
         a mesh was read from (``mesh.attributes["source_path"]``)
-    lod : str | int, the LoD of the geometry ("2", "2.2", ...)
-    geometry : "MultiSurface" (default), "CompositeSurface" or "Solid" (one shell:
-        say so only when the polygons close a volume)
+    lod : None (default: each mesh's ``attributes["lod"]`` as read, "2.2" stays "2.2";
+        "2" for a mesh without one) or str | int, the LoD of every geometry
+    geometry : None (default: "Solid" for a mesh whose ``geometry_types`` contains
+        "Solid", else "MultiSurface"), or "MultiSurface", "CompositeSurface", "Solid"
+        for every mesh (say Solid only when the polygons close a volume)
     classes : per polygon the class to write (RoofSurface, ... or roof / wall /
         ground ...; None / "" = no semantics): a callable ``mesh -> sequence``, a dict
         ``{mesh.id: sequence}``, one sequence per mesh, or, for a single mesh, one
@@ -919,23 +1202,28 @@ def write_cityjson(meshes, path, *, lod="2", geometry="MultiSurface", classes=No
         all meshes must then share one
     scale : float or 3 floats, the transform's scale (default 0.001 = 1 mm in a
         metric CRS, 1e-9 degrees horizontally in a geographic one)
-    parts : "keep" (a mesh of a BuildingPart is written as BuildingPart of its parent,
-        which is created without geometry when not among the meshes) or "flatten"
-        (every mesh a Building)
-    attributes : bool, write the CityObject attributes the mesh was read with
+    parts : "keep" (the hierarchy of the input: a mesh of a BuildingPart is written as
+        BuildingPart of its parent, and a parent that is not among the meshes is written
+        once, without geometry, with its type and attributes) or "flatten" (every mesh
+        a Building, no parents / children)
+    attributes : bool, write the CityObject attributes (and parent attributes) the
+        meshes were read with
     metadata : dict merged into ``metadata`` (title, identifier, ...)
     indent : None (compact) or int, JSON indentation
 
     Returns
     -------
-    dict with ``path``, ``buildings``, ``polygons``, ``vertices``, ``referenceSystem``
+    dict with ``path``, ``buildings`` (meshes), ``objects`` (CityObjects written),
+    ``polygons``, ``vertices``, ``referenceSystem``
     """
     path = os.fspath(path)
-    if geometry not in _WRITE_GEOMETRIES:
-        raise ValueError(f"geometry={geometry!r}; use one of {', '.join(_WRITE_GEOMETRIES)}")
-    lod_s = _norm_lod(lod)
-    if lod_s is None or not _LOD_RE.match(lod_s):
-        raise ValueError(f"lod={lod!r} is not a CityJSON LoD; use e.g. '2' or '2.2'")
+    if geometry is not None and geometry not in _WRITE_GEOMETRIES:
+        raise ValueError(f"geometry={geometry!r}; use None (as read) or one of {', '.join(_WRITE_GEOMETRIES)}")
+    lod_s = None
+    if lod is not None:
+        lod_s = _norm_lod(lod)
+        if lod_s is None or not _LOD_RE.match(lod_s):
+            raise ValueError(f"lod={lod!r} is not a CityJSON LoD; use e.g. '2' or '2.2', or None for the LoD read")
     if parts not in ("keep", "flatten"):
         raise ValueError(f"parts={parts!r}; use 'keep' or 'flatten'")
     meshes, classes, surface_ids = as_meshes(meshes, classes, surface_ids)
@@ -1005,10 +1293,12 @@ def write_cityjson(meshes, path, *, lod="2", geometry="MultiSurface", classes=No
     ring_k = 0
     degenerate = 0
     objects: dict = {}
+    wanted_children: dict = {}   # object id -> children named by the input, in order
     n_polys = 0
     for m, nrings, cls, sids in per_mesh:
-        boundaries, values, surfaces, surface_index = [], [], [], {}
-        for j, nr in enumerate(nrings):
+        # vertex indices of the rings of every polygon
+        rings_of = []
+        for nr in nrings:
             poly = []
             for _ in range(nr):
                 a = inv[starts[ring_k]:starts[ring_k] + sizes[ring_k]]
@@ -1019,46 +1309,96 @@ def write_cityjson(meshes, path, *, lod="2", geometry="MultiSurface", classes=No
                         a = a[:-1]
                 degenerate += len(a) < 3
                 poly.append(a.tolist())
-            boundaries.append(poly)
-            c = cls[j]
-            if c is None:
-                values.append(None)
-                continue
-            key = (str(sids[j]) if sids[j] else None, c)
-            if key not in surface_index:
-                surface_index[key] = len(surfaces)
-                s = {"type": c}
-                if key[0]:
-                    s["id"] = str(key[0])
-                surfaces.append(s)
-            values.append(surface_index[key])
-        n_polys += len(boundaries)
-        geom = None
-        if boundaries:
-            geom = {"type": geometry, "lod": lod_s,
-                    "boundaries": [boundaries] if geometry == "Solid" else boundaries}
-            if surfaces:
-                geom["semantics"] = {"surfaces": surfaces, "values": [values] if geometry == "Solid" else values}
-        otype = m.attributes.get("type")
-        parent = m.attributes.get("parent")
+            rings_of.append(poly)
+        n_polys += len(rings_of)
+        lod_m = _mesh_lod(m, lod_s)
+        gtype = _mesh_geometry(m, geometry)
+        # which object and which geometry each polygon goes to: installations (joined to
+        # the mesh by the reader) become their own objects again; beside a Solid read
+        # from the file, a complementary geometry of another type stays its own geometry
+        groups: dict = {}
+        for j, p in enumerate(m.polygons):
+            obj = p.attributes.get("object")
+            if obj is not None and obj != m.id:
+                key = (str(obj), p.attributes.get("object_type") or "BuildingInstallation", "MultiSurface")
+            elif geometry is None and gtype == "Solid" and p.attributes.get("geometry") not in (None, "Solid"):
+                key = (m.id, None, "MultiSurface")
+            else:
+                key = (m.id, None, gtype)
+            groups.setdefault(key, []).append(j)
+        geoms_of: dict = {}
+        for (oid, otype, gt), idx in groups.items():
+            boundaries, values, surfaces, surface_index = [], [], [], {}
+            for j in idx:
+                boundaries.append(rings_of[j])
+                c = cls[j]
+                if c is None:
+                    values.append(None)
+                    continue
+                key = (str(sids[j]) if sids[j] else None, c)
+                if key not in surface_index:
+                    surface_index[key] = len(surfaces)
+                    s = {"type": c}
+                    if key[0]:
+                        s["id"] = str(key[0])
+                    surfaces.append(s)
+                values.append(surface_index[key])
+            geoms_of.setdefault((oid, otype), []).append(_geometry_object(gt, lod_m, boundaries, values, surfaces))
+        own_geoms = geoms_of.pop((m.id, None), [])
+        own_geoms.sort(key=lambda g: g["type"] != gtype)  # the mesh's geometry first
+        a = m.attributes
+        otype, parent = a.get("type"), a.get("parent")
         is_part = parts == "keep" and otype == "BuildingPart" and parent
+        if otype not in (None, "Building") and not is_part:
+            log.info("%s: %s %r written as a Building%s", path, otype, m.id,
+                     " (parts='flatten')" if parts == "flatten" else
+                     " (a BuildingPart without parent)" if otype == "BuildingPart" else "")
         obj = {"type": "BuildingPart" if is_part else "Building"}
-        if attributes and m.attributes.get("attributes"):
-            obj["attributes"] = _jsonable(dict(m.attributes["attributes"]))
-        obj["geometry"] = [geom] if geom is not None else []
+        if attributes and a.get("attributes"):
+            obj["attributes"] = _jsonable(dict(a["attributes"]))
+        if attributes and isinstance(a.get("address"), (list, dict)) and a["address"]:
+            addr = _jsonable(a["address"])
+            obj["address"] = addr if isinstance(addr, list) else [addr]
+        obj["geometry"] = own_geoms
         if is_part:
             obj["parents"] = [str(parent)]
+        if m.id in objects:
+            raise ValueError(f"building {m.id!r} has the id of an installation written before; "
+                             f"CityJSON ids are unique")
         objects[m.id] = obj
-    if parts == "keep":
-        for oid, obj in list(objects.items()):
-            if obj["type"] == "BuildingPart":
-                pid = obj["parents"][0]
-                par = objects.get(pid)
-                if par is None:
-                    par = objects[pid] = {"type": "Building"}
-                elif par["type"] == "BuildingPart":
-                    continue
-                par.setdefault("children", []).append(oid)
+        wanted_children[m.id] = [str(c) for c in (a.get("children") or [])] if parts == "keep" else []
+        for (iid, itype), gl in geoms_of.items():
+            if iid in objects or iid in seen:
+                raise ValueError(f"installation {iid!r} of building {m.id!r} has the id of another object; "
+                                 f"CityJSON ids are unique")
+            objects[iid] = {"type": itype, "geometry": gl, "parents": [m.id]}
+            if iid not in wanted_children[m.id]:
+                wanted_children[m.id].append(iid)
+        if is_part and str(parent) not in seen and str(parent) not in objects:
+            # the parent has no geometry of its own (or none at this LoD): written once, from what
+            # the part carries of it
+            ptype = a.get("parent_type") or "Building"
+            if ptype not in _PART_PARENTS and not str(ptype).startswith("+"):
+                log.warning("%s: parent %r of %r has the type %r, not a CityJSON 2.0 parent of a BuildingPart; "
+                            "written as a Building", path, parent, m.id, ptype)
+                ptype = "Building"
+            par = {"type": ptype}
+            if attributes and a.get("parent_attributes"):
+                par["attributes"] = _jsonable(dict(a["parent_attributes"]))
+            objects[str(parent)] = par
+            wanted_children[str(parent)] = []
+    # children: those the input named that were written and name this object as parent, then
+    # the written parts / installations of the object that the input did not list
+    if parts == "keep" or any(o.get("parents") for o in objects.values()):
+        for oid, o in objects.items():
+            for pid in o.get("parents", ()):
+                wanted_children.setdefault(pid, [])
+                if oid not in wanted_children[pid]:
+                    wanted_children[pid].append(oid)
+        for oid, kids in wanted_children.items():
+            kids = [c for c in kids if oid in objects.get(c, {}).get("parents", ())]
+            if kids and oid in objects:
+                objects[oid]["children"] = kids
     if degenerate:
         log.warning("%s: %d ring(s) have fewer than 3 distinct vertices at scale %s", path, degenerate, sc.tolist())
 
@@ -1074,9 +1414,10 @@ def write_cityjson(meshes, path, *, lod="2", geometry="MultiSurface", classes=No
            "transform": {"scale": sc.tolist(), "translate": translate.tolist()},
            "metadata": md, "CityObjects": objects, "vertices": uniq.tolist()}
     _atomic_json(doc, path, indent)
-    log.info("%s: wrote %d buildings, %d polygons, %d vertices", path, len(meshes), n_polys, len(uniq))
-    return {"path": path, "buildings": len(meshes), "polygons": n_polys, "vertices": len(uniq),
-            "referenceSystem": url}
+    log.info("%s: wrote %d buildings (%d objects), %d polygons, %d vertices", path, len(meshes), len(objects),
+             n_polys, len(uniq))
+    return {"path": path, "buildings": len(meshes), "objects": len(objects), "polygons": n_polys,
+            "vertices": len(uniq), "referenceSystem": url}
 
 
 def _atomic_json(doc, path, indent=None):
@@ -1099,4 +1440,5 @@ def _atomic_json(doc, path, indent=None):
         raise
 
 
-__all__ = ["read_cityjson", "write_cityjson", "epsg_url", "BUILDING_TYPES", "SURFACE_NESTING"]
+__all__ = ["read_cityjson", "write_cityjson", "epsg_url", "BUILDING_TYPES", "SURFACE_NESTING", "SOLID_TYPES",
+           "DUPLICATE_TOL"]

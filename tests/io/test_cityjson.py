@@ -262,13 +262,16 @@ def test_zurich_structure_and_crs(data_dir, zurich):
 
 def test_semantic_surface_types_all_read(data_dir, tmp_path):
     """The semantics fixture (one GenericCityObject, every semantic type once, one null)
-    with its collinear triangle replaced by a real one."""
+    with its collinear triangle replaced by a real one, one triangle per surface (the
+    same triangle 19 times would be one face listed 19 times)."""
     doc = json.loads((_cj(data_dir) / "corpus/semantic_all_types.city.json").read_text())
     assert list(cms.read(_cj(data_dir) / "corpus/semantic_all_types.city.json")) == []  # no building
     names = [s["type"] for s in doc["CityObjects"]["fixture"]["geometry"][0]["semantics"]["surfaces"]]
     skipped = list(cms.read(_cj(data_dir) / "corpus/semantic_all_types.city.json", types=["GenericCityObject"]))
     assert len(skipped) == 1 and len(skipped[0].skipped) == 19  # the fixture's triangle is collinear
-    doc["vertices"] = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+    g = doc["CityObjects"]["fixture"]["geometry"][0]
+    g["boundaries"] = [[[3 * i, 3 * i + 1, 3 * i + 2]] for i in range(len(g["boundaries"]))]
+    doc["vertices"] = [v for i in range(len(g["boundaries"])) for v in ([0, 0, i], [1, 0, i], [0, 1, i])]
     (m,) = cms.read(_write(tmp_path, "sem.city.json", doc), types="GenericCityObject")
     assert [p.truth for p in m.polygons] == names + [None]
     assert m.truth_polygon_counts() == {n: 1 for n in names}
