@@ -1,96 +1,211 @@
 """GIS layers of segmentations: GeoPackage, GeoJSON, FlatGeobuf (geopandas + pyogrio).
 
-One feature per segment, per source polygon piece or per face (``level``),
-geometry MultiPolygonZ, attributes::
+Geometry MultiPolygonZ, one feature per (segment, class), per (polygon piece,
+class) or per face (``level``), attributes (``COLUMNS``)::
 
-    building_id, surface_id, segment, class, confidence, area, slope, azimuth, z_min, z_max, method
+    building_id, surface_id, segment, class, confidence, area, slope, azimuth, z_min, z_max, method,
+    type, parent_id, lod, polygon_id
 
+Every face of a feature has the feature's ``class``, so the layer's area per
+class equals the classification's (``Segmentation.class_areas()``) at every
+level. A classification ``per="face"`` may give the faces of one segment (or of
+one polygon) several classes: such a segment (polygon piece) is written as one
+feature per class. With ``per="segment"`` every segment has one class and the
+segment level has one feature per segment.
+
+* ``level="segment"``: one feature per (segment, class), the MultiPolygon of its
+  polygon pieces. ``surface_id`` is ``<building_id>/segment<k>``, followed by
+  ``/<class>`` when the faces of segment k have more than one class;
+  ``polygon_id`` is empty (null).
 * ``level="polygon"``: the original source polygons, holes kept; a polygon whose
-  triangles fall into different segments is split there (its pieces are the
-  union of their triangles in the polygon's plane). ``surface_id`` is the
-  polygon's gml:id, or ``<building_id>/<polygon index>`` when it has none.
-* ``level="segment"``: one feature per segment, the MultiPolygon of its polygon
-  pieces; ``surface_id`` is ``<building_id>/segment<k>``.
-* ``level="face"``: one feature per triangle; ``surface_id`` as for polygons.
+  triangles fall into different segments or classes is split there (a piece is
+  the union of its triangles, taken in the polygon's plane, with the triangles'
+  own 3D vertices and the polygon's orientation; triangles folded or far out of
+  the plane are written as they are, see ``_union_in_plane``). ``polygon_id`` is the
+  polygon's gml:id, or ``<building_id>/<polygon index>`` when it has none;
+  ``surface_id`` is the ``polygon_id``, followed by ``/segment<k>`` when the
+  polygon's faces lie in more than one segment, and by ``/<class>`` when its
+  faces in segment k have more than one class.
+* ``level="face"``: one feature per triangle; ``surface_id`` is
+  ``<building_id>/face<i>`` (i the face index of the mesh), ``polygon_id`` as
+  for polygons.
 
-``area`` is in m² (holes subtracted), ``slope`` degrees from horizontal,
-``azimuth`` degrees clockwise from north *in the output CRS* (grid north of a
-projected CRS, true north of a geographic one), NaN for horizontal surfaces;
-``z_min``/``z_max`` heights in the output CRS. The CRS is written into the file:
-by default the input's CRS (``mesh.source_crs``: a geographic input is
-segmented in metres and written back in degrees), or ``to_crs``. Files are
-written to a temporary name and renamed into place; an input is never
-overwritten.
+``surface_id`` is thus unique per feature in a layer whose building ids (and
+gml:ids) are unique. ``area`` is in m² (the triangles' area: holes
+subtracted), ``confidence`` the area-weighted mean of the faces', ``slope``
+degrees from horizontal, ``azimuth`` degrees clockwise from north *in the
+output CRS* (grid north of a projected CRS, true north of a geographic one),
+NaN for horizontal surfaces; ``z_min``/``z_max`` heights in the output CRS.
+``type``, ``parent_id`` and ``lod`` are the building's CityObject type
+("Building", "BuildingPart"), its parent's id and the LoD read (as a string:
+"2", "2.2"), from ``mesh.attributes`` "type", "parent", "lod"; null where the
+input has none. ``attributes=True`` adds the input's own attributes
+(``mesh.attributes["attributes"]``) as further columns, one value per building
+(see ``attribute_columns``): names kept, except that a name equal to a package
+column, "geometry" or a GDAL FID name ("fid", "ogc_fid"), ignoring case, gets
+the prefix "attr_"; numbers stay numbers where all buildings give numbers (int64
+where all are integers), booleans booleans, anything mixed becomes strings, and
+nested values (dict, list) JSON strings.
+
+The CRS is by default the input's (``mesh.source_crs``: a geographic input is
+segmented in metres and written back in degrees), or ``to_crs``. The layer
+carries ``layer_crs`` of it (``georef.gis_crs``): a CRS that GIS formats cannot
+store (the 3D UTM made for a geolocated Collada / KML model has no EPSG code and
+no WKT1 form) is written as its horizontal CRS with an EPSG code (EPSG:326xx,
+the same UTM zone, so x and y are unchanged), and Z stays the ellipsoidal
+height of the 3D CRS (a 2D layer CRS does not declare what Z is).
+
+Formats: GeoPackage 1.3 by default (``gpkg_version=``: "1.0" to "1.4"; 1.4 is
+GDAL's default, about which QGIS up to 3.22 warns), layer ``layer`` or
+"segments". GeoJSON and FlatGeobuf layers are named after the output file's
+stem (``layer=`` to override). GeoJSON in WGS 84 longitude/latitude (EPSG:4326,
+OGC:CRS84, or their 3D forms EPSG:4979 / OGC:CRS84h, whose Z is the ellipsoidal
+height that RFC 7946 means by altitude) is written with ``RFC7946=YES``: no
+``crs`` member, and every exterior ring counter-clockwise in plan view (holes
+clockwise), as RFC 7946 requires, so the ring of a downward face (ground) or of
+a wall may be reversed: GeoPackage and FlatGeobuf keep the 3D orientation of
+rings, RFC 7946 GeoJSON does not. Coordinates keep 15 decimals
+(``COORDINATE_PRECISION=15``): GDAL's RFC 7946 default of 7 snaps them to a
+grid with GEOS, which reshapes walls (degenerate in plan view): 11 to 29 % of
+the features of the Berlin sample and the demo, depending on the level.
+GeoJSON in any other CRS is GDAL's pre-RFC 7946 GeoJSON, with a ``"crs"``
+member naming it (e.g. ``urn:ogc:def:crs:EPSG::25832``) and full precision.
+GeoJSON cannot say "no CRS": a layer of an input without CRS is written without
+``crs`` member, which readers take for WGS 84 (the writer warns). GeoJSON string
+attributes stay strings (``AUTODETECT_JSON_STRINGS=NO``: GDAL would otherwise
+write a string such as 3D BAG's ``"[]"`` as a JSON array).
+Files are written to a temporary name beside the output and renamed into place
+(removed again on failure); an input is never overwritten.
 """
 from __future__ import annotations
 
+import json
+import logging
 import os
+import warnings
 
 import numpy as np
 import pyproj
 import shapely
+from shapely.geometry.polygon import orient
 
 from .. import georef
 from ..errors import InputError
-from ..polygons import newell
 from ..result import slope_azimuth
 from . import register_writer
 
+log = logging.getLogger(__name__)
+
 LEVELS = ("segment", "polygon", "face")
 COLUMNS = ["building_id", "surface_id", "segment", "class", "confidence", "area", "slope", "azimuth",
-           "z_min", "z_max", "method"]
+           "z_min", "z_max", "method", "type", "parent_id", "lod", "polygon_id"]
+#: GeoPackage versions GDAL can write (dataset creation option VERSION)
+GPKG_VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4")
+#: names an attribute column may not take as they are (case-insensitive): the package's
+#: columns, the geometry column and the FID column names of GeoPackage / GDAL
+RESERVED = tuple(COLUMNS) + ("geometry", "geom", "fid", "ogc_fid")
 
 
-def _frame(ring: np.ndarray):
-    """Origin (3,), axes u, w, n (3,) of the plane of a ring (k, 3)."""
-    n = newell(ring)
-    n = n / max(np.linalg.norm(n), 1e-300)
-    h = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
-    u = np.cross(n, h)
-    u /= np.linalg.norm(u)
-    return ring.mean(axis=0), u, np.cross(n, u), n
+def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(s, s + l) for s, l in zip(starts, lengths)])``, vectorized."""
+    lengths = np.asarray(lengths, np.int64)
+    if not len(lengths):
+        return np.zeros(0, np.int64)
+    return np.repeat(np.asarray(starts, np.int64) - np.r_[0, np.cumsum(lengths)[:-1]], lengths) + \
+        np.arange(int(lengths.sum()))
 
 
-def _union_in_plane(tri: np.ndarray, plane_ring: np.ndarray):
-    """Union of triangles (t, 3, 3) lying in the plane of ``plane_ring``: list of rings lists."""
-    p0, u, w, _ = _frame(plane_ring)
-    rel = tri - p0
-    uv = np.stack([rel @ u, rel @ w], axis=-1)
-    polys = shapely.polygons(uv)
-    merged = shapely.union_all(polys, grid_size=None)
-    merged = shapely.buffer(merged, 0)
-    out = []
-    for g in getattr(merged, "geoms", [merged]):
-        if g.is_empty or g.geom_type != "Polygon":
-            continue
-        rings = [np.asarray(g.exterior.coords)[:-1]] + [np.asarray(r.coords)[:-1] for r in g.interiors]
-        out.append([p0 + r[:, :1] * u + r[:, 1:2] * w for r in rings])
+def _ring_table(mesh, have_polys: bool):
+    """The source polygons' rings back to back (holes of fewer than 3 points left out).
+
+    Returns points (N, 3) local coordinates, ring start (R,) and size (R,) into
+    them, and per polygon (p,) its first ring and number of rings. A mesh without
+    source polygons gets one triangle ring per face.
+    """
+    if have_polys:
+        rings = [[r for r in p.rings if len(r) >= 3] for p in mesh.polygons]
+        n_rings = np.array([len(rs) for rs in rings], np.int64)
+        flat = [r for rs in rings for r in rs]
+        sizes = np.array([len(r) for r in flat], np.int64)
+        pts = np.concatenate(flat) if flat else np.zeros((0, 3))
+    else:
+        pts = mesh.vertices[mesh.faces].reshape(-1, 3)
+        sizes = np.full(mesh.n_faces, 3, np.int64)
+        n_rings = np.ones(mesh.n_faces, np.int64)
+    return pts, np.r_[0, np.cumsum(sizes)[:-1]], sizes, np.r_[0, np.cumsum(n_rings)[:-1]], n_rings
+
+
+def _planes(pts, ring_start, sizes, ext):
+    """Origin (k, 3) and axes u, w (k, 3) of the plane of each exterior ring ``ext`` (k,)
+    (Newell normal n; u, w, n right-handed, so counter-clockwise in (u, w) = about n)."""
+    from ..polygons import _ring_newell_vectors
+
+    n = _ring_newell_vectors(pts, ring_start)[ext]
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    helper = np.where(np.abs(n[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(n, helper)
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    origin = np.add.reduceat(pts, ring_start, axis=0)[ext] / sizes[ext, None] if len(pts) else np.zeros((0, 3))
+    return origin, u, np.cross(n, u)
+
+
+def _union_in_plane(tri, uv, area, origin, u, w, rtol: float = 1e-3):
+    """Union of the triangles of one polygon piece in the polygon's plane.
+
+    tri (t, 3, 3) local coordinates, uv (t, 3, 2) the same in the plane's (u, w)
+    axes, area: the triangles' total (3D) area; origin, u, w (3,) the plane.
+
+    Returns a list of polygons, each a list of open rings (k, 3), exterior first,
+    oriented like the polygon (exterior counter-clockwise about its normal, holes
+    clockwise). Every vertex gets back the 3D position of the triangle vertex it
+    comes from (a point the union creates is put on the plane), so the piece's
+    outline is the triangles' outline in 3D even where the polygon is not quite
+    plane. None when the union's area in the plane differs from the triangles'
+    by more than ``rtol`` (triangles folded or far out of the plane, overlapping,
+    or slivers that union to nothing): the caller keeps the triangles then. On
+    the real files of ../shared/data, 2 % of the split pieces are kept as
+    triangles, nearly all of them slivers whose union differs by more than 10 %.
+    """
+    merged = shapely.buffer(shapely.union_all(shapely.polygons(uv), grid_size=None), 0)
+    if not area > 0 or abs(merged.area - area) > rtol * area:
+        return None
+    polys = [orient(g, 1.0) for g in getattr(merged, "geoms", [merged])
+             if g.geom_type == "Polygon" and not g.is_empty]
+    rings2 = [np.asarray(r.coords)[:-1] for g in polys for r in [g.exterior, *g.interiors]]
+    if not rings2:
+        return None
+    flat = np.concatenate(rings2)
+    # exact match of the union's vertices with the triangles' (GEOS keeps input coordinates)
+    cand = uv.reshape(-1, 2)
+    _, inv = np.unique(np.concatenate([cand, flat]), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    src = np.full(int(inv.max()) + 1, -1, np.int64)
+    src[inv[:len(cand)][::-1]] = np.arange(len(cand))[::-1]
+    hit = src[inv[len(cand):]]
+    pts = np.where((hit >= 0)[:, None], tri.reshape(-1, 3)[np.maximum(hit, 0)],
+                   origin + flat[:, :1] * u + flat[:, 1:2] * w)
+    rings = np.split(pts, np.cumsum([len(r) for r in rings2])[:-1])
+    out, k = [], 0
+    for g in polys:
+        out.append(rings[k:k + 1 + len(g.interiors)])
+        k += 1 + len(g.interiors)
     return out
 
 
-def _pieces(seg):
-    """(segment, polygon index, faces, rings in local coords) of every polygon piece."""
-    mesh = seg.mesh
-    fp = mesh.face_polygon
-    key = fp.astype(np.int64) * (seg.n_segments + 1) + seg.labels
-    order = np.argsort(key, kind="stable")
-    k_sorted = key[order]
-    starts = np.flatnonzero(np.r_[True, k_sorted[1:] != k_sorted[:-1]])
-    groups = np.split(order, starts[1:])
-    faces_per_poly = np.bincount(fp, minlength=len(mesh.polygons))
-    out = []
-    for g in groups:
-        p = int(fp[g[0]])
-        s = int(seg.labels[g[0]])
-        poly = mesh.polygons[p]
-        if len(g) == faces_per_poly[p]:
-            rings_list = [list(poly.rings)]
-        else:
-            tri = mesh.vertices[mesh.faces[g]]
-            # a piece of slivers only unions to nothing: keep its triangles as they are
-            rings_list = _union_in_plane(tri, poly.rings[0]) or [[t] for t in tri]
-        out.append((s, p, g, rings_list))
-    return out
+def _group(*keys):
+    """Group faces by integer keys (primary first).
+
+    Returns gid (m,) group of each face (groups numbered in key order), order (m,)
+    the faces sorted by group and starts (g,) the position in ``order`` where each
+    group begins; ``order[starts]`` is a face of each group.
+    """
+    order = np.lexsort(keys[::-1])
+    new = np.ones(len(order), dtype=bool)
+    if len(order) > 1:
+        new[1:] = np.any([k[order][1:] != k[order][:-1] for k in keys], axis=0)
+    gid = np.empty(len(order), np.int64)
+    gid[order] = np.cumsum(new) - 1
+    return gid, order, np.flatnonzero(new)
 
 
 def _target_crs(mesh, to_crs):
@@ -118,124 +233,394 @@ def _azimuth_in(dst, mesh, centers, normals):
     return out
 
 
-def _rows(seg, level, dst):
-    """Feature records (dicts without geometry) and their rings (local coords)."""
+def layer_crs(crs):
+    """The CRS a layer carries for output CRS ``crs`` (pyproj.CRS or None).
+
+    ``georef.gis_crs`` (an EPSG code where there is one), else the CRS itself if
+    GDAL can store it (WKT1), else its 2D form (x and y unchanged, Z as computed).
+    """
+    from ..errors import CRSError
+
+    out = georef.gis_crs(crs)
+    if out is None or out.to_epsg() is not None:
+        return out
+    for make in (lambda: out, out.to_2d):
+        try:
+            cand = make()
+            cand.to_wkt("WKT1_GDAL")
+            return cand
+        except (pyproj.exceptions.CRSError, TypeError):  # TypeError: to_2d of a CompoundCRS
+            continue
+    raise CRSError(None, f"GIS layers cannot store the CRS {crs.name!r}",
+                   fix="write the layer in a CRS with an EPSG code (--to-crs, Python to_crs=)")
+
+
+def _polygon_ids(mesh) -> np.ndarray:
+    """(p,) object: gml:id of each source polygon, or ``<building_id>/<index>``."""
+    return np.array([p.id or f"{mesh.id}/{i}" for i, p in enumerate(mesh.polygons)], dtype=object)
+
+
+def _suffix(flag: np.ndarray, text: np.ndarray) -> np.ndarray:
+    """``text`` where ``flag``, else "" (object arrays)."""
+    return np.where(flag, text.astype(object), "")
+
+
+def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piece_feat, n_feat):
+    """Geometry of polygon pieces grouped into features (see ``_building``).
+
+    A piece that is a whole source polygon is that polygon's rings (gathered for
+    all such pieces at once); the others are the union of their triangles in the
+    polygon's plane, or their triangles (``_union_in_plane``).
+    """
+    t_pts, t_start, t_size, poly_ring0, poly_nr = _ring_table(mesh, have_polys)
+    # ring level records (piece, part within the piece, ring id): whole pieces first, vectorized
+    wj = np.flatnonzero(whole)
+    r_piece = [np.repeat(wj, poly_nr[p_of[wj]])]
+    r_part = [np.zeros(len(r_piece[0]), np.int64)]
+    r_id = [_ranges(poly_ring0[p_of[wj]], poly_nr[p_of[wj]])]
+    split = np.flatnonzero(~whole)
+    extra, e_piece, e_part = [], [], []
+    if len(split):
+        faces = np.concatenate([order[starts[j]:starts[j] + n_in[j]] for j in split])
+        polys = np.unique(fp[faces])
+        origin, u, w = (np.zeros((len(poly_nr), 3)) for _ in range(3))
+        origin[polys], u[polys], w[polys] = _planes(t_pts, t_start, t_size, poly_ring0[polys])
+        area = mesh.face_areas
+        for j in split:
+            g = order[starts[j]:starts[j] + n_in[j]]
+            p = p_of[j]
+            tri = mesh.vertices[mesh.faces[g]]
+            rel = tri - origin[p]
+            uv = np.stack([rel @ u[p], rel @ w[p]], axis=-1)
+            parts = _union_in_plane(tri, uv, area[g].sum(), origin[p], u[p], w[p]) or [[t] for t in tri]
+            for k, part in enumerate(parts):
+                extra.extend(part)
+                e_piece.extend([j] * len(part))
+                e_part.extend([k] * len(part))
+    e_sizes = np.array([len(r) for r in extra], np.int64)
+    r_piece.append(np.array(e_piece, np.int64))
+    r_part.append(np.array(e_part, np.int64))
+    r_id.append(len(t_size) + np.arange(len(extra)))
+    r_piece, r_part, r_id = (np.concatenate(x) for x in (r_piece, r_part, r_id))
+    # rings in feature order, then piece, part and their own order (exterior first)
+    rank = np.empty(len(piece_feat), np.int64)
+    rank[np.argsort(piece_feat, kind="stable")] = np.arange(len(piece_feat))
+    o = np.lexsort((np.arange(len(r_id)), r_part, rank[r_piece]))
+    r_piece, r_part, r_id = r_piece[o], r_part[o], r_id[o]
+    all_pts = np.concatenate([t_pts] + extra) if extra else t_pts
+    all_start = np.r_[t_start, len(t_pts) + np.r_[0, np.cumsum(e_sizes)[:-1]]] if extra else t_start
+    all_size = np.r_[t_size, e_sizes]
+    ring_sizes = all_size[r_id]
+    pts = all_pts[_ranges(all_start[r_id], ring_sizes)]
+    new_part = np.r_[True, (r_piece[1:] != r_piece[:-1]) | (r_part[1:] != r_part[:-1])] if len(r_id) else \
+        np.zeros(0, bool)
+    part_at = np.flatnonzero(new_part)
+    part_rings = np.diff(np.r_[part_at, len(r_id)])
+    feat_parts = np.bincount(piece_feat[r_piece[part_at]], minlength=n_feat)
+    return pts, ring_sizes, part_rings.astype(np.int64), feat_parts.astype(np.int64)
+
+
+def _building(seg, level, dst):
+    """Columns (dict of (F,) arrays, z_min/z_max missing) and geometry of one building.
+
+    Geometry: points (N, 3) of all open rings back to back (local coordinates),
+    ring sizes (R,), number of rings of each polygon part (P,) and number of parts
+    of each feature (F,).
+    """
     mesh = seg.mesh
+    m = mesh.n_faces
     a = mesh.face_areas
-    from ..classify import vote
+    names, ci = np.unique(seg.classes, return_inverse=True)
+    ci = ci.astype(np.int64)
+    lab = seg.labels
+    fp = mesh.face_polygon
+    have_polys = len(mesh.polygons) > (int(fp.max()) if m else -1)
+    if not have_polys:       # a mesh without source polygons: every face is its own polygon
+        fp = np.arange(m)
+    pids = _polygon_ids(mesh) if have_polys else \
+        np.char.add(f"{mesh.id}/", np.arange(m).astype(str)).astype(object)
     if level == "face":
-        return _face_rows(seg, dst)
-    pieces = _pieces(seg)
-    if level == "segment":
-        by_seg: dict = {}
-        for s, p, g, rl in pieces:
-            e = by_seg.setdefault(s, [[], []])
-            e[0].append(g)
-            e[1].extend(rl)
-        items = [(s, f"{mesh.id}/segment{s}", np.concatenate(e[0]), e[1]) for s, e in sorted(by_seg.items())]
+        fid = np.arange(m)
+        first = fid
+        sid = np.char.add(f"{mesh.id}/face", np.arange(m).astype(str)).astype(object)
+        poly_id = pids[fp]
+        pts = mesh.vertices[mesh.faces].reshape(-1, 3)
+        ring_sizes = np.full(m, 3, np.int64)
+        part_rings = np.ones(m, np.int64)
+        feat_parts = np.ones(m, np.int64)
     else:
-        items = [(s, mesh.polygons[p].id or f"{mesh.id}/{p}", g, rl) for s, p, g, rl in pieces]
-    cls_all, _ = vote(np.repeat(np.arange(len(items)), [len(i[2]) for i in items]),
-                      seg.classes[np.concatenate([i[2] for i in items])],
-                      a[np.concatenate([i[2] for i in items])]) if items else (np.array([]), None)
-    sizes = np.array([len(i[2]) for i in items])
-    first = np.r_[0, np.cumsum(sizes)[:-1]]
-    cls = cls_all[first] if len(items) else []
-    records = []
-    normals = np.array([(seg.normals[i[2]] * a[i[2], None]).sum(axis=0) for i in items]).reshape(-1, 3)
-    ln = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.divide(normals, ln, out=np.zeros_like(normals), where=ln > 0)
-    centers = np.array([mesh.face_centroids[i[2]].mean(axis=0) for i in items]).reshape(-1, 3)
+        # pieces: the faces of one polygon in one segment with one class
+        pc, order, starts = _group(fp, lab, ci)
+        pfirst = order[starts]
+        p_of = fp[pfirst]
+        n_in = np.diff(np.r_[starts, m])
+        whole = n_in == np.bincount(fp, minlength=len(pids))[p_of]
+        if level == "polygon":
+            fid, first = pc, pfirst
+            ps, ps_order, ps_starts = _group(fp, lab)
+            multi_seg = np.bincount(fp[ps_order[ps_starts]], minlength=len(pids))[p_of] > 1
+            multi_cls = np.bincount(ps[pfirst])[ps[pfirst]] > 1
+            poly_id = pids[p_of]
+            sid = (poly_id + _suffix(multi_seg, np.char.add("/segment", lab[pfirst].astype(str)))
+                   + _suffix(multi_cls, np.char.add("/", names[ci[pfirst]])))
+        else:
+            fid, f_order, f_starts = _group(lab, ci)
+            first = f_order[f_starts]
+            multi_cls = np.bincount(lab[first])[lab[first]] > 1
+            sid = (np.char.add(f"{mesh.id}/segment", lab[first].astype(str)).astype(object)
+                   + _suffix(multi_cls, np.char.add("/", names[ci[first]])))
+            poly_id = np.full(len(first), None, dtype=object)
+        pts, ring_sizes, part_rings, feat_parts = _piece_geometry(
+            mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(first))
+    n = len(first)
+    area = np.bincount(fid, a, n)
+    count = np.bincount(fid, minlength=n)
+    conf = np.divide(np.bincount(fid, seg.confidence * a, n), area,
+                     out=np.bincount(fid, seg.confidence, n) / np.maximum(count, 1), where=area > 0)
+    wn = np.stack([np.bincount(fid, seg.normals[:, i] * a, n) for i in range(3)], axis=1)
+    ln = np.linalg.norm(wn, axis=1, keepdims=True)
+    normals = np.divide(wn, ln, out=np.zeros_like(wn), where=ln > 0)
+    centers = np.stack([np.bincount(fid, mesh.face_centroids[:, i], n) for i in range(3)], axis=1)
+    centers /= np.maximum(count, 1)[:, None]
     slope, _ = slope_azimuth(normals)
-    az = _azimuth_in(dst, mesh, centers, normals)
-    for j, (s, sid, g, rl) in enumerate(items):
-        records.append({
-            "building_id": mesh.id, "surface_id": sid, "segment": s, "class": str(cls[j]),
-            "confidence": float((seg.confidence[g] * a[g]).sum() / max(a[g].sum(), 1e-300)),
-            "area": float(a[g].sum()), "slope": float(slope[j]), "azimuth": float(az[j]),
-            "method": seg.method or "",
-        })
-    return records, [rl for _, _, _, rl in items]
+    at = mesh.attributes
+    lod = at.get("lod")
+    cols = {
+        "building_id": np.full(n, mesh.id, dtype=object),
+        "surface_id": sid,
+        "segment": lab[first].astype(np.int64),
+        "class": names[ci[first]].astype(object),
+        "confidence": conf,
+        "area": area,
+        "slope": slope,
+        "azimuth": _azimuth_in(dst, mesh, centers, normals),
+        "method": np.full(n, seg.method or "", dtype=object),
+        "type": np.full(n, at.get("type"), dtype=object),
+        "parent_id": np.full(n, at.get("parent"), dtype=object),
+        "lod": np.full(n, None if lod is None else str(lod), dtype=object),
+        "polygon_id": poly_id,
+    }
+    return cols, (pts, ring_sizes, part_rings, feat_parts)
 
 
-def _face_rows(seg, dst):
-    mesh = seg.mesh
-    slope, _ = slope_azimuth(seg.normals)
-    az = _azimuth_in(dst, mesh, mesh.face_centroids, seg.normals)
-    ids = np.array([p.id or f"{mesh.id}/{i}" for i, p in enumerate(mesh.polygons)], dtype=object)
-    records = [{"building_id": mesh.id, "surface_id": sid, "segment": int(s), "class": str(c),
-                "confidence": float(cf), "area": float(ar), "slope": float(sl), "azimuth": float(z),
-                "method": seg.method or ""}
-               for sid, s, c, cf, ar, sl, z in zip(ids[mesh.face_polygon], seg.labels, seg.classes,
-                                                    seg.confidence, mesh.face_areas, slope, az)]
-    rings = [[[t]] for t in mesh.vertices[mesh.faces]]
-    return records, rings
+def _kind(v):
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, (int, np.integer)):
+        return "int"
+    if isinstance(v, (float, np.floating)):
+        return "float"
+    if isinstance(v, str):
+        return "str"
+    return "json"
 
 
-def to_geodataframe(results, level: str = "segment", to_crs=None):
-    """GeoDataFrame of MultiPolygonZ features for an iterable of Segmentation."""
+def _as_text(v):
+    """A value as a string column entry: strings as they are, everything else as JSON."""
+    if v is None or isinstance(v, str):
+        return v
+    if isinstance(v, np.generic):
+        v = v.item()
+    return json.dumps(v, ensure_ascii=False, default=str)
+
+
+def attribute_columns(per_building, taken=RESERVED):
+    """Columns of the input's own attributes, one value per building.
+
+    Parameters
+    ----------
+    per_building : list of dict (``mesh.attributes["attributes"]``, JSON-able)
+    taken : names already used by the layer (compared ignoring case)
+
+    Returns ``{column name: (b,) array}`` in order of first appearance. Names are
+    kept; a name that equals a taken one (ignoring case: GeoPackage column names
+    are case-insensitive) gets the prefix "attr_", and a number ("attr_class_2")
+    if another attribute has that name already. Values: numbers stay numbers where every
+    building that has the attribute gives a number (int64 where all are integers,
+    else float64), likewise booleans and strings; a name with values of mixed
+    types becomes strings (JSON for non-strings); nested values (dict, list) are
+    JSON strings. A building without the attribute gets null.
+    """
+    import pandas as pd
+
+    names: dict = {}
+    for d in per_building:
+        for k in d or {}:
+            names.setdefault(k, None)
+    # names: an attribute keeps its own name unless a package column has it; the renamed
+    # ones (attr_<name>, attr_<name>_2, ...) come second and avoid every name already given
+    taken_cf = {t.casefold() for t in taken}
+    col_names: dict = {}
+    used: set = set(taken_cf)
+    for name in names:
+        cf = str(name).casefold()
+        if cf not in taken_cf and cf not in used:
+            col_names[name] = str(name)
+            used.add(cf)
+    for name in names:
+        if name in col_names:
+            continue
+        base = f"attr_{name}"
+        col, i = base, 2
+        while col.casefold() in used:
+            col, i = f"{base}_{i}", i + 1
+        col_names[name] = col
+        used.add(col.casefold())
+    out = {}
+    for name in names:
+        vals = [(d or {}).get(name) for d in per_building]
+        present = [v for v in vals if v is not None]
+        kinds = {_kind(v) for v in present}
+        if kinds and kinds <= {"bool"}:
+            col = pd.array(vals, dtype="boolean")
+        elif kinds and kinds <= {"int"} and all(-2**63 <= int(v) < 2**63 for v in present):
+            col = pd.array([None if v is None else int(v) for v in vals], dtype="Int64")
+        elif kinds and kinds <= {"int", "float"}:
+            col = np.array([np.nan if v is None else float(v) for v in vals], dtype=np.float64)
+        else:
+            col = np.array([_as_text(v) for v in vals], dtype=object)
+        out[col_names[name]] = col
+    return out
+
+
+def _multipolygons(pts, ring_sizes, part_rings, feat_parts):
+    """MultiPolygon Z array (F,) from open rings back to back (see ``_building``)."""
+    ends = np.cumsum(ring_sizes)
+    closed = np.insert(pts, ends, pts[ends - ring_sizes], axis=0)
+    offsets = (np.r_[0, np.cumsum(ring_sizes + 1)], np.r_[0, np.cumsum(part_rings)],
+               np.r_[0, np.cumsum(feat_parts)])
+    return shapely.from_ragged_array(shapely.GeometryType.MULTIPOLYGON, closed, offsets)
+
+
+def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bool = False):
+    """GeoDataFrame of MultiPolygonZ features for an iterable of Segmentation.
+
+    Parameters
+    ----------
+    results : iterable of Segmentation; all georeferenced, or none
+    level : "segment", "polygon" or "face" (see the module docstring)
+    to_crs : output CRS (anything pyproj accepts); None = the first building's input CRS
+    attributes : add the input's own attributes as columns (``attribute_columns``)
+
+    Columns ``COLUMNS`` (then the attributes), one feature per (segment, class),
+    (polygon piece, class) or face; CRS ``layer_crs`` of the output CRS.
+    """
     import geopandas as gpd
+    import pandas as pd
 
     if level not in LEVELS:
         raise ValueError(f"level={level!r}: use one of {', '.join(LEVELS)}")
-    records, geoms, crs = [], [], None
-    first = True
+    parts, geoms, counts, attrs = [], [], [], []
+    crs, first = None, True
     for seg in results:
         mesh = seg.mesh
         # one layer, one CRS: to_crs, else the first building's output CRS for all
         dst = _target_crs(mesh, to_crs) if first else crs
+        if to_crs is not None and mesh.crs is None:
+            raise ValueError(f"building {mesh.id} has no CRS, so it cannot be written in to_crs={to_crs}; "
+                             f"give the input's CRS (--crs, Python crs=)")
         if first:
             crs, first = dst, False
         elif (dst is None) != (mesh.crs is None):
             raise ValueError(f"building {mesh.id} is {'not ' if mesh.crs is None else ''}georeferenced, "
                              f"unlike the first building of the layer; write them to separate layers")
-        recs, rings = _rows(seg, level, dst)
-        # all rings of the building transformed at once
-        flat = [r for feat in rings for poly in feat for r in poly]
-        if not flat:
+        if mesh.n_faces == 0:
             continue
-        sizes = [len(r) for r in flat]
-        pts = np.concatenate(flat) + mesh.origin
+        cols, (pts, ring_sizes, part_rings, feat_parts) = _building(seg, level, dst)
+        # all rings of the building transformed at once
+        pts = pts + mesh.origin
         if dst is not None and mesh.crs is not None and dst != mesh.crs:
             pts = georef.transform(pts, mesh.crs, dst)
-        parts = np.split(pts, np.cumsum(sizes)[:-1])
-        k = 0
-        for rec, feat in zip(recs, rings):
-            polys = []
-            zs = []
-            for poly in feat:
-                rr = parts[k:k + len(poly)]
-                k += len(poly)
-                polys.append(shapely.Polygon(rr[0], rr[1:]))
-                zs.append(rr[0][:, 2])
-            z = np.concatenate(zs)
-            rec["z_min"], rec["z_max"] = float(z.min()), float(z.max())
-            records.append(rec)
-            geoms.append(shapely.MultiPolygon(polys))
-    gdf = gpd.GeoDataFrame(records, columns=COLUMNS, geometry=geoms, crs=crs)
-    return gdf
+        feat_pts = np.add.reduceat(ring_sizes, np.r_[0, np.cumsum(part_rings)[:-1]]) if len(part_rings) else ring_sizes
+        feat_pts = np.add.reduceat(feat_pts, np.r_[0, np.cumsum(feat_parts)[:-1]])
+        f_start = np.r_[0, np.cumsum(feat_pts)[:-1]]
+        cols["z_min"] = np.minimum.reduceat(pts[:, 2], f_start)
+        cols["z_max"] = np.maximum.reduceat(pts[:, 2], f_start)
+        parts.append(cols)
+        geoms.append((pts, ring_sizes, part_rings, feat_parts))
+        counts.append(len(cols["surface_id"]))
+        attrs.append(dict(mesh.attributes.get("attributes") or {}))
+    data = {c: (np.concatenate([p[c] for p in parts]) if parts else np.zeros(0, dtype=object)) for c in COLUMNS}
+    if geoms:
+        geometry = _multipolygons(*(np.concatenate([g[i] for g in geoms]) for i in range(4)))
+    else:
+        geometry = np.zeros(0, dtype=object)
+    if attributes:
+        for name, col in attribute_columns(attrs).items():
+            data[name] = pd.Series(col).repeat(counts).reset_index(drop=True) if counts else col[:0]
+    return gpd.GeoDataFrame(pd.DataFrame(data), geometry=geometry, crs=layer_crs(crs))
 
 
 _DRIVERS = {".gpkg": "GPKG", ".geojson": "GeoJSON", ".fgb": "FlatGeobuf"}
+_WGS84_LONLAT = pyproj.CRS("OGC:CRS84")
 
 
-def _write(results, path, level="segment", to_crs=None, layer=None, **_ignored):
+def is_rfc7946_crs(crs) -> bool:
+    """True when ``crs`` is WGS 84 longitude/latitude (EPSG:4326, OGC:CRS84, 2D or
+    with ellipsoidal height): GeoJSON in it is written as RFC 7946."""
+    if crs is None:
+        return False
+    try:
+        return georef.horizontal(crs).to_2d().equals(_WGS84_LONLAT, ignore_axis_order=True)
+    except pyproj.exceptions.CRSError:  # pragma: no cover - a CRS without a 2D form
+        return False
+
+
+def _write(results, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None,
+           **_ignored):
+    """Write a GeoPackage / GeoJSON / FlatGeobuf layer (see the module docstring).
+
+    gpkg_version : "1.0" .. "1.4", GeoPackage only; None = "1.3"
+    layer : layer name; None = "segments" (GeoPackage) or the file's stem
+    """
+    import pyogrio
+
     path = os.fspath(path)
-    results = list(results)
-    for seg in results:
-        src = seg.mesh.attributes.get("source_path")
-        if src and os.path.abspath(src) == os.path.abspath(path):
-            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
-    gdf = to_geodataframe(results, level=level, to_crs=to_crs)
     suffix = os.path.splitext(path)[1].lower()
     driver = _DRIVERS[suffix]
-    tmp_dir = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(tmp_dir, f".{os.path.basename(path)}.part{suffix}")
+    version = "1.3" if gpkg_version is None else str(gpkg_version)
+    if version not in GPKG_VERSIONS:
+        raise ValueError(f"gpkg_version={gpkg_version!r}: use one of {', '.join(GPKG_VERSIONS)}")
+    results = list(results)
+    target = os.path.realpath(path)
+    for seg in results:
+        src = seg.mesh.attributes.get("source_path")
+        if src and os.path.realpath(src) == target:
+            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
+    gdf = to_geodataframe(results, level=level, to_crs=to_crs, attributes=attributes)
+    stem = os.path.basename(path)[:-len(suffix)]
+    dataset_options, layer_options = {}, {}
+    if driver == "GPKG":
+        dataset_options["VERSION"] = version
+        name = layer or "segments"
+    else:
+        name = layer or stem
+        if driver == "GeoJSON" and is_rfc7946_crs(gdf.crs):
+            # 15 decimals: GDAL's RFC 7946 default (7) snap-rounds with GEOS and reshapes walls
+            layer_options.update(RFC7946="YES", COORDINATE_PRECISION="15")
+        if driver == "GeoJSON":
+            # strings stay strings: GDAL would write an attribute "[]" as a JSON array
+            layer_options["AUTODETECT_JSON_STRINGS"] = "NO"
+    tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.part{suffix}")
     if os.path.exists(tmp):
         os.remove(tmp)
-    kw = {"layer": layer or "segments"} if driver == "GPKG" else {}
-    gdf.to_file(tmp, driver=driver, engine="pyogrio", geometry_type="MultiPolygon Z", **kw)
-    os.replace(tmp, path)
+    if gdf.crs is None and len(gdf):
+        log.warning("%s: written without a CRS (the input has none)%s; give the input's CRS "
+                    "(--crs, Python crs=) to georeference the layer", path,
+                    ", and GeoJSON readers take a layer without CRS for WGS 84 longitude/latitude"
+                    if driver == "GeoJSON" else "")
+    try:
+        with warnings.catch_warnings():   # pyogrio's own no-CRS warning: said above, once
+            warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
+            pyogrio.write_dataframe(gdf, tmp, layer=name, driver=driver, geometry_type="MultiPolygon Z",
+                                    dataset_options=dataset_options or None,
+                                    layer_options=layer_options or None)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    log.info("%s: %d features (%s level) in layer %r", path, len(gdf), level, name)
     return path
 
 

@@ -4,12 +4,16 @@ from __future__ import annotations
 import numpy as np
 import pyogrio
 import pytest
+import shapely
 
 import citymesh_seg as cms
 from citymesh_seg.classify import classify
 from citymesh_seg.errors import InputError
 from citymesh_seg.io.vector import COLUMNS
+from citymesh_seg.polygons import newell
 from citymesh_seg.sample_data import neighbourhood
+
+from .test_vector_classes import _area_3d
 
 gpd = pytest.importorskip("geopandas")
 
@@ -29,9 +33,13 @@ def test_layers_crs_type_and_areas(berlin, tmp_path, suffix, level):
     g = gpd.read_file(out)
     assert g.crs.to_epsg() == 25833
     assert set(COLUMNS) <= set(g.columns)
-    expect = {"segment": sum(s.n_segments for s in berlin), "polygon": 1125,
+    # one feature per (segment, class), (polygon piece, class) or face; classify() without
+    # labels makes one segment per source polygon, some of whose faces have two classes
+    expect = {"segment": sum(len(set(zip(s.labels, s.classes))) for s in berlin),
+              "polygon": sum(len(set(zip(s.mesh.face_polygon, s.labels, s.classes))) for s in berlin),
               "face": sum(s.mesh.n_faces for s in berlin)}[level]
-    assert len(g) == expect
+    assert len(g) == expect and expect >= (1125 if level != "face" else 4879)
+    assert g["surface_id"].is_unique
     # per building the rows sum to the building's area
     per_b = g.groupby("building_id")["area"].sum()
     for s in berlin:
@@ -48,12 +56,15 @@ def test_polygon_level_keeps_ids_and_holes(tmp_path):
     cms.save([classify(m) for m in meshes], out, level="polygon")
     g = gpd.read_file(out)
     ids = {p.id for m in meshes for p in m.polygons}
-    assert set(g["surface_id"]) == ids
+    assert set(g["polygon_id"]) == ids
+    # a polygon written whole keeps its gml:id as surface_id
+    whole = g[~g.duplicated("polygon_id", keep=False)]
+    assert len(whole) > 100 and (whole["surface_id"] == whole["polygon_id"]).all()
     holed = [p.id for m in meshes for p in m.polygons if len(p.rings) > 1]
     assert holed
     for pid in holed:
-        geom = g.loc[g["surface_id"] == pid, "geometry"].iloc[0]
-        assert sum(len(p.interiors) for p in geom.geoms) >= 1
+        geom = g.loc[g["polygon_id"] == pid, "geometry"]
+        assert sum(len(p.interiors) for mp in geom for p in mp.geoms) >= 1
 
 
 def test_polygon_split_only_where_labels_disagree(data_dir, tmp_path):
@@ -65,12 +76,49 @@ def test_polygon_split_only_where_labels_disagree(data_dir, tmp_path):
     out = tmp_path / "split.gpkg"
     cms.save([seg], out, level="polygon")
     g = gpd.read_file(out)
-    n_pieces = len({(p, s) for p, s in zip(m.face_polygon, labels)})
+    n_pieces = len({(p, s, c) for p, s, c in zip(m.face_polygon, labels, seg.classes)})
     assert len(g) == n_pieces > len(m.polygons)
-    # the pieces of a polygon add up to the polygon
-    for pid, rows in g.groupby("surface_id"):
+    assert g["surface_id"].is_unique
+    # the pieces of a polygon add up to the polygon; a split polygon's pieces are named
+    # <polygon id>/segment<k>
+    for pid, rows in g.groupby("polygon_id"):
         poly = next(p for p in m.polygons if p.id == pid)
         assert rows["area"].sum() == pytest.approx(poly.area, rel=1e-6)
+        if len(rows) > 1:
+            assert set(rows["surface_id"]) == {f"{pid}/segment{k}" for k in rows["segment"]}
+        else:
+            assert rows["surface_id"].iloc[0] == pid
+    # the pieces of these plane polygons are the unions of their triangles: one polygon each,
+    # of the triangles' area
+    assert (g.geometry.apply(lambda mp: len(mp.geoms)) == 1).all()
+    np.testing.assert_allclose(_area_3d(g.geometry.values), g["area"], rtol=1e-9)
+    # ... and face the way the polygon does (ring orientation = outward normal)
+    by_id = {p.id: p for p in m.polygons}
+    for pid, geom in zip(g["polygon_id"], g.geometry):
+        ring = np.asarray(geom.geoms[0].exterior.coords)
+        assert newell(ring - ring[0]) @ newell(by_id[pid].rings[0]) > 0, pid
+
+
+def test_pieces_of_a_polygon_out_of_plane_keep_their_vertices(data_dir, tmp_path):
+    """A Lyon roof polygon is 2.3 cm out of plane: split into its two triangles, the pieces
+    keep the file's 3D points (not flattened onto the polygon's plane) and their area."""
+    m = next(cms.read(data_dir / "citygml/lyon/LYON_1ER_BATI_2015_small_house.gml"))
+    poly = m.polygons[0]
+    assert poly.planarity > 0.02 and (m.face_polygon == 0).sum() == 2
+    seg = classify(m, np.arange(m.n_faces))          # every triangle its own segment
+    out = tmp_path / "lyon.gpkg"
+    cms.save([seg], out, level="polygon")
+    g = gpd.read_file(out)
+    rows = g[g["polygon_id"] == poly.id]
+    assert len(rows) == 2
+    np.testing.assert_allclose(_area_3d(rows.geometry.values), rows["area"], rtol=1e-9)
+    pts = shapely.get_coordinates(rows.geometry.values, include_z=True)
+    real = m.vertices[m.faces[m.face_polygon == 0]].reshape(-1, 3) + m.origin
+    d = np.linalg.norm(pts[:, None, :] - real[None, :, :], axis=2).min(axis=1)
+    assert d.max() < 1e-6
+    for geom in rows.geometry:
+        ring = np.asarray(geom.geoms[0].exterior.coords)
+        assert newell(ring - ring[0]) @ newell(poly.rings[0]) > 0
 
 
 def test_geographic_input_written_back_in_its_crs_or_to_crs(data_dir, tmp_path):
