@@ -97,6 +97,7 @@ overwritten.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -1420,6 +1421,38 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
             "vertices": len(uniq), "referenceSystem": url}
 
 
+try:
+    from _json import make_encoder as _C_MAKE_ENCODER
+except ImportError:  # pragma: no cover - a Python without the C accelerator
+    _C_MAKE_ENCODER = None
+
+
+@contextlib.contextmanager
+def _standard_json():
+    """The standard library's JSON float encoding while writing.
+
+    Another library can replace it process-wide on import: cjio sets
+    ``json.encoder.float`` to a float whose repr has 6 decimals (and drops the C
+    encoder), which would write the geographic scale 1e-9 as 0.000000. Restored for
+    the duration of one write, then put back as it was.
+    """
+    enc = json.encoder
+    shadow = enc.__dict__.get("float")  # normally absent: the builtin float
+    c_encoder = enc.c_make_encoder
+    if shadow is None and c_encoder is _C_MAKE_ENCODER:
+        yield
+        return
+    log.debug("json.encoder was changed by another library; writing with the standard float encoding")
+    enc.__dict__.pop("float", None)
+    enc.c_make_encoder = _C_MAKE_ENCODER
+    try:
+        yield
+    finally:
+        if shadow is not None:
+            enc.float = shadow
+        enc.c_make_encoder = c_encoder
+
+
 def _atomic_json(doc, path, indent=None):
     """Write JSON to a temporary file beside ``path`` and move it into place."""
     d = os.path.dirname(os.path.abspath(path))
@@ -1427,7 +1460,7 @@ def _atomic_json(doc, path, indent=None):
     try:
         mode = (os.stat(path).st_mode & 0o777) if os.path.exists(path) else 0o644
         os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with os.fdopen(fd, "w", encoding="utf-8") as f, _standard_json():
             json.dump(doc, f, indent=indent, separators=None if indent else (",", ":"), allow_nan=False)
             f.flush()
             os.fsync(f.fileno())

@@ -13,6 +13,10 @@ import collections
 import json
 import logging
 import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pyproj
@@ -21,6 +25,7 @@ from pyproj.crs import CompoundCRS
 
 import citymesh_seg as cms
 from citymesh_seg import georef
+from citymesh_seg.errors import InputError
 from citymesh_seg.io.cityjson import epsg_url, write_cityjson
 from citymesh_seg.mesh import BuildingMesh
 from citymesh_seg.polygons import SourcePolygon
@@ -92,19 +97,26 @@ def check_cityjson(doc: dict) -> None:
 
 
 def validate_officially(doc: dict, tmp_path) -> None:
-    """cjio (the CityJSON tool) reads the file; cjio's validate (cjval) when cjvalpy is installed."""
-    cjio = pytest.importorskip("cjio.cityjson", reason="cjio is not installed (pip install cjio)")
-    cm = cjio.CityJSON(j=json.loads(json.dumps(doc)))
-    info = "\n".join(cm.get_info())  # walks the parent / children tree: fails on a dangling child
-    assert "CityJSON version = 2.0" in info
+    """cjio (the CityJSON tool) reads the file, and validates it (cjval) when cjvalpy is
+    installed. Run as a command: importing cjio changes ``json.encoder`` process-wide."""
+    exe = shutil.which("cjio") or str(Path(sys.executable).with_name("cjio"))
+    if not Path(exe).exists():
+        pytest.skip("cjio is not installed (pip install cjio)")
+    path = tmp_path / "check.city.json"
+    path.write_text(json.dumps(doc))
+    info = subprocess.run([exe, str(path), "info"], capture_output=True, text=True, timeout=300)
+    assert info.returncode == 0, info.stderr  # walks the parent / children tree: fails on a dangling child
+    assert "CityJSON version = 2.0" in info.stdout
     rs = doc["metadata"].get("referenceSystem")
     if rs is not None:
-        assert cm.get_epsg() == int(rs.rsplit("/", 1)[1])
-    if not getattr(cjio, "MODULE_CJVAL_AVAILABLE", False):
+        assert f"EPSG = {int(rs.rsplit('/', 1)[1])}" in info.stdout
+    has_cjval = subprocess.run([sys.executable, "-c", "import cjvalpy"], capture_output=True).returncode == 0
+    if not has_cjval:
         pytest.skip("cjio's validate needs cjvalpy (the cjval validator's Python binding), which has "
-                    "no wheel for this platform on PyPI; the structural check above ran instead")
-    report = cm.validate()
-    assert "valid" in str(report).lower() and "invalid" not in str(report).lower(), report
+                    "no wheel for this platform on PyPI; the structural check and cjio info ran instead")
+    val = subprocess.run([exe, str(path), "validate"], capture_output=True, text=True, timeout=300)
+    out = val.stdout + val.stderr
+    assert val.returncode == 0 and "invalid" not in out.lower(), out
 
 
 def _cj(data_dir, name):
@@ -130,15 +142,17 @@ def _class_areas(meshes) -> dict:
     return out
 
 
-def _cube_mesh(mid="b1", crs="EPSG:25832", attributes=None, origin=(500000.0, 5700000.0, 40.0)):
-    """A 10 m cube BuildingMesh made without any reader (classes per face)."""
+def _cube_mesh(mid="b1", crs="EPSG:25832", attributes=None, origin=(500000.0, 5700000.0, 40.0), source_crs=None):
+    """A 10 m cube BuildingMesh made without any reader (classes per face), its corner at ``origin``."""
     v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0],
                   [0, 0, 10], [10, 0, 10], [10, 10, 10], [0, 10, 10]], float)
     faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
     cls = ["GroundSurface", "RoofSurface"] + ["WallSurface"] * 4
+    v = v + np.asarray(origin)  # real coordinates: the cube's south-west bottom corner at origin
     polys = [SourcePolygon(f"{mid}_p{k}", (v[f],), c, f"{mid}_{c}") for k, (f, c) in enumerate(zip(faces, cls))]
     crs = crs if crs is None or isinstance(crs, pyproj.CRS) else pyproj.CRS(crs)
-    return BuildingMesh.from_polygons(mid, polys, origin=np.asarray(origin), crs=crs, attributes=attributes or {})
+    return BuildingMesh.from_polygons(mid, polys, origin=np.asarray(origin), crs=crs, source_crs=source_crs,
+                                      attributes=attributes or {})
 
 
 # ============================================================== LoD
@@ -444,3 +458,60 @@ def test_round_trip_figures(round_trips):
 @pytest.mark.parametrize("name", [BAG, ZURICH])
 def test_round_trip_output_validates(round_trips, tmp_path, name):
     validate_officially(round_trips[name][2], tmp_path)
+
+
+def test_every_citygml_file_writes_valid_cityjson_with_its_hierarchy(data_dir, tmp_path):
+    """Meshes of the CityGML reader: every shared CityGML file with buildings is written as
+    CityJSON 2.0 that passes the structural check and reads back with the same polygons,
+    classes, LoD and attributes; a part's parent is written with what the part carries."""
+    files = sorted(p for p in (data_dir / "citygml").rglob("*") if p.suffix in (".gml", ".citygml"))
+    n_files = 0
+    for path in files:
+        try:
+            meshes = list(cms.read(path))
+        except InputError:
+            continue  # broken on purpose (the bad-input tests cover them)
+        if not meshes:
+            continue
+        n_files += 1
+        out = tmp_path / "gml.city.json"
+        write_cityjson(meshes, out)
+        doc = json.loads(out.read_text())
+        check_cityjson(doc)
+        objs = doc["CityObjects"]
+        back = {b.id: b for b in cms.read(out)}
+        assert set(back) == {m.id for m in meshes}, path
+        for m in meshes:
+            b = back[m.id]
+            assert [p.truth for p in b.polygons] == [p.truth for p in m.polygons], (path, m.id)
+            assert b.attributes["lod"] == str(m.attributes["lod"]), (path, m.id)
+            assert b.attributes["attributes"] == json.loads(json.dumps(m.attributes.get("attributes") or {}))
+            assert ("Solid" in b.attributes["geometry_types"]) == ("Solid" in m.attributes.get("geometry_types", ()))
+            if m.attributes.get("type") == "BuildingPart" and m.attributes.get("parent"):
+                par = objs[m.attributes["parent"]]
+                assert m.id in par["children"], (path, m.id)
+                if "parent_attributes" in m.attributes and m.attributes["parent"] not in back:
+                    assert par.get("attributes", {}) == json.loads(json.dumps(m.attributes["parent_attributes"]))
+    assert n_files >= 25
+
+
+def test_writing_is_immune_to_a_library_that_changes_json_floats(tmp_path, monkeypatch):
+    """cjio replaces json.encoder.float on import (6 decimals, no C encoder): the geographic
+    scale 1e-9 would be written as 0.000000 and the file could not be read back."""
+    import json.encoder as enc
+
+    class SixDecimals(float):
+        __repr__ = staticmethod(lambda x: format(x, ".6f"))
+
+    monkeypatch.setattr(enc, "float", SixDecimals, raising=False)
+    monkeypatch.setattr(enc, "c_make_encoder", None)
+    lon, lat = 8.5, 47.4
+    m = _cube_mesh(crs=georef.metric_crs_for(pyproj.CRS.from_epsg(4979), lon, lat), origin=(464000.0, 5250000.0, 500.0),
+                   source_crs=pyproj.CRS.from_epsg(4979))
+    out = tmp_path / "geo.city.json"
+    write_cityjson(m, out)
+    assert enc.float is SixDecimals and enc.c_make_encoder is None  # put back as it was
+    doc = json.loads(out.read_text())
+    assert doc["transform"]["scale"] == [1e-9, 1e-9, 1e-3]
+    (b,) = cms.read(out)
+    np.testing.assert_allclose(b.real_vertices, m.real_vertices, atol=1e-3)
