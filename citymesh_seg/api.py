@@ -225,10 +225,11 @@ def common_crs(items, to_crs=None):
     return known[0]
 
 
-def to_layer(results, level: str = "segment", to_crs=None):
-    """``to_geodataframe`` with every building in one CRS (see :func:`common_crs`)."""
+def to_layer(results, level: str = "segment", to_crs=None, attributes: bool = False):
+    """``to_geodataframe`` with every building in one CRS (see :func:`common_crs`);
+    ``attributes=True`` adds the input's attributes as columns."""
     results = list(results)
-    return to_geodataframe(results, level=level, to_crs=common_crs(results, to_crs))
+    return to_geodataframe(results, level=level, to_crs=common_crs(results, to_crs), attributes=attributes)
 
 
 def crs_string(crs) -> str | None:

@@ -11,7 +11,7 @@ from qgis.core import (QgsApplication, QgsCategorizedSymbolRenderer, QgsProcessi
 from .conftest import SAMPLE_GML
 
 FIELDS = ["building_id", "surface_id", "segment", "class", "confidence", "area", "slope", "azimuth",
-          "z_min", "z_max", "method"]
+          "z_min", "z_max", "method", "type", "parent_id", "lod", "polygon_id"]
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,8 @@ FIELDS = (
     ("building_id", QVariant.String), ("surface_id", QVariant.String), ("segment", QVariant.Int),
     ("class", QVariant.String), ("confidence", QVariant.Double), ("area", QVariant.Double),
     ("slope", QVariant.Double), ("azimuth", QVariant.Double), ("z_min", QVariant.Double),
-    ("z_max", QVariant.Double), ("method", QVariant.String),
+    ("z_max", QVariant.Double), ("method", QVariant.String), ("type", QVariant.String),
+    ("parent_id", QVariant.String), ("lod", QVariant.String), ("polygon_id", QVariant.String),
 )
 LEVELS = ("segment", "polygon", "face")
 
