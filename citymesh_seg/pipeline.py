@@ -1,10 +1,16 @@
 """One building from mesh to Segmentation: segment with a registered method, then classify."""
 from __future__ import annotations
 
+import logging
+
+import numpy as np
+
 from .classify import classify
 from .mesh import BuildingMesh
 from .result import Segmentation
 from .segment import get_segmenter
+
+log = logging.getLogger(__name__)
 
 
 def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None = None, per: str = "face",
@@ -15,7 +21,8 @@ def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None 
     ----------
     method : a name from ``citymesh_seg.segment.available_methods()``
     k : number of segments, for methods that take one (``n_segments``); None = the
-        method's default (or its automatic choice)
+        method's default (or its automatic choice); a default K larger than the
+        building's faces becomes the number of faces
     per : "face" or "segment", see ``classify``
     random_state : seed, for methods that take one
     progress : ``progress(fraction, message) -> bool`` (False cancels)
@@ -33,5 +40,13 @@ def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None 
         seg.set_params(random_state=random_state)
     if k is not None and mesh.n_faces < int(k):
         raise ValueError(f"n_segments={k} exceeds the {mesh.n_faces} faces of building {mesh.id}")
+    default_k = names.get("n_segments")
+    if k is None and "n_segments" not in params and isinstance(default_k, (int, np.integer)) \
+            and 0 < mesh.n_faces < default_k:
+        # the method's default K on a building smaller than K (a shed of 4 triangles):
+        # one segment per face, not a failure; a K the user asked for is not changed
+        log.info("building %s has %d faces, fewer than the default K = %d: K = %d",
+                 mesh.id, mesh.n_faces, default_k, mesh.n_faces)
+        seg.set_params(n_segments=int(mesh.n_faces))
     labels = seg.fit(mesh, progress=progress).labels_
     return classify(mesh, labels, per=per, method=method, params=seg.get_params())

@@ -85,3 +85,20 @@ def test_georeferenced_and_local_inputs_are_not_merged(data_dir, sample_dir, tmp
     assert rc == 1 and not out.exists()
     err = capsys.readouterr().err
     assert str(local) in err and "has no CRS" in err and "--crs" in err
+
+
+def test_cli_attributes_become_columns(data_dir, tmp_path):
+    """--attributes: the 3D BAG objects' attributes as typed columns of the layer."""
+    src = data_dir / "cityjson/3dbag/5870_ext.jsonl"
+    out, plain = tmp_path / "a.gpkg", tmp_path / "p.gpkg"
+    assert main(["segment", str(src), "-o", str(out), "--attributes"]) == 0
+    assert main(["segment", str(src), "-o", str(plain)]) == 0
+    g, p = pyogrio.read_dataframe(out), pyogrio.read_dataframe(plain)
+    assert "oorspronkelijkbouwjaar" in g.columns and "oorspronkelijkbouwjaar" not in p.columns
+    # the year is the Building's: its parts carry it through parent_attributes
+    years = {m.id: {**(m.attributes.get("parent_attributes") or {}), **m.attributes["attributes"]}
+             .get("oorspronkelijkbouwjaar") for m in read(src)}
+    got = g.groupby("building_id")["oorspronkelijkbouwjaar"].first()
+    assert len(got) == len(years) and all(isinstance(y, int) and y > 1000 for y in years.values())
+    assert all(got[bid] == y for bid, y in years.items())
+    assert {"type", "parent_id", "lod"} <= set(p.columns)

@@ -28,7 +28,11 @@ member when it has one, else ``"<object id>/surface<i>"``. Polygon ids are
 
 LoD: per object the highest LoD that has surfaces, ``lod="2.2"`` exactly that
 one, ``lod=2`` the highest 2.x present. Objects without the LoD asked for are left
-out and listed in ``meta["skipped_objects"]``.
+out and listed in ``meta["skipped_objects"]``. By default (no ``lod``) a
+Building whose own geometry is coarser than its BuildingParts' (3D BAG: an LoD 0
+footprint over parts of LoD 2.2) is left out the same way: its parts are the
+building (they carry its type and attributes as ``parent_type`` /
+``parent_attributes``, so writers still write it).
 
 One geometry per object and LoD: an object may carry several geometries at the
 chosen LoD, and public models give the same surfaces twice (a MultiSurface *and* a
@@ -449,6 +453,23 @@ def _geometry_info(ctx: _Ctx, geom, where: str):
     return gtype, lod, gtype in SURFACE_NESTING and isinstance(b, list) and len(b) > 0
 
 
+def _finer_children_lod(ctx: _Ctx, objs: dict, obj: dict, types, lod: str | None) -> str | None:
+    """The highest LoD of ``obj``'s children of ``types`` with surfaces, when it is finer
+    than ``lod`` (the object's own); else None."""
+    best = None
+    for cid in obj.get("children") or []:
+        child = objs.get(cid)
+        if not isinstance(child, dict) or child.get("type") not in types:
+            continue
+        for g in child.get("geometry") or []:
+            if not isinstance(g, dict):
+                continue
+            _, glod, has = _geometry_info(ctx, g, "")
+            if has and glod is not None and (best is None or _lod_key(glod) > _lod_key(best)):
+                best = glod
+    return best if best is not None and _lod_key(best) > _lod_key(lod) else None
+
+
 def _select(ctx: _Ctx, oid: str, obj: dict, matcher, prefer: float | None = None):
     """[(geometry index, geometry, lod string)] of an object's geometries at the LoD chosen."""
     geoms = obj.get("geometry") or []
@@ -765,8 +786,18 @@ def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[
         sel = _select(ctx, oid, o, matcher)
         lods = sorted({l for l in (_geometry_info(ctx, g, "")[1] for g in (o.get("geometry") or [])) if l},
                       key=_lod_key)
-        own = _object_geoms(ctx, oid, sel)
         chosen = sel[0][2] if sel else None
+        finer = _finer_children_lod(ctx, objs, o, types, chosen) if matcher is None and sel else None
+        if finer is not None:
+            # a Building whose own geometry is coarser than its parts' (3D BAG: an LoD 0
+            # footprint over parts of LoD 1.2 / 1.3 / 2.2): its parts are the building;
+            # reading it too would count the footprint as one more (up-facing) surface.
+            # Writers still write it, from the parts' parent_type / parent_attributes.
+            reason = f"its geometry is LoD {chosen}, its parts have LoD {finer}: the parts are read"
+            meta["skipped_objects"].append((oid, reason))
+            log.info("%s: %s %r: %s", ctx.path, t, oid, reason)
+            continue
+        own = _object_geoms(ctx, oid, sel)
         inst_ids, inst_geoms = [], []
         for iid in joins.get(oid, []):
             io = objs[iid]

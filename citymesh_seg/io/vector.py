@@ -40,8 +40,9 @@ NaN for horizontal surfaces; ``z_min``/``z_max`` heights in the output CRS.
 ("Building", "BuildingPart"), its parent's id and the LoD read (as a string:
 "2", "2.2"), from ``mesh.attributes`` "type", "parent", "lod"; null where the
 input has none. ``attributes=True`` adds the input's own attributes
-(``mesh.attributes["attributes"]``) as further columns, one value per building
-(see ``attribute_columns``): names kept, except that a name equal to a package
+(``mesh.attributes["attributes"]``; a BuildingPart inherits those of its parent,
+``parent_attributes``, that it does not have itself) as further columns, one
+value per building (see ``attribute_columns``): names kept, except that a name equal to a package
 column, "geometry" or a GDAL FID name ("fid", "ogc_fid"), ignoring case, gets
 the prefix "attr_"; numbers stay numbers where all buildings give numbers (int64
 where all are integers), booleans booleans, anything mixed becomes strings, and
@@ -539,7 +540,11 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         parts.append(cols)
         geoms.append((pts, ring_sizes, part_rings, feat_parts))
         counts.append(len(cols["surface_id"]))
-        attrs.append(dict(mesh.attributes.get("attributes") or {}))
+        # a part's own attributes, then its parent's where the part has none of that
+        # name (3D BAG, Zurich: the year, the address are the Building's, not the parts')
+        own = dict(mesh.attributes.get("parent_attributes") or {})
+        own.update(mesh.attributes.get("attributes") or {})
+        attrs.append(own)
     data = {c: (np.concatenate([p[c] for p in parts]) if parts else np.zeros(0, dtype=object)) for c in COLUMNS}
     if geoms:
         geometry = _multipolygons(*(np.concatenate([g[i] for g in geoms]) for i in range(4)))

@@ -38,7 +38,7 @@ TWO = "val3dity/twobuildings_m.json"
 # 3dbag: 54 BuildingParts at LoD2.2 + 54 Buildings whose only geometry is the
 # LoD0 footprint; one feature's parent has the non-standard type "BuildingZ" (ignored).
 EXPECTED = {
-    BAG: (108, 2012, "1.1", 7415),
+    BAG: (55, 1959, "1.1", 7415),   # 54 parts + 1 Building without parts; 53 LoD 0 footprints of parted Buildings left out
     C4J_SEQ: (100, 700, "2.0", None),
     C4J_DOC: (100, 700, "2.0", 3068),
     "corpus/semantic_all_types.city.json": (0, 0, "2.0", None),
@@ -438,7 +438,7 @@ def test_jsonl_equals_its_features_merged_into_one_document(data_dir, tmp_path):
         merged["vertices"] += f["vertices"]
     seq = list(cms.read(_cj(data_dir) / BAG))
     one = list(cms.read(_write(tmp_path, "merged.city.json", merged)))
-    assert [m.id for m in seq] == [m.id for m in one] and len(seq) == 108
+    assert [m.id for m in seq] == [m.id for m in one] and len(seq) == 55
     assert _poly_summary(seq) == _poly_summary(one)
     for a, b in zip(seq, one):
         np.testing.assert_array_equal(a.origin, b.origin)

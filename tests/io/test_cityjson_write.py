@@ -163,12 +163,15 @@ def test_lod_strings_are_written_as_read(data_dir, tmp_path):
     write_cityjson(multi, out)
     doc = json.loads(out.read_text())
     assert {g["lod"] for o in doc["CityObjects"].values() for g in o["geometry"]} == {"2.2"}
-    # per mesh: the 3D BAG Buildings' LoD 0 footprints and their parts' LoD 2.2 in one file
-    bag = list(cms.read(_cj(data_dir, BAG)))
-    write_cityjson(bag, tmp_path / "bag.city.json")
-    doc = json.loads((tmp_path / "bag.city.json").read_text())
-    lods = collections.Counter((o["type"], g["lod"]) for o in doc["CityObjects"].values() for g in o.get("geometry", []))
-    assert lods == {("Building", "0"): 54, ("BuildingPart", "2.2"): 54}
+    # per mesh: read with lod=0 and by default (the parts' LoD 2.2; the Buildings whose
+    # own LoD 0 footprint is coarser than their parts' are written from the parts, without geometry)
+    for lod, want in ((0, {("Building", "0"): 54}), (None, {("Building", "0"): 1, ("BuildingPart", "2.2"): 54})):
+        bag = list(cms.read(_cj(data_dir, BAG), lod=lod))
+        write_cityjson(bag, tmp_path / "bag.city.json")
+        doc = json.loads((tmp_path / "bag.city.json").read_text())
+        lods = collections.Counter((o["type"], g["lod"]) for o in doc["CityObjects"].values()
+                                   for g in o.get("geometry", []))
+        assert lods == want, lod
     # an explicit lod= wins; lod=1.3 (a number) is the string "1.3"
     for lod, want in (("1.3", "1.3"), (1.3, "1.3"), (2, "2")):
         write_cityjson(multi, out, lod=lod)
@@ -449,7 +452,7 @@ def test_round_trip_figures(round_trips):
     got = {n: (len(d["CityObjects"]), sum(len(m.polygons) for m in ms),
                collections.Counter(g["type"] for o in d["CityObjects"].values() for g in o.get("geometry", [])))
            for n, (_, ms, d, _) in round_trips.items()}
-    assert got[BAG] == (109, 2012, {"Solid": 54, "MultiSurface": 54})
+    assert got[BAG] == (109, 1959, {"Solid": 54, "MultiSurface": 1})
     assert got[ROTTERDAM] == (16, 236, {"MultiSurface": 16})
     assert got[ZURICH] == (210, 2039, {"MultiSurface": 161})
     assert got[DENHAAG] == (12, 70, {"Solid": 9})

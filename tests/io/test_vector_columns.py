@@ -56,10 +56,9 @@ def test_bag_attributes_as_typed_columns(bag, tmp_path, suffix):
     g = pyogrio.read_dataframe(out)
     for s in bag:
         rows = g[g["building_id"] == s.mesh.id]
-        attrs = s.mesh.attributes.get("attributes") or {}
-        if not attrs:                 # the parts have no attributes of their own: null
-            assert rows["oorspronkelijkbouwjaar"].isna().all() and rows["dak_type"].isna().all()
-            continue
+        # a part has no attributes of its own: it carries its Building's (parent_attributes)
+        attrs = {**(s.mesh.attributes.get("parent_attributes") or {}), **(s.mesh.attributes.get("attributes") or {})}
+        assert attrs and isinstance(attrs["oorspronkelijkbouwjaar"], int)
         for name, value in attrs.items():
             got = rows[name].tolist()
             if isinstance(value, float):
@@ -88,7 +87,8 @@ def test_mixed_nested_and_clashing_attributes(bag):
     given = [{"class": "house", "Area": 5, "height": 3, "tags": ["a", "b"], "mixed": 1, "obj": {"k": 1}},
              {"height": 3.5, "mixed": "one", "obj": {"k": [2]}},
              {"attr_class": "clash", "mixed": True}]
-    segs = [classify(m.replace(attributes={**m.attributes, "attributes": d})) for m, d in zip((a, b, c), given)]
+    segs = [classify(m.replace(attributes={**m.attributes, "attributes": d, "parent_attributes": {}}))
+            for m, d in zip((a, b, c), given)]
     gdf = to_geodataframe(segs, attributes=True)
     extra = [col for col in gdf.columns if col not in COLUMNS and col != "geometry"]
     # "attr_class" is an attribute's own name: it keeps it, and "class" becomes attr_class_2

@@ -101,7 +101,9 @@ def test_k_target_crs_and_two_files_in_two_crs(plugin, tmp_path, berlin, package
     assert layer.isValid() and layer.crs().authid() == "EPSG:4326"
     n = len(package_frames(SAMPLE_GML, k=3)) + len(package_frames(berlin, k=3))
     assert layer.featureCount() == n == res["FEATURES"]
-    per_building = Counter(f["building_id"] for f in layer.getFeatures())
+    # at most 3 segments per building (a segment with several classes is one feature per class)
+    segments = {(f["building_id"], f["segment"]) for f in layer.getFeatures()}
+    per_building = Counter(b for b, _ in segments)
     assert max(per_building.values()) <= 3
     ext = layer.extent()        # Hesse-ish (sample) to Berlin, in degrees
     assert 5 < ext.xMinimum() < ext.xMaximum() < 15 and 47 < ext.yMinimum() < ext.yMaximum() < 55
