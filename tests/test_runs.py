@@ -102,3 +102,17 @@ def test_cli_attributes_become_columns(data_dir, tmp_path):
     assert len(got) == len(years) and all(isinstance(y, int) and y > 1000 for y in years.values())
     assert all(got[bid] == y for bid, y in years.items())
     assert {"type", "parent_id", "lod"} <= set(p.columns)
+
+
+def test_default_k_on_a_building_smaller_than_k(data_dir):
+    """The 3D BAG has sheds of 2-4 triangles: the default K = 5 becomes their face count;
+    a K the user asks for is not changed (and fails with the package's message)."""
+    from citymesh_seg.pipeline import segment_mesh
+
+    small = [m for m in read(data_dir / "cityjson/3dbag/5870_ext.jsonl") if m.n_faces < 5]
+    assert small
+    for m in small:
+        seg = segment_mesh(m)
+        assert seg.n_segments == m.n_faces and seg.params["n_segments"] == m.n_faces
+        with pytest.raises(ValueError, match="exceeds the"):
+            segment_mesh(m, k=5)
