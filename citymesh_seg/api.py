@@ -148,8 +148,8 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
     if method not in available_methods():
         raise ValueError(f"unknown segmentation method {method!r}; known methods: "
                          f"{', '.join(available_methods())}")
-    from .segment import get_segmenter
-    get_segmenter(method, **params)          # bad parameters fail before reading
+    from .pipeline import make_segmenter
+    make_segmenter(method, k=k, random_state=random_state, **params)   # bad parameters fail before reading
     meshes, failures = read_files(paths, lod=lod, crs=crs, progress=progress, share=READ_SHARE,
                                   **(reader_options or {}))
     weights = [max(m.n_faces, 1) for m in meshes]

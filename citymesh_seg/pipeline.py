@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import numbers
 
 import numpy as np
 
@@ -11,6 +12,28 @@ from .result import Segmentation
 from .segment import get_segmenter
 
 log = logging.getLogger(__name__)
+
+
+def make_segmenter(method: str = "kmeans++", *, k=None, random_state=None, **params):
+    """The segmenter a run uses, with every parameter checked before anything is read.
+
+    Raises ValueError naming the parameter: an unknown method or parameter, ``k``
+    that is not an integer >= 1 (``2.5``, ``True``, ``'a'``, ``0``), ``k`` for a
+    method without a number of segments (planar), or a value the method's own
+    validation refuses (``n_segments=0``).
+    """
+    seg = get_segmenter(method, **params)
+    names = seg.get_params()
+    if k is not None:
+        if "n_segments" not in names:
+            raise ValueError(f"method {method!r} does not take a number of segments (k / --k)")
+        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        seg.set_params(n_segments=int(k))
+    if random_state is not None and "random_state" in names:
+        seg.set_params(random_state=random_state)
+    seg._validate_params()
+    return seg
 
 
 def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None = None, per: str = "face",
@@ -30,17 +53,10 @@ def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None 
 
     Returns a Segmentation whose ``method`` and ``params`` record what was run.
     """
-    seg = get_segmenter(method, **params)
-    names = seg.get_params()
-    if k is not None:
-        if "n_segments" not in names:
-            raise ValueError(f"method {method!r} does not take a number of segments (--k)")
-        seg.set_params(n_segments=int(k))
-    if random_state is not None and "random_state" in names:
-        seg.set_params(random_state=random_state)
+    seg = make_segmenter(method, k=k, random_state=random_state, **params)
     if k is not None and mesh.n_faces < int(k):
         raise ValueError(f"n_segments={k} exceeds the {mesh.n_faces} faces of building {mesh.id}")
-    default_k = names.get("n_segments")
+    default_k = seg.get_params().get("n_segments")
     if k is None and "n_segments" not in params and isinstance(default_k, (int, np.integer)) \
             and 0 < mesh.n_faces < default_k:
         # the method's default K on a building smaller than K (a shed of 4 triangles):
