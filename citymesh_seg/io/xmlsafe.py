@@ -4,6 +4,23 @@ Every XML reader of the package opens files through ``open_xml`` and parses with
 ``PARSER_OPTIONS``: DTDs are not loaded, entities are not resolved, the network is
 off. A document that declares entities (``<!ENTITY``, the mechanism of both XXE and
 "billion laughs") is refused before parsing starts, in constant time and memory.
+
+Namespace errors only
+---------------------
+Real producers write files in which one element or attribute uses a namespace
+prefix that is never declared (a PLATEAU ADE attribute ``<uro:buildingDetails>``
+without ``xmlns:uro``). Such a file is well-formed XML but not namespace-well-formed,
+and a strict parser refuses it. A reader that accepts them parses with
+``RECOVER_OPTIONS`` (the same options plus lxml's ``recover=True``) and calls
+``XMLErrors.check()`` after each top-level element and at the end: namespace errors
+give one warning per file (the first one's line and prefix); any other error
+(a truncated file, mismatched tags, text that is not XML) raises the usual
+InputError "not well-formed XML" with its line. libxml2 reports fatal errors even
+after its cap of 100 errors per document, so a broken file cannot hide behind many
+namespace errors (and the log a check scans stays small). Recovering from the
+start rather than after a strict attempt: libxml2's strict parser reads on past
+namespace errors and refuses the file only at its end, so a strict first pass
+would parse such a file twice.
 """
 from __future__ import annotations
 
@@ -11,11 +28,60 @@ import gzip
 import io
 import re
 
+from lxml import etree
+
 from ..errors import InputError
 
 #: keyword arguments for ``lxml.etree.iterparse`` / ``XMLParser``
 PARSER_OPTIONS = dict(resolve_entities=False, no_network=True, load_dtd=False,
                       huge_tree=False, remove_comments=True, remove_pis=True)
+#: the same with lxml's recovering parser, for readers that use ``XMLErrors``
+RECOVER_OPTIONS = dict(PARSER_OPTIONS, recover=True)
+
+_PREFIX = re.compile(r"Namespace prefix (\S+)")
+
+
+def not_well_formed(path, message: str, line) -> InputError:
+    """The InputError of a file that is not well-formed XML."""
+    return InputError(path, f"not well-formed XML: {message.strip()}", where=f"line {line}",
+                      fix="the file may be truncated or not XML")
+
+
+class XMLErrors:
+    """The error log of one ``iterparse`` run with ``RECOVER_OPTIONS``.
+
+    ``check()`` raises InputError (``not_well_formed``) for the first error that is
+    not a namespace error, and logs one warning (on ``logger``) for the first
+    namespace error of the file. ``first_namespace_error`` is that one as
+    ``(line, prefix or None, message)`` once seen.
+    """
+
+    def __init__(self, path, ctx, logger):
+        self.path = str(path)
+        self._ctx = ctx
+        self._log = logger
+        self.first_namespace_error = None
+
+    def check(self) -> None:
+        errors = self._ctx.error_log
+        if not len(errors):
+            return
+        first_ns = None
+        for e in errors:
+            if e.level < etree.ErrorLevels.ERROR:
+                continue
+            if e.domain == etree.ErrorDomains.NAMESPACE:
+                first_ns = first_ns or e
+                continue
+            raise not_well_formed(self.path, e.message, e.line)
+        if first_ns is not None and self.first_namespace_error is None:
+            m = _PREFIX.match(first_ns.message)
+            prefix = m.group(1) if m else None
+            self.first_namespace_error = (first_ns.line, prefix, first_ns.message.strip())
+            what = f"namespace prefix {prefix!r} is not declared" if prefix else "namespace error"
+            self._log.warning("%s: line %d: %s (%s); read with the recovering XML parser: elements "
+                              "and attributes with an undeclared prefix have no namespace and are ignored",
+                              self.path, first_ns.line, what, first_ns.message.strip())
 
 _PROLOG_BYTES = 1 << 20
 _ENTITY = re.compile(rb"<!ENTITY", re.IGNORECASE)
