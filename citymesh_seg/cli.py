@@ -103,6 +103,8 @@ def _method_params(items) -> dict:
 def cmd_segment(args) -> int:
     from . import io as cio
     from .api import common_crs, expand_paths, segment_files
+    from .georef import parse_srs
+    from .io.atomic import check_output_path
 
     out = args.output
     if args.format:
@@ -121,6 +123,14 @@ def cmd_segment(args) -> int:
     inputs = expand_paths(args.inputs)
     if os.path.abspath(out) in inputs:
         print(f"error: {out}: is also an input; refusing to overwrite it", file=sys.stderr)
+        return 2
+    # everything about the output is checked before anything is read
+    try:
+        check_output_path(out, inputs)
+        if args.to_crs:
+            parse_srs(args.to_crs)
+    except CityMeshError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     bar = ProgressBar()
@@ -212,11 +222,25 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate(signum, frame):
+    """SIGTERM as SystemExit: a write in progress removes its temporary file."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
+    import signal
+    import threading
+
     args = build_parser().parse_args(argv)
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    return args.func(args)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    try:
+        return args.func(args)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -130,6 +130,7 @@ from ..errors import CRSError, GeometryError, InputError, NotACityModelError
 from ..mesh import BuildingMesh
 from ..polygons import SourcePolygon, open_ring
 from . import register_reader, register_writer
+from .atomic import atomic_output, check_output_path, input_paths
 from .results import as_meshes
 from .xmlsafe import RECOVER_OPTIONS, XMLErrors, not_well_formed, open_xml
 
@@ -968,7 +969,7 @@ def _poslist(ring: np.ndarray, decimals: int) -> str:
 
 @register_writer("CityGML", ".gml", ".citygml", ".xml")
 def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod=None, decimals=3,
-                  version="2.0", attributes=True, **_ignored):
+                  version=None, attributes=True, **_ignored):
     """Write buildings as CityGML 2.0 (or 3.0) with semantic boundary surfaces.
 
     What is written (LoD, solids, attributes, BuildingParts) is described in the
@@ -989,17 +990,23 @@ def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod
     lod : int | None, the LoD written; None (default): each mesh's
         ``attributes["lod"]``, 2 when it has none
     decimals : int, decimals of the coordinates (3 = millimetres for metres)
-    version : "2.0" (default) or "3.0"
+    version : "2.0", "3.0", or None (default): 2.0, unless a building written
+        below LoD 2 carries classes, which CityGML 2.0 cannot hold (it has no
+        LoD 0/1 thematic surfaces): then 3.0, with a warning
     attributes : bool, write the name, building properties, generic attributes
         and address of ``attributes["attributes"]`` (and ``parent_attributes``)
     """
-    if str(version) not in _DIALECTS:
+    if version is not None and str(version) not in _DIALECTS:
         raise ValueError(f"version={version!r}: CityGML {', '.join(_DIALECTS)} can be written")
     if lod is not None and not (isinstance(lod, (int, np.integer)) and 0 <= int(lod) <= 4):
         raise ValueError(f"lod={lod!r}: CityGML LoDs are 0, 1, 2, 3 and 4")
     path = os.fspath(path)
-    w = _Writer(str(version), path, to_crs, lod, decimals, attributes)
     meshes, classes, surface_ids = as_meshes(meshes, classes, surface_ids)
+    check_output_path(path, input_paths(meshes))
+    if version is None:
+        version = _auto_version(meshes, classes, lod, path)
+    w = _Writer(str(version), path, to_crs, lod, decimals, attributes)
+    w.inputs = input_paths(meshes)
     groups: list = []   # the Buildings of the output, in the order they first appear
     latest: dict = {}   # object id -> its latest group (an id can come twice)
     for mesh in meshes:
@@ -1180,8 +1187,7 @@ class _Writer:
                       if k not in ("gen", "xAL") or k in self.prefixes)
         schema = self.dia["schema"] + (" " + self.dia["gen_schema"] if "gen" in self.prefixes else "")
         srs_attr = f' srsName={quoteattr(self.srs)}' if self.srs else ""
-        tmp = self.path + ".part"
-        with open(tmp, "w", encoding="utf-8") as out:
+        with atomic_output(self.path, self.inputs) as tmp, open(tmp, "w", encoding="utf-8") as out:
             out.write('<?xml version="1.0" encoding="UTF-8"?>\n')
             out.write(f'<core:CityModel {ns} xsi:schemaLocation="{schema}">\n')
             if np.isfinite(self.lo).all():
@@ -1191,7 +1197,22 @@ class _Writer:
                           f'</gml:Envelope></gml:boundedBy>\n')
             out.writelines(self.members)
             out.write("</core:CityModel>\n")
-        os.replace(tmp, self.path)
+
+
+def _auto_version(meshes, classes, lod, path) -> str:
+    """"3.0" when a building written below LoD 2 has classes (2.0 cannot hold them), else "2.0"."""
+    n = 0
+    for mesh in meshes:
+        if (int(lod) if lod is not None else _mesh_lod(mesh)) >= 2:
+            continue
+        cls = _per_polygon(classes, mesh, [p.truth for p in mesh.polygons])
+        n += any(c in _CLASSES_2 for c in cls)
+    if n:
+        log.warning("%s: written as CityGML 3.0: %d building(s) of LoD 0/1 carry roof/wall/ground "
+                    "classes, which CityGML 2.0 has no place for (version='2.0' / --citygml-version 2.0 "
+                    "writes 2.0 without them)", path, n)
+        return "3.0"
+    return "2.0"
 
 
 def _mesh_lod(mesh) -> int:

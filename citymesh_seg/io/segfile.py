@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import InputError
 from ..result import Segmentation
 from . import register_writer
+from .atomic import atomic_output, check_output_path, input_paths
 
 
 def read_seg(path) -> np.ndarray:
@@ -30,15 +31,12 @@ def write_seg(results, path, **_ignored):
     """Write labels of Segmentation results, one per line."""
     path = os.fspath(path)
     results = [results] if isinstance(results, Segmentation) else list(results)
+    check_output_path(path, input_paths(results))
     chunks, offset = [], 0
     for seg in results:
-        src = seg.mesh.attributes.get("source_path")
-        if src and os.path.abspath(src) == os.path.abspath(path):
-            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
         chunks.append(seg.labels + offset)
         offset += seg.n_segments
     labels = np.concatenate(chunks) if chunks else np.zeros(0, np.int64)
-    tmp = path + ".part"
-    np.savetxt(tmp, labels, fmt="%d")
-    os.replace(tmp, path)
+    with atomic_output(path, input_paths(results)) as tmp:
+        np.savetxt(tmp, labels, fmt="%d")
     return path

@@ -94,6 +94,7 @@ from .. import georef
 from ..errors import InputError
 from ..result import slope_azimuth
 from . import register_writer
+from .atomic import atomic_output, check_output_path, input_paths
 
 log = logging.getLogger(__name__)
 
@@ -587,11 +588,7 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
     if version not in GPKG_VERSIONS:
         raise ValueError(f"gpkg_version={gpkg_version!r}: use one of {', '.join(GPKG_VERSIONS)}")
     results = list(results)
-    target = os.path.realpath(path)
-    for seg in results:
-        src = seg.mesh.attributes.get("source_path")
-        if src and os.path.realpath(src) == target:
-            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
+    check_output_path(path, input_paths(results))
     gdf = to_geodataframe(results, level=level, to_crs=to_crs, attributes=attributes)
     stem = os.path.basename(path)[:-len(suffix)]
     dataset_options, layer_options = {}, {}
@@ -606,27 +603,36 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
         if driver == "GeoJSON":
             # strings stay strings: GDAL would write an attribute "[]" as a JSON array
             layer_options["AUTODETECT_JSON_STRINGS"] = "NO"
-    tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.part{suffix}")
-    if os.path.exists(tmp):
-        os.remove(tmp)
+    # a GeoPackage that holds other layers keeps them: only this layer is replaced
+    keep = driver == "GPKG" and _other_layers(path, name)
+    if keep:
+        log.info("%s: layer %r replaced, the other layers (%s) kept", path, name, ", ".join(keep))
     if gdf.crs is None and len(gdf):
         log.warning("%s: written without a CRS (the input has none)%s; give the input's CRS "
                     "(--crs, Python crs=) to georeference the layer", path,
                     ", and GeoJSON readers take a layer without CRS for WGS 84 longitude/latitude"
                     if driver == "GeoJSON" else "")
-    try:
+    with atomic_output(path, input_paths(results), keep_existing=bool(keep)) as tmp:
         with warnings.catch_warnings():   # pyogrio's own no-CRS warning: said above, once
             warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
             pyogrio.write_dataframe(gdf, tmp, layer=name, driver=driver, geometry_type="MultiPolygon Z",
                                     dataset_options=dataset_options or None,
                                     layer_options=layer_options or None)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     log.info("%s: %d features (%s level) in layer %r", path, len(gdf), level, name)
     return path
+
+
+def _other_layers(path, name) -> list[str]:
+    """Layers other than ``name`` of an existing GeoPackage at ``path`` ([] if none or not one)."""
+    import pyogrio
+
+    if not os.path.isfile(path):
+        return []
+    try:
+        layers = pyogrio.list_layers(path)
+    except Exception:        # not a GeoPackage (or unreadable): it is replaced as a whole
+        return []
+    return [str(n) for n, _ in layers if str(n) != name]
 
 
 register_writer("GeoPackage", ".gpkg")(_write)

@@ -34,7 +34,9 @@ def schemas(data_dir, tmp_path_factory):
         wrapper = tmp_path_factory.mktemp("xsd") / "wrapper.xsd"
         wrapper.write_text(f'<xs:schema xmlns:xs="http://www.w3.org/2001/XMLSchema" targetNamespace="urn:w">'
                            f'<xs:import namespace="http://www.opengis.net/citygml/building/{v}" '
-                           f'schemaLocation="{xsd.as_uri()}"/></xs:schema>')
+                           f'schemaLocation="{xsd.as_uri()}"/><xs:import '
+                           f'namespace="http://www.opengis.net/citygml/generics/{v}" '
+                           f'schemaLocation="{xsd.with_name("generics.xsd").as_uri()}"/></xs:schema>')
         out[v] = etree.XMLSchema(etree.parse(str(wrapper)))
     return out
 
@@ -57,11 +59,15 @@ def test_citygml_export_validates_and_round_trips(data_dir, tmp_path, schemas, n
     assert len(back) == len(meshes)
     n_poly = sum(len(m.polygons) for m in meshes)
     assert sum(len(b.skipped) for b in back) <= 0.001 * n_poly
-    for seg, b in zip(segs, back):
+    by_id = {b.id: b for b in back}
+    for seg in segs:
+        b = by_id[seg.mesh.id]
         pc, _ = seg.polygon_classes()
         # coordinates are written in mm: a sliver that rounds to zero area is reported on re-reading
         assert len(b.polygons) + len(b.skipped) == len(seg.mesh.polygons)
-        if not (b.source_crs is not None and cms.georef.is_geographic(b.source_crs)):
+        if version == "2.0" and b.attributes["lod"] < 2:   # 2.0 has no LoD 0/1 thematic surfaces
+            assert all(p.truth is None for p in b.polygons)
+        elif not (b.source_crs is not None and cms.georef.is_geographic(b.source_crs)):
             assert_same_polygon_classes(seg.mesh, pc, b, [p.truth for p in b.polygons])
         else:
             assert sorted(p.truth for p in b.polygons) == sorted(pc)
@@ -70,6 +76,29 @@ def test_citygml_export_validates_and_round_trips(data_dir, tmp_path, schemas, n
             a_pts = np.sort(seg.mesh.real_vertices, axis=0)
             b_pts = np.sort(b.real_vertices, axis=0)
             assert np.abs(a_pts - b_pts).max() < 1e-3
+
+
+def test_lod1_classes_default_to_citygml_3(data_dir, tmp_path, schemas, caplog):
+    """PLATEAU's LoD 1 buildings segmented to .gml: by default CityGML 3.0 (2.0 cannot
+    hold LoD 1 classes), every class written and read back, LoD 1 kept; LoD 2 input stays 2.0."""
+    meshes = list(cms.read(data_dir / "citygml/plateau/52397519_bldg_6697_op.gml"))
+    assert any(m.attributes["lod"] == 1 for m in meshes)
+    segs = [classify(m.without_truth()) for m in meshes]
+    out = tmp_path / "plateau.gml"
+    with caplog.at_level("WARNING", logger="citymesh_seg.io.citygml"):
+        cms.save(segs, out)
+    assert "written as CityGML 3.0" in caplog.text
+    assert schemas["3.0"].validate(etree.parse(str(out)))
+    back = {b.id: b for b in cms.read(out)}
+    assert {b.attributes["version"] for b in back.values()} == {"3.0"}
+    for seg in segs:
+        b = back[seg.mesh.id]
+        assert b.attributes["lod"] == seg.mesh.attributes["lod"]
+        pc, _ = seg.polygon_classes()
+        assert sorted(p.truth for p in b.polygons) == sorted(pc)
+    lod2 = tmp_path / "sample.gml"
+    cms.save([classify(m) for m in cms.read(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml")], lod2)
+    assert next(cms.read(lod2)).attributes["version"] == "2.0"
 
 
 def test_cityjson_export_semantics(data_dir, tmp_path):
