@@ -18,6 +18,15 @@ Polygons: a ``<triangles>`` primitive gives one SourcePolygon per triangle; a
 triangulated by ``BuildingMesh.from_polygons``). Lines and points are left out.
 Textures and images are never needed.
 
+External references: reading a .dae opens no file but the .dae itself. Image
+``<init_from>`` hrefs (textures, in ``<library_images>`` or effects) are never
+followed: pycollada is given, from memory, only ``<asset>`` and the geometry
+library, so it has no file to resolve them against and no image to load; the
+``url`` of ``<instance_geometry>`` / ``<instance_node>`` /
+``<instance_visual_scene>`` and the ``source`` of a mesh ``<input>`` must be local
+``#id`` references, anything else (``other.dae#g``, ``file:///...``, ``http://...``)
+is refused with InputError without being looked at.
+
 Units and axes: coordinates are multiplied by ``<unit meter>`` and turned to Z up
 with a proper rotation (right-handed, following the axis table of the COLLADA
 spec: right / up / toward-the-viewer axes are (x, y, z) for Y_UP, (-y, x, z) for
@@ -168,7 +177,7 @@ def parse_xml(data: bytes, label) -> etree._ElementTree:
     Refuses entity declarations (XXE), reports empty / truncated / malformed XML
     with the parser's line, and checks that the root element is ``<COLLADA>``.
     """
-    if not data.strip():
+    if not data or data.isspace():  # (no copy of a large document)
         raise InputError(label, "the file is empty", fix="export the model again")
     check_prolog(data[: 1 << 20], label)
     parser = etree.XMLParser(**dict(PARSER_OPTIONS, huge_tree=True))

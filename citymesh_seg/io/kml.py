@@ -2,8 +2,8 @@
 
 Every ``<Model>`` (in a ``<Placemark>``, also inside ``<MultiGeometry>``) is one
 building: its ``<Link><href>`` .dae (relative to the KML file, or a member of the
-KMZ archive, read in memory) is read whole with the COLLADA reader's internals
-(``collada.load_model``: node transforms, ``<unit meter>`` and ``<up_axis>``
+KMZ archive; see "Linked files" and "Limits" below) is read whole with the
+COLLADA reader's internals (``collada.load_model``: node transforms, ``<unit meter>`` and ``<up_axis>``
 applied, giving metres, Z up), then
 
 1. ``<Scale>`` x, y, z multiplies the model's axes;
@@ -29,27 +29,64 @@ relative to the ground. One CRS serves the whole file (the first model's zone
 and height kind); every building records its own ``altitude_mode``.
 
 ``<NetworkLink>`` to local .kml / .kmz files (relative paths, Windows
-backslashes accepted) are followed recursively (3DCityDB tiled exports:
-``Railway_Scene_LoD3.kml`` -> ``Tiles/0/0/..._collada.kml``); links to the web are
-skipped with a warning.
+backslashes accepted) are followed, depth first, each file once (3DCityDB tiled
+exports: ``Railway_Scene_LoD3.kml`` -> ``Tiles/0/0/..._collada.kml``);
+``follow_network_links=False`` leaves them all alone.
 
-Models whose .dae is missing: ``missing="raise"`` (default) raises InputError
-before any building is produced, naming the first missing href and how many are
-missing; ``missing="skip"`` logs them, lists them in ``meta["missing"]`` and
-reads the others.
+Linked files (confinement)
+--------------------------
+The ``<Link><href>`` (or ``<Url>``) of a ``<Model>`` or ``<NetworkLink>`` is read only
+when it names a file inside the input's folder (the folder of the .kml / .kmz
+given; ``link_root=`` names another folder) or a member of a KMZ archive. In a
+KMZ, a relative href names a member, else a file relative to the archive's
+folder; an href starting with ``/`` names the member of that name, else a disk
+path. The check is on the real path (``os.path.realpath``: a symbolic link in the
+folder that points outside counts as outside), so ``..``, absolute paths
+(``/etc/shadow``, ``/proc/self/environ``, ``file:///...``) and such links are
+refused with one InputError, "href ... is outside the folder ...", that is the
+same whether the target exists or not, before anything is read. Nothing is ever
+fetched from the network: an href with a scheme other than ``file:`` (``http:``,
+``https:``, ``ftp:``, ...) or a ``file:`` URL with a host is refused ("nothing is
+fetched from the network"). Refusals do not depend on ``missing``.
+
+Models whose .dae is inside but missing: ``missing="raise"`` (default) raises
+InputError before any building is produced, naming the first missing href and
+how many are missing; ``missing="skip"`` logs them, lists them in
+``meta["missing"]`` and reads the others.
+
+Limits
+------
+KMZ members are decompressed in 1 MB chunks (never read whole first) and refused
+with InputError "KMZ member X expands beyond N MB" once they pass the smaller of
+
+* ``KMZ_MAX_MEMBER_MB`` = 256 MB (option ``max_member_mb``), and
+* ``KMZ_MAX_EXPANSION_RATIO`` = 100 times the member's compressed size (option
+  ``max_expansion_ratio``; real KML / COLLADA compress 3-20 times, a zip bomb
+  about 1000 times); members up to ``KMZ_RATIO_FREE_MB`` = 1 MB are never
+  refused for their ratio.
+
+A size declared in the archive beyond the limit is refused before
+decompressing. Only stored and deflate members are read (bzip2 / LZMA members,
+which zipfile would decompress without a bound, are refused); a corrupt or
+encrypted member is an InputError "cannot be read". Files on disk are read as
+they are (their size is their real content). Chains of ``<NetworkLink>`` are
+walked without recursion, so their depth is not limited.
 
 Building id: the Placemark's ``id``, else its ``<name>``, else ``<kml stem>/<index>``
 (made unique with a ``/<k>`` suffix).
 """
 from __future__ import annotations
 
+import io
 import logging
 import os
 import posixpath
+import re
 import zipfile
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
-from urllib.parse import unquote
+from urllib.parse import unquote, urlsplit
 
 import numpy as np
 import pyproj
@@ -74,6 +111,24 @@ _KML_VERSIONS = {
 }
 
 
+# ------------------------------------------------------------------- limits
+#: absolute cap, in MB (2**20 bytes), on the expanded size of one KMZ member (the
+#: KML or a .dae); reader option ``max_member_mb``
+KMZ_MAX_MEMBER_MB = 256
+#: cap on a KMZ member's expanded size as a multiple of its compressed size (real
+#: KML and COLLADA compress 3-20 times; a zip bomb about 1000 times); reader option
+#: ``max_expansion_ratio``. Members up to ``KMZ_RATIO_FREE_MB`` are never refused
+#: for their ratio.
+KMZ_MAX_EXPANSION_RATIO = 100
+#: expanded size (MB) below which the expansion ratio is not checked
+KMZ_RATIO_FREE_MB = 1
+_MB = 1 << 20
+_CHUNK = 1 << 20  # bytes decompressed per step
+_SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]+):")
+_DRIVE = re.compile(r"^[A-Za-z]:/")
+_METHODS = {zipfile.ZIP_BZIP2: "bzip2", zipfile.ZIP_LZMA: "LZMA", 9: "deflate64"}
+
+
 # ---------------------------------------------------------------- locations
 @dataclass(frozen=True)
 class _Loc:
@@ -90,11 +145,35 @@ class _Loc:
         return posixpath.dirname(self.path) if self.zip else os.path.dirname(self.path)
 
 
-class _Files:
-    """Reads disk files and KMZ members, keeping opened archives."""
+def _mb(n: int) -> str:
+    """``n`` bytes as MB (2**20 bytes) for messages: '256', '1.5'."""
+    x = n / _MB
+    return f"{x:.0f}" if x >= 10 else f"{x:.3g}"
 
-    def __init__(self):
+
+def _inside(path: str, root: str) -> bool:
+    """Whether ``path``, all symbolic links resolved, lies in the folder ``root`` (a real path)."""
+    real = os.path.realpath(path)
+    return real == root or real.startswith(root.rstrip(os.sep) + os.sep)
+
+
+class _Files:
+    """Reads disk files and KMZ members, keeping opened archives.
+
+    Confinement: ``resolve`` gives only files whose real path (symbolic links
+    resolved) is inside ``root``, or members of a KMZ archive that is; any other
+    href raises one InputError that does not depend on whether the target exists.
+    Archive members are decompressed in chunks, at most ``max_member`` bytes and
+    ``max_ratio`` times their compressed size (above ``ratio_free`` bytes).
+    """
+
+    def __init__(self, root: str, *, max_member: int, max_ratio: float, ratio_free: int = KMZ_RATIO_FREE_MB * _MB):
+        self.root = os.path.realpath(root)
+        self.max_member = max_member
+        self.max_ratio = max_ratio
+        self.ratio_free = ratio_free
         self._zips: dict = {}
+        self._names: dict = {}
 
     def zipfile(self, path) -> zipfile.ZipFile:
         if path not in self._zips:
@@ -103,45 +182,121 @@ class _Files:
             except (zipfile.BadZipFile, OSError) as exc:
                 raise InputError(path, f"not a readable KMZ (zip) archive ({exc})",
                                  fix="a .kmz is a zip file holding doc.kml; check that it is complete") from None
+            self._names[path] = set(self._zips[path].namelist())
         return self._zips[path]
+
+    def names(self, path) -> set:
+        """The member names of the archive ``path``."""
+        self.zipfile(path)
+        return self._names[path]
 
     def exists(self, loc: _Loc) -> bool:
         if loc.zip:
-            return loc.path in self.zipfile(loc.zip).namelist()
+            return loc.path in self.names(loc.zip)
         return os.path.isfile(loc.path)
+
+    def member_limit(self, archive: str, info: zipfile.ZipInfo) -> tuple:
+        """(bytes the member ``info`` of ``archive`` may expand to, compressed bytes it counts from).
+
+        The compressed size is the archive's claim, at most the archive's size.
+        """
+        compressed = min(info.compress_size, os.path.getsize(archive))
+        by_ratio = max(self.max_ratio * compressed, self.ratio_free)
+        return int(min(self.max_member, by_ratio)), compressed
+
+    def _read_member(self, loc: _Loc) -> bytes:
+        """A KMZ member's bytes, decompressed in chunks and refused past its limit."""
+        z = self.zipfile(loc.zip)
+        info = z.getinfo(loc.path)
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            method = _METHODS.get(info.compress_type, "an unknown method")
+            raise InputError(loc.zip, f"KMZ member {loc.path} is compressed with {method} "
+                             f"(method {info.compress_type}), not deflate",
+                             fix="KMZ archives use deflate (or no) compression; zip it again")
+        limit, compressed = self.member_limit(loc.zip, info)
+        buf = io.BytesIO()  # (getvalue() hands over its buffer: no second copy)
+        n = 0
+        if info.file_size <= limit:  # else refused before decompressing anything
+            with z.open(info) as f:  # the declared size is only a claim: count what comes out
+                while n <= limit:
+                    chunk = f.read(_CHUNK)
+                    if not chunk:
+                        break
+                    n += buf.write(chunk)
+        if info.file_size > limit or n > limit:
+            ratio = "" if limit == self.max_member else f", more than {self.max_ratio:g} times its {compressed} " \
+                                                        "compressed bytes"
+            raise InputError(loc.zip, f"KMZ member {loc.path} expands beyond {_mb(limit)} MB{ratio}",
+                             fix="a genuine archive can be read with larger limits: max_member_mb= "
+                                 f"(default {KMZ_MAX_MEMBER_MB}) and max_expansion_ratio= "
+                                 f"(default {KMZ_MAX_EXPANSION_RATIO})")
+        return buf.getvalue()
 
     def read(self, loc: _Loc) -> bytes:
         try:
             if loc.zip:
-                return self.zipfile(loc.zip).read(loc.path)
+                return self._read_member(loc)
             with open(loc.path, "rb") as f:
                 return f.read()
-        except (OSError, KeyError, zipfile.BadZipFile) as exc:
+        except (OSError, KeyError, EOFError, zlib.error, zipfile.BadZipFile, RuntimeError,
+                NotImplementedError) as exc:  # unreadable, corrupt, encrypted
             raise InputError(loc.label, f"cannot be read ({exc})") from None
 
-    def resolve(self, base: _Loc, href: str) -> _Loc | None:
-        """The file ``href`` (relative to ``base``'s folder) names; None for web links."""
-        h = unquote(href.strip()).replace("\\", "/")
-        if h.lower().startswith("file://"):
-            h = h[7:]
-        if "://" in h:
-            return None
-        if base.zip:
-            member = posixpath.normpath(posixpath.join(base.dirname(), h)) if not h.startswith("/") else h[1:]
-            loc = _Loc(member, base.zip)
-            if not member.startswith("../") and member in self.zipfile(base.zip).namelist():
-                return loc
+    def resolve(self, base: _Loc, href: str, element: str, where: str) -> _Loc:
+        """The file ``href`` (relative to ``base``'s folder) names, confined to ``root``.
+
+        In a KMZ, a relative href names a member of the archive, else a file
+        relative to the archive's folder. Web addresses (any scheme but
+        ``file:``), absolute paths, ``..`` and symbolic links that leave ``root``
+        raise InputError naming ``base``, ``element`` and ``where``; the message
+        is the same whether the target exists or not.
+        """
+        h = href.strip().replace("\\", "/")
+        m = _SCHEME.match(h)
+        if m and m.group(1).lower() == "file":
+            u = urlsplit(h)
+            if u.netloc not in ("", "localhost"):
+                self._refuse_web(base, href, element, where, f"a file on the host {u.netloc!r}")
+            h = u.path
+        elif m:
+            self._refuse_web(base, href, element, where, f"a {m.group(1).lower()}: address")
+        h = unquote(h)
+        absolute = h.startswith("/") or bool(_DRIVE.match(h))
+        if base.zip and not absolute:
+            member = posixpath.normpath(posixpath.join(base.dirname(), h))
+            if not member.startswith("../") and member != ".." and member in self.names(base.zip):
+                return _Loc(member, base.zip)
             # KMZ links may leave the archive: relative to the archive's folder
             disk = os.path.normpath(os.path.join(os.path.dirname(base.zip), member))
-            return _Loc(disk) if os.path.isfile(disk) else loc
-        if os.path.isabs(h):
-            return _Loc(os.path.normpath(h))
-        return _Loc(os.path.normpath(os.path.join(base.dirname(), h)))
+            if not _inside(disk, self.root):
+                self._refuse_outside(base, href, element, where)
+            return _Loc(disk) if os.path.isfile(disk) else _Loc(member, base.zip)
+        if base.zip and absolute and h[1:] in self.names(base.zip):
+            return _Loc(h[1:], base.zip)  # archive-rooted member
+        disk = os.path.normpath(h if absolute else os.path.join(base.dirname(), h))
+        if (_DRIVE.match(h) and not os.path.isabs(h)) or not _inside(disk, self.root):
+            # a Windows drive path names no file here; any other path must stay inside root
+            self._refuse_outside(base, href, element, where)
+        return _Loc(disk)
+
+    def _refuse_outside(self, base, href, element, where):
+        raise InputError(base.label, f"{element} href {href!r} is outside the folder {self.root}: linked files "
+                         "are read only from inside the input's folder or its KMZ archive (symbolic links "
+                         "included), never elsewhere", where=where,
+                         fix="put the file in the input's folder and link it by a relative path, or read "
+                             "with link_root= a folder that holds both")
+
+    def _refuse_web(self, base, href, element, where, what):
+        raise InputError(base.label, f"{element} href {href!r} is {what}: nothing is fetched from the network",
+                         where=where, fix="download the file into the input's folder and link it by a relative "
+                                          "path" + (", or read with follow_network_links=False"
+                                                    if element == "<NetworkLink>" else ""))
 
     def close(self):
         for z in self._zips.values():
             z.close()
         self._zips.clear()
+        self._names.clear()
 
 
 def _root_kml(files: _Files, path: str) -> _Loc:
@@ -166,7 +321,7 @@ def _local(tag) -> str:
 
 
 def _parse_kml(data: bytes, label):
-    if not data.strip():
+    if not data or data.isspace():
         raise InputError(label, "the file is empty")
     check_prolog(data[: 1 << 20], label)
     try:
@@ -207,7 +362,7 @@ class _Placement:
 
     id: str | None
     href: str
-    loc: _Loc | None
+    loc: _Loc
     kml: str
     where: str
     lon: float
@@ -230,16 +385,24 @@ def _href(el):
     return None
 
 
-def _collect(files: _Files, loc: _Loc, out: list, visited: set, follow: bool, meta: dict, top_version: list):
-    """Append the _Placements of a KML file (and of the local KML files it links) to ``out``."""
-    if loc in visited:
-        return
-    visited.add(loc)
-    root = _parse_kml(files.read(loc), loc.label)
+def _collect(files: _Files, start: _Loc, follow: bool) -> tuple:
+    """The _Placements of a KML file and of the local KML files it links, in document order.
+
+    Depth first without recursion (a chain of links cannot exhaust the stack);
+    every file is read once. Returns (placements, KML version of ``start``).
+    """
+    out: list = []
+    visited = {start}
+    root = _parse_kml(files.read(start), start.label)
     ns = root.tag[1:].split("}")[0] if root.tag.startswith("{") else ""
-    if not top_version:
-        top_version.append(_KML_VERSIONS.get(ns, "2.2" if not ns else None))
-    for el in root.iter(etree.Element):
+    version = _KML_VERSIONS.get(ns, "2.2" if not ns else None)
+    stack = [(start, root.iter(etree.Element))]
+    while stack:
+        loc, elements = stack[-1]
+        el = next(elements, None)
+        if el is None:
+            stack.pop()
+            continue
         name = _local(el.tag)
         if name == "Model":
             out.append(_placement(files, loc, el))
@@ -247,17 +410,18 @@ def _collect(files: _Files, loc: _Loc, out: list, visited: set, follow: bool, me
             href = _href(el)
             if not href:
                 continue
-            target = files.resolve(loc, href)
-            if target is None:
-                log.warning("%s: <NetworkLink> to %s not followed (web link)", loc.label, href)
-                meta.setdefault("network_links_skipped", []).append(href)
-                continue
+            where = f"line {el.sourceline}"
+            target = files.resolve(loc, href, "<NetworkLink>", where)
             if not files.exists(target):
                 raise InputError(loc.label, f"<NetworkLink> href {href!r} names a file that does not exist "
-                                 f"({target.label})", where=f"line {el.sourceline}")
+                                 f"({target.label})", where=where)
             if target.path.lower().endswith(".kmz") and not target.zip:
                 target = _root_kml(files, target.path)
-            _collect(files, target, out, visited, follow, meta, top_version)
+            if target in visited:
+                continue
+            visited.add(target)
+            stack.append((target, _parse_kml(files.read(target), target.label).iter(etree.Element)))
+    return out, version
 
 
 def _placement(files: _Files, loc: _Loc, model) -> _Placement:
@@ -274,6 +438,7 @@ def _placement(files: _Files, loc: _Loc, model) -> _Placement:
     href = _href(model)
     if href is None:
         raise InputError(label, "<Model> has no <Link><href> to a .dae", where=where)
+    target = files.resolve(loc, href, "<Model>", where)
     location = _child(model, "Location")
     if location is None:
         raise InputError(label, "<Model> has no <Location>", where=where,
@@ -290,7 +455,7 @@ def _placement(files: _Files, loc: _Loc, model) -> _Placement:
     orient = _child(model, "Orientation")
     scale_el = _child(model, "Scale")
     scale = np.array([_num(scale_el, k, 1.0, label, where) for k in ("x", "y", "z")])
-    return _Placement(id=pid or pname, href=href, loc=files.resolve(loc, href), kml=label, where=where,
+    return _Placement(id=pid or pname, href=href, loc=target, kml=label, where=where,
                       lon=lon, lat=lat, alt=alt, altitude_mode=mode,
                       heading=_num(orient, "heading", 0.0, label, where),
                       tilt=_num(orient, "tilt", 0.0, label, where),
@@ -329,7 +494,8 @@ def _file_crs(p: _Placement):
 
 @register_reader("KML", ".kml", ".kmz")
 def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: bool = True,
-             truth_from_material: bool = True, **options):
+             truth_from_material: bool = True, link_root=None, max_member_mb: float = KMZ_MAX_MEMBER_MB,
+             max_expansion_ratio: float = KMZ_MAX_EXPANSION_RATIO, **options):
     """Yield one BuildingMesh per KML ``<Model>`` (see the module docstring).
 
     Parameters
@@ -337,7 +503,12 @@ def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: 
     path : .kml or .kmz
     meta : filled with ``format``, ``version`` ("2.2"), ``crs``, ``n_models``, ``missing``
     missing : "raise" | "skip", what to do about models whose .dae does not exist
+        (inside the folder; links that leave it are always refused)
     follow_network_links : read the local KML files ``<NetworkLink>`` points at
+    link_root : folder that every linked file must be in (default: the input's folder)
+    max_member_mb : MB (2**20 bytes) a KMZ member may expand to (default ``KMZ_MAX_MEMBER_MB``)
+    max_expansion_ratio : times its compressed size a KMZ member may expand to
+        (default ``KMZ_MAX_EXPANSION_RATIO``; not checked up to ``KMZ_RATIO_FREE_MB``)
 
     Yields
     ------
@@ -345,23 +516,27 @@ def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: 
     """
     if missing not in ("raise", "skip"):
         raise ValueError(f"missing={missing!r}: choose 'raise' or 'skip'")
+    for name, v in (("max_member_mb", max_member_mb), ("max_expansion_ratio", max_expansion_ratio)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise ValueError(f"{name}={v!r}: give a positive number")
     if options:
         log.debug("read_kml: options %s not used", sorted(options))
     path = os.path.abspath(str(path))
-    files = _Files()
+    root = os.path.dirname(path) if link_root is None else os.path.abspath(os.fspath(link_root))
+    if link_root is not None and not os.path.isdir(root):
+        raise ValueError(f"link_root={str(link_root)!r} is not a folder")
+    files = _Files(root, max_member=int(max_member_mb * _MB), max_ratio=float(max_expansion_ratio))
     try:
         start = _root_kml(files, path)
-        placements: list = []
-        version: list = []
-        _collect(files, start, placements, set(), follow_network_links, meta, version)
-        meta["version"] = version[0] if version else None
+        placements, version = _collect(files, start, follow_network_links)
+        meta["version"] = version
         meta["n_models"] = len(placements)
-        absent = [p for p in placements if p.loc is None or not files.exists(p.loc)]
+        absent = [p for p in placements if not files.exists(p.loc)]
         meta["missing"] = [p.href for p in absent]
         if absent:
             first = absent[0]
             msg = (f"{len(absent)} of {len(placements)} models link to a .dae that is missing; "
-                   f"the first: href {first.href!r} ({first.loc.label if first.loc else 'web link, not fetched'})")
+                   f"the first: href {first.href!r} ({first.loc.label})")
             if missing == "raise":
                 raise InputError(first.kml, msg, where=first.where,
                                  fix="put the .dae files where the hrefs point, or read with missing='skip' (--skip-missing)")

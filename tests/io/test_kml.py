@@ -1,6 +1,7 @@
 """KML / KMZ reader: COLLADA models placed by <Model><Location>/<Orientation>/<Scale>."""
 from __future__ import annotations
 
+import shutil
 import zipfile
 
 import numpy as np
@@ -26,10 +27,10 @@ def hausdorff(a, b) -> float:
 
 def macky_kml(data_dir, href=None, heading=0, tilt=0, roll=0, scale=(1, 1, 1), mode="relativeToGround",
               lon=MACKY_LON, lat=MACKY_LAT, alt=0):
-    """The text of macky-normal.kml with other placement values (href absolute unless given)."""
+    """The text of macky-normal.kml with other placement values (href geometry/CU-Macky.dae unless given)."""
     text = (data_dir / "collada/kml-samples/macky-normal.kml").read_text()
-    href = href or str(data_dir / "collada/kml-samples/geometry/CU-Macky.dae")
-    text = text.replace("<href>geometry/CU-Macky.dae</href>", f"<href>{href}</href>")
+    if href:
+        text = text.replace("<href>geometry/CU-Macky.dae</href>", f"<href>{href}</href>")
     text = text.replace("<heading>0</heading>\n        <tilt>0</tilt>\n        <roll>0</roll>",
                         f"<heading>{heading}</heading><tilt>{tilt}</tilt><roll>{roll}</roll>")
     text = text.replace("<x>1</x>\n        <y>1</y>\n        <z>1</z>",
@@ -42,6 +43,12 @@ def macky_kml(data_dir, href=None, heading=0, tilt=0, roll=0, scale=(1, 1, 1), m
 
 
 def write(tmp_path, name, text):
+    """``tmp_path / name`` holding ``text``, with geometry/CU-Macky.dae beside it (links stay in the folder)."""
+    from tests.conftest import DATA
+    dae = tmp_path / "geometry" / "CU-Macky.dae"
+    if not dae.exists():
+        dae.parent.mkdir(exist_ok=True)
+        shutil.copyfile(DATA / "collada/kml-samples/geometry/CU-Macky.dae", dae)
     p = tmp_path / name
     p.write_text(text)
     return p
