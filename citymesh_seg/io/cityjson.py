@@ -67,6 +67,38 @@ wins. CityJSON coordinates are always x, y, z (easting/longitude first).
 Geographic CRSs are converted to a metric CRS at read time (the local UTM zone,
 chosen once per file, or ``target_crs``); ``source_crs`` keeps the file's CRS.
 
+Broken parts and hostile input
+------------------------------
+Only the package's errors come out of the reader (InputError and its subclasses,
+naming the file, the JSON path or line, and the fix); OverflowError,
+RecursionError, TypeError ... on malformed content become InputError.
+
+* One bad part does not lose the rest. A CityObject that cannot be read (a vertex
+  index out of range, bad semantics, a broken template, a member of the wrong type)
+  is skipped with a warning and listed in ``meta["skipped_objects"]`` and
+  ``meta["failed_buildings"]`` as (id, message); a broken BuildingInstallation
+  leaves its building without it. A CityJSONSeq line that cannot be read (not JSON,
+  truncated, a bad vertex) is skipped with a warning naming the file and the line,
+  and listed in ``meta["failed_features"]`` as (line number, message). The first
+  ``WARN_FIRST`` (5) errors of a file are warnings, then one summary. A broken
+  header (line 1 of a CityJSONSeq), ``transform``, ``vertices`` array or JSON
+  text fails the whole file, and so does a file where nothing could be read
+  because of such errors (the first error is raised, with the count of the others).
+* JSON: nesting deeper than Python's recursion limit (about 1000 levels) is "JSON
+  nested too deeply"; an integer longer than ``sys.get_int_max_str_digits()`` (4300)
+  is refused. Numbers that overflow float64 (``1e400`` is Infinity, a 401-digit
+  integer) are refused where a number is needed (vertices, transform,
+  transformationMatrix, indices).
+* Limits (module constants, each a reader option): ``MAX_COORDINATE`` (1e12,
+  ``max_coordinate=``): real coordinates beyond +-1e12 are refused, naming
+  ``transform.scale`` / ``transform.translate`` when the transform makes them so
+  (scale 1e308), the vertex otherwise, ``transformationMatrix`` for a
+  GeometryInstance; a zero or subnormal scale (below 2.2e-308, e.g. 1e-320) is
+  refused as an underflow. No numpy warning leaks. ``MAX_ATTRIBUTE_DEPTH`` (100,
+  ``max_attribute_depth=``): a CityObject whose ``attributes`` / ``address`` nest
+  deeper is skipped with an error (JSON writers recurse: such values cannot be
+  written back).
+
 Writing
 -------
 ``write_cityjson`` writes CityJSON 2.0 from the mesh attributes above, whichever
@@ -95,6 +127,9 @@ reader made the mesh (CityGML, CityJSON, or none):
   compounds and 3D projected CRSs without code by the horizontal code), and
   ``geographicalExtent``.
 
+Attribute values that are NaN or Infinity (a JSON ``1e400`` is read as Infinity)
+cannot be JSON: they are written as null, with one warning per file.
+
 The file is written to a temporary file beside the target and moved into place, so
 an error leaves nothing half-written; an input file of the meshes is never
 overwritten.
@@ -107,8 +142,10 @@ import logging
 import math
 import os
 import re
+import reprlib
+import sys
 import tempfile
-from typing import Callable, Iterator
+from typing import Callable, Iterator, NamedTuple
 
 import numpy as np
 import pyproj
@@ -133,6 +170,17 @@ VERSIONS = ("1.0", "1.1", "2.0")
 SOLID_TYPES = ("Solid", "CompositeSolid", "MultiSolid")
 #: Metres: vertices closer than this are the same when two geometries' surfaces are compared.
 DUPLICATE_TOL = 1e-3
+#: Limit (reader option ``max_coordinate``): real coordinates (after the ``transform``)
+#: beyond +-1e12 (a billion kilometres) are refused naming the transform or the vertex. No
+#: CRS has such coordinates; geometry computed from them (areas, normals) overflows float64.
+MAX_COORDINATE = 1e12
+#: Limit (reader option ``max_attribute_depth``): a CityObject whose ``attributes`` /
+#: ``address`` nest arrays and objects deeper than this is skipped with an error (such
+#: values cannot be written back: JSON encoders recurse). Real attributes nest 1-3 levels.
+MAX_ATTRIBUTE_DEPTH = 100
+#: Errors of broken CityObjects / CityJSONSeq lines logged as warnings per file; the
+#: others are counted in one closing warning (all are in ``meta``).
+WARN_FIRST = 5
 _LOD_RE = re.compile(r"^\d(\.\d)?$")
 
 
@@ -186,6 +234,54 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
 
 
+def _finite(x) -> bool:
+    """A number that is a finite float64: not NaN / Infinity (``1e400`` as a JSON float
+    is Infinity) and not an integer beyond float64 (``1e400`` written as 401 digits)."""
+    if not _is_number(x):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 3, 6, 4, 40, 24, 40
+
+
+def _brief(x, n: int = 60) -> str:
+    """A short repr of a JSON value for messages (bounded depth: no recursion on deep arrays)."""
+    return _REPR.repr(x)[:n]
+
+
+def _depth_exceeds(x, limit: int) -> bool:
+    """Whether arrays / objects in ``x`` nest deeper than ``limit`` levels (iterative)."""
+    stack = [(x, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (list, dict)):
+            if d > limit:
+                return True
+            stack.extend((c, d + 1) for c in (v.values() if isinstance(v, dict) else v))
+    return False
+
+
+def _loads(text: str, path, where: str | None = None):
+    """``json.loads``; a nesting deeper than Python's recursion limit and an integer of more
+    digits than ``sys.get_int_max_str_digits()`` become InputError (JSONDecodeError passes)."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        raise
+    except RecursionError:
+        raise InputError(path, f"JSON nested too deeply (more than about {sys.getrecursionlimit()} levels of "
+                         f"arrays / objects)", where=where,
+                         fix="CityJSON nests about 10 levels; the file is not CityJSON or is corrupt") from None
+    except ValueError:  # "Exceeds the limit (4300 digits) for integer string conversion"
+        raise InputError(path, f"an integer has more than {sys.get_int_max_str_digits()} digits", where=where,
+                         fix="no CityJSON number is that long; the file is corrupt") from None
+
+
 def _parse_json(text: str, path, where: str | None = None, complete: bool = True):
     """``json.loads`` with errors that name the line and column and say what to do.
 
@@ -193,7 +289,7 @@ def _parse_json(text: str, path, where: str | None = None, complete: bool = True
     final newline (a truncated download ends like that).
     """
     try:
-        return json.loads(text)
+        return _loads(text, path, where)
     except json.JSONDecodeError as e:
         stripped = len(text.rstrip())
         at_end = e.pos >= stripped or (e.msg.startswith("Unterminated string") and '"' not in text[e.pos + 1:])
@@ -213,8 +309,6 @@ def _parse_json(text: str, path, where: str | None = None, complete: bool = True
                                  "a pretty-printed CityJSON file needs the suffix .json") from None
         raise InputError(path, f"not valid JSON: {e.msg} at {pos}", where=where,
                          fix="check that this is a CityJSON file and that it was not edited by hand") from None
-    except RecursionError:
-        raise InputError(path, "JSON nested too deeply", where=where, fix="the file is not CityJSON") from None
 
 
 def _version(doc: dict, path, where=None) -> str | None:
@@ -222,7 +316,7 @@ def _version(doc: dict, path, where=None) -> str | None:
     if v is None:
         log.warning("%s: no \"version\"; read as CityJSON 2.0", path)
         return None
-    s = str(v).strip()
+    s = (v if isinstance(v, str) else _brief(v)).strip()
     m = re.match(r"^(\d+)\.(\d+)", s)
     norm = f"{m.group(1)}.{m.group(2)}" if m else s
     if norm not in VERSIONS:
@@ -251,12 +345,29 @@ def _check_type(doc, path, where=None, expected="CityJSON"):
     if t is None:
         raise err(path, f'not a CityJSON file: no "type": "{expected}"', where=where,
                   fix="this JSON is something else (GeoJSON, 3D Tiles, ...); convert it to CityJSON")
-    raise err(path, f'not a CityJSON file: "type" is {t!r}, not "{expected}"', where=where,
+    raise err(path, f'not a CityJSON file: "type" is {_brief(t)}, not "{expected}"', where=where,
               fix="convert the file to CityJSON")
 
 
-def _decode_transform(tr, path, where="transform"):
-    """(scale (3,), translate (3,)) float64 of a ``transform`` member, or None."""
+class _Transform(NamedTuple):
+    """A decoded ``transform``: real = integer * scale + translate."""
+
+    scale: np.ndarray      # (3,) float64, non-zero, normal (not subnormal)
+    translate: np.ndarray  # (3,) float64
+    where: str             # "transform" or "line 1: transform", for messages
+
+
+_TINY = float(np.finfo(np.float64).tiny)  # smallest normal float64, 2.2e-308
+
+
+def _decode_transform(tr, path, where="transform", max_coordinate: float = MAX_COORDINATE):
+    """The ``_Transform`` of a ``transform`` member, or None.
+
+    Refused (InputError naming ``transform.scale`` / ``transform.translate``): not 3
+    finite numbers (a JSON ``1e400`` is Infinity, a 401-digit integer overflows), a zero
+    or subnormal scale (below 2.2e-308: the coordinates would lose their precision or
+    vanish), a translation beyond ``max_coordinate``.
+    """
     if tr is None:
         return None
     if not isinstance(tr, dict):
@@ -265,19 +376,34 @@ def _decode_transform(tr, path, where="transform"):
     out = []
     for key in ("scale", "translate"):
         v = tr.get(key)
-        if not (isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v)
-                and all(math.isfinite(x) for x in v)):
-            raise InputError(path, f"{key} is {v!r}, not 3 finite numbers", where=f"{where}.{key}",
+        if not (isinstance(v, list) and len(v) == 3 and all(_finite(x) for x in v)):
+            raise InputError(path, f"{key} is {_brief(v)}, not 3 finite numbers", where=f"{where}.{key}",
                              fix="fix the transform of the file")
         out.append(np.asarray(v, dtype=np.float64))
-    if (out[0] == 0).any():
-        raise InputError(path, f"scale {out[0].tolist()} has a zero", where=f"{where}.scale",
+    scale, translate = out
+    if (scale == 0).any():
+        raise InputError(path, f"scale {scale.tolist()} has a zero", where=f"{where}.scale",
                          fix="the scale factors must be non-zero")
-    return out[0], out[1]
+    if (np.abs(scale) < _TINY).any():
+        raise InputError(path, f"scale {scale.tolist()} underflows: below the smallest normal float64 ({_TINY:.4g}), "
+                         "coordinates would lose their precision", where=f"{where}.scale",
+                         fix="CityJSON scales are like 0.001 (millimetres); fix the transform of the file")
+    if (np.abs(translate) > max_coordinate).any():
+        raise InputError(path, f"translate {translate.tolist()} is beyond +-{max_coordinate:g}",
+                         where=f"{where}.translate",
+                         fix="fix the transform of the file, or raise the reader option max_coordinate")
+    return _Transform(scale, translate, where)
 
 
-def _decode_vertices(raw, transform, path, where="vertices", what="the file") -> np.ndarray:
-    """(n, 3) float64 real coordinates of a ``vertices`` array (``transform`` applied)."""
+def _decode_vertices(raw, transform, path, where="vertices", what="the file",
+                     max_coordinate: float = MAX_COORDINATE) -> np.ndarray:
+    """(n, 3) float64 real coordinates of a ``vertices`` array (``transform`` applied).
+
+    Refused: a vertex that is not 3 finite numbers (GeometryError naming it), and real
+    coordinates beyond ``max_coordinate`` or overflowing float64 (InputError naming
+    ``transform.scale`` / ``transform.translate`` when the transform makes them so, else
+    GeometryError naming the vertex). No numpy warning leaks.
+    """
     if raw is None:
         prefix = where[:-len("vertices")].rstrip(": ") if where.endswith("vertices") else where
         raise InputError(path, f'{what} has no "vertices" array', where=prefix or None,
@@ -289,24 +415,60 @@ def _decode_vertices(raw, transform, path, where="vertices", what="the file") ->
     try:
         a = np.asarray(raw)
         ok = a.ndim == 2 and a.shape[1] == 3 and a.dtype.kind in "iuf"
-    except (ValueError, TypeError, OverflowError):
+    except (ValueError, TypeError, OverflowError, RecursionError):
         ok = False
     if not ok:
         for i, p in enumerate(raw):
             if not (isinstance(p, list) and len(p) == 3 and all(_is_number(c) for c in p)):
-                raise GeometryError(path, f"vertex is {str(p)[:60]}, not 3 numbers", where=f"{where}[{i}]",
+                raise GeometryError(path, f"vertex is {_brief(p)}, not 3 numbers", where=f"{where}[{i}]",
                                     fix="every vertex is [x, y, z]")
+            if not all(_finite(c) for c in p):
+                raise GeometryError(path, f"vertex {_brief(p)} is not finite (a number overflows float64)",
+                                    where=f"{where}[{i}]",
+                                    fix="NaN / Infinity are not coordinates; fix or remove those vertices in the "
+                                        "exporter")
         a = np.asarray(raw, dtype=np.float64)
     v = a.astype(np.float64)
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise GeometryError(path, f"vertex {raw[i]} is not finite ({int(bad.sum())} of {len(v)} vertices are not)",
-                            where=f"{where}[{i}]",
+        raise GeometryError(path, f"vertex {_brief(raw[i])} is not finite ({int(bad.sum())} of {len(v)} vertices "
+                            f"are not)", where=f"{where}[{i}]",
                             fix="NaN / Infinity are not coordinates; fix or remove those vertices in the exporter")
-    if transform is not None:
-        v = v * transform[0] + transform[1]
-    return v
+    if transform is None:
+        _check_range(v, path, max_coordinate, where, "vertex", raw)
+        return v
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        scaled = v * transform.scale
+        _check_range(scaled, path, max_coordinate, f"{transform.where}.scale", "scale times vertex", raw, where)
+        real = scaled + transform.translate
+    _check_range(real, path, max_coordinate, f"{transform.where}.translate", "translate plus vertex", raw, where)
+    return real
+
+
+def _check_range(v: np.ndarray, path, limit: float, where: str, what: str, raw=None, vwhere: str | None = None,
+                 fix: str = "fix the transform of the file"):
+    """Refuse coordinates ``v`` (n, 3) that are not finite or beyond +-``limit``.
+
+    ``where`` is the member to blame; ``raw`` (n, 3) the input vertices shown, found at
+    ``vwhere`` (None: the vertices themselves are to blame, GeometryError).
+    """
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.abs(v) <= limit).all(axis=1)
+    if not bad.any():
+        return
+    i = int(np.flatnonzero(bad)[0])
+    r = raw[i] if raw is not None else v[i]
+    shown = _brief(r.tolist() if isinstance(r, np.ndarray) else r)
+    at = f" ({vwhere}[{i}] = {shown})" if vwhere else ""
+    if vwhere is None:
+        raise GeometryError(path, f"{what} {shown} is beyond +-{limit:g} ({int(bad.sum())} of {len(v)} vertices are)",
+                            where=f"{where}[{i}]",
+                            fix="no CRS has such coordinates; fix the exporter, or raise the reader option "
+                                "max_coordinate")
+    raise InputError(path, f"{what} gives {_brief(v[i].tolist())}{at}, beyond +-{limit:g} "
+                     f"({int(bad.sum())} of {len(v)} vertices)", where=where,
+                     fix=f"{fix}, or raise the reader option max_coordinate")
 
 
 def _to_crs(value, path, name="crs"):
@@ -337,7 +499,8 @@ def _file_crs(doc: dict, path, override, where_prefix=""):
     if rs is None:
         return None
     if not isinstance(rs, str):
-        raise CRSError(path, f"referenceSystem is {rs!r}, not a string", where=f"{where_prefix}metadata.referenceSystem",
+        raise CRSError(path, f"referenceSystem is {_brief(rs)}, not a string",
+                       where=f"{where_prefix}metadata.referenceSystem",
                        fix="pass crs='EPSG:…' to read the file with the right CRS")
     try:
         srs = georef.parse_srs(rs)
@@ -349,7 +512,7 @@ def _file_crs(doc: dict, path, override, where_prefix=""):
     return srs.crs
 
 
-def _templates(doc: dict, path, where_prefix=""):
+def _templates(doc: dict, path, where_prefix="", max_coordinate: float = MAX_COORDINATE):
     """(templates list, vertices-templates (t, 3) float64) of a ``geometry-templates`` member."""
     gt = doc.get("geometry-templates")
     if gt is None:
@@ -359,7 +522,7 @@ def _templates(doc: dict, path, where_prefix=""):
         raise InputError(path, '"geometry-templates" is not {"templates": [...], "vertices-templates": [...]}',
                          where=w, fix="fix the geometry templates of the file")
     tv = _decode_vertices(gt.get("vertices-templates", []), None, path, where=f"{w}.vertices-templates",
-                          what="geometry-templates")
+                          what="geometry-templates", max_coordinate=max_coordinate)
     return gt.get("templates", []), tv
 
 
@@ -411,10 +574,13 @@ class _Ctx:
     vertices : (n, 3) float64 real coordinates in the file's CRS
     templates, template_vertices : geometry templates and their (t, 3) float64 vertices
     where : prefix of error locations ("" or "line 12: ")
+    max_coordinate, max_attribute_depth : the reader's limits
     """
 
-    def __init__(self, path, version, vertices, templates, where, nverts_text, extra_attrs):
+    def __init__(self, path, version, vertices, templates, where, nverts_text, extra_attrs, opts):
         self.path = path
+        self.max_coordinate = opts["max_coordinate"]
+        self.max_attribute_depth = opts["max_attribute_depth"]
         self.version = version
         self.vertices = vertices
         self.templates = templates
@@ -430,7 +596,7 @@ def _resolve_template(ctx: _Ctx, geom: dict, where: str):
     n = len(ctx.templates[0]) if ctx.templates else 0
     if not _is_int(t) or not 0 <= t < n:
         have = f"the file has {n} geometry-templates" if n else "the file has no geometry-templates"
-        raise InputError(ctx.path, f"template {t!r} does not exist ({have})",
+        raise InputError(ctx.path, f"template {_brief(t)} does not exist ({have})",
                          where=f"{where}.template",
                          fix="the file's geometry-templates must hold the template the instance names")
     tg = ctx.templates[0][t]
@@ -457,14 +623,19 @@ def _finer_children_lod(ctx: _Ctx, objs: dict, obj: dict, types, lod: str | None
     """The highest LoD of ``obj``'s children of ``types`` with surfaces, when it is finer
     than ``lod`` (the object's own); else None."""
     best = None
-    for cid in obj.get("children") or []:
-        child = objs.get(cid)
+    kids = obj.get("children")
+    for cid in kids if isinstance(kids, list) else ():
+        child = objs.get(cid) if isinstance(cid, str) else None
         if not isinstance(child, dict) or child.get("type") not in types:
             continue
-        for g in child.get("geometry") or []:
+        geoms = child.get("geometry")
+        for g in geoms if isinstance(geoms, list) else ():
             if not isinstance(g, dict):
                 continue
-            _, glod, has = _geometry_info(ctx, g, "")
+            try:
+                _, glod, has = _geometry_info(ctx, g, "")
+            except InputError:  # reported when the child itself is read
+                continue
             if has and glod is not None and (best is None or _lod_key(glod) > _lod_key(best)):
                 best = glod
     return best if best is not None and _lod_key(best) > _lod_key(lod) else None
@@ -494,13 +665,13 @@ def _walk(ctx: _Ctx, b, depth: int, where: str, gtype: str, path=()):
     """Yield (path, surface) for the surfaces of a boundaries array ``depth`` levels deep."""
     if depth == 0:
         if not isinstance(b, list):
-            raise InputError(ctx.path, f"a surface is {str(b)[:40]}, not an array of rings",
+            raise InputError(ctx.path, f"a surface is {_brief(b, 40)}, not an array of rings",
                              where=f"{where}.boundaries{_fmt_path(path)}",
                              fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}")
         yield path, b
         return
     if not isinstance(b, list):
-        raise InputError(ctx.path, f"is {str(b)[:40]}, not an array", where=f"{where}.boundaries{_fmt_path(path)}",
+        raise InputError(ctx.path, f"is {_brief(b, 40)}, not an array", where=f"{where}.boundaries{_fmt_path(path)}",
                          fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}")
     for i, x in enumerate(b):
         yield from _walk(ctx, x, depth - 1, where, gtype, path + (i,))
@@ -517,18 +688,18 @@ def _ring_indices(ctx: _Ctx, ring, n: int, where: str, gtype: str, ntext: str) -
     if isinstance(ring, list):
         try:
             a = np.asarray(ring)
-        except (ValueError, TypeError, OverflowError):
+        except (ValueError, TypeError, OverflowError, RecursionError):
             a = None
     if a is None or a.ndim != 1 or (a.size and a.dtype.kind not in "iu"):
-        raise InputError(ctx.path, f"a ring is {str(ring)[:40]}, not an array of vertex indices", where=where,
+        raise InputError(ctx.path, f"a ring is {_brief(ring, 40)}, not an array of vertex indices", where=where,
                          fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}")
     if a.size == 0:
         return np.zeros(0, dtype=np.int64)
-    a = a.astype(np.int64)
-    bad = (a < 0) | (a >= n)
+    bad = (a >= n) if a.dtype.kind == "u" else (a < 0) | (a >= n)  # uint64: indices beyond int64
     if bad.any():
         raise GeometryError(ctx.path, f"vertex index {int(a[bad][0])} out of range ({ntext} has {n} vertices)",
                             where=where, fix="the file is corrupt or was cut apart; export it again")
+    a = a.astype(np.int64)
     if len(a) > 1 and a[0] == a[-1]:
         a = a[:-1]
     return a
@@ -555,7 +726,7 @@ def _semantics(ctx: _Ctx, oid: str, geom: dict, where: str, surf_prefix: str):
     types, ids = [], []
     for i, s in enumerate(surfaces):
         if not (isinstance(s, dict) and isinstance(s.get("type"), str)):
-            raise InputError(ctx.path, f"semantic surface {str(s)[:60]} has no type",
+            raise InputError(ctx.path, f"semantic surface {_brief(s)} has no type",
                              where=f"{where}.semantics.surfaces[{i}]",
                              fix='every semantic surface is {"type": "RoofSurface", ...}')
         types.append(s["type"])
@@ -578,7 +749,7 @@ def _semantic_value(ctx: _Ctx, sem, path, where: str):
     if v is None:
         return None
     if not _is_int(v) or not 0 <= v < len(types):
-        raise InputError(ctx.path, f"value {v!r} is not a surface index (there are {len(types)} surfaces)",
+        raise InputError(ctx.path, f"value {_brief(v)} is not a surface index (there are {len(types)} surfaces)",
                          where=f"{where}.semantics.values{_fmt_path(path)}",
                          fix="values are indices into semantics.surfaces, or null")
     return v
@@ -592,18 +763,22 @@ def _geometry_polygons(ctx: _Ctx, oid: str, gi: int, geom: dict, surf_prefix: st
         t, g = _resolve_template(ctx, geom, where)
         ref = geom.get("boundaries")
         if not (isinstance(ref, list) and len(ref) == 1 and _is_int(ref[0])):
-            raise InputError(ctx.path, f"boundaries {str(ref)[:40]} is not [reference point index]",
+            raise InputError(ctx.path, f"boundaries {_brief(ref, 40)} is not [reference point index]",
                              where=f"{where}.boundaries", fix="a GeometryInstance has boundaries [vertex index]")
         if not 0 <= ref[0] < len(ctx.vertices):
             raise GeometryError(ctx.path, f"vertex index {ref[0]} out of range ({ntext} has "
                                 f"{len(ctx.vertices)} vertices)", where=f"{where}.boundaries[0]",
                                 fix="the file is corrupt or was cut apart; export it again")
         m = geom.get("transformationMatrix", [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])
-        if not (isinstance(m, list) and len(m) == 16 and all(_is_number(x) and math.isfinite(x) for x in m)):
+        if not (isinstance(m, list) and len(m) == 16 and all(_finite(x) for x in m)):
             raise InputError(ctx.path, "transformationMatrix is not 16 finite numbers",
                              where=f"{where}.transformationMatrix", fix="a 4x4 matrix, row by row")
         M = np.asarray(m, dtype=np.float64).reshape(4, 4)
-        coords = ctx.templates[1] @ M[:3, :3].T + M[:3, 3] + ctx.vertices[ref[0]]
+        with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+            coords = ctx.templates[1] @ M[:3, :3].T + M[:3, 3] + ctx.vertices[ref[0]]
+        _check_range(coords, ctx.path, ctx.max_coordinate, f"{where}.transformationMatrix",
+                     "transformationMatrix times template vertex", ctx.templates[1],
+                     "geometry-templates.vertices-templates", fix="fix the transformationMatrix")
         ntext = "geometry-templates"
         where = f"{where} (template {t})"
     gtype = g.get("type")
@@ -751,123 +926,235 @@ def _object_geoms(ctx: _Ctx, oid: str, sel: list, attributes=None) -> list:
     return out
 
 
+def _str_list(x) -> list:
+    """The strings of a JSON array (``parents``, ``children``); anything else is ignored."""
+    return [v for v in x if isinstance(v, str)] if isinstance(x, list) else []
+
+
+#: What reading one CityObject may raise on hostile input besides InputError; turned into
+#: InputError for that object ("malformed CityObject"), never out of the reader.
+_MALFORMED = (TypeError, AttributeError, KeyError, IndexError, ValueError, OverflowError, RecursionError)
+
+
+def _as_input_error(path, exc: BaseException, what: str, where: str | None) -> InputError:
+    if isinstance(exc, InputError):
+        return exc
+    log.debug("%s: %s", path, what, exc_info=exc)
+    if isinstance(exc, RecursionError):
+        return InputError(path, "JSON nested too deeply", where=where,
+                          fix="CityJSON nests about 10 levels; the file is not CityJSON or is corrupt")
+    return InputError(path, f"malformed {what} ({type(exc).__name__}: {_brief(str(exc), 120)})", where=where,
+                      fix="check it against the CityJSON specification; the exporter wrote something else")
+
+
+def _kept(exc: InputError) -> InputError:
+    """``exc`` without traceback and context, so that keeping it keeps no parsed JSON alive."""
+    exc.__context__ = None
+    return exc.with_traceback(None)
+
+
+def _message(exc: InputError) -> str:
+    """The error's message without the leading file name (``meta`` lists are per file)."""
+    s = str(exc)
+    pre = f"{exc.path}: " if exc.path else ""
+    return s[len(pre):] if pre and s.startswith(pre) else s
+
+
+def _object_failed(ctx: _Ctx, opts: dict, meta: dict, oid, exc: InputError):
+    """Report a CityObject that cannot be read; it is skipped, the others are read."""
+    msg = _message(exc)
+    meta["skipped_objects"].append((oid, msg))
+    meta["failed_buildings"].append((oid, msg))
+    meta["object_errors"] += 1
+    opts["_errors"].append(_kept(exc))
+    if len(opts["_errors"]) <= WARN_FIRST:
+        log.warning("%s: CityObject %r skipped (the others are read): %s", ctx.path, oid, msg)
+    else:
+        log.debug("%s: CityObject %r skipped: %s", ctx.path, oid, msg)
+
+
 def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[BuildingMesh]:
-    """The meshes of one CityObjects dictionary (a file or one feature)."""
+    """The meshes of one CityObjects dictionary (a file or one feature).
+
+    Not a generator itself: a "CityObjects" that is no object raises InputError at the
+    call (an error of the whole file or feature). A CityObject that cannot be read is
+    reported (``meta["skipped_objects"]``, a warning) and skipped; the others are read.
+    """
     if not isinstance(objs, dict):
         raise InputError(ctx.path, '"CityObjects" is missing or not an object', where=f"{ctx.where}CityObjects",
                          fix='"CityObjects": {"id": {"type": "Building", ...}, ...}')
     types = opts["types"]
     joins: dict[str, list[str]] = {}
+    failed = set()
     for oid, o in objs.items():
+        where = f"{ctx.where}CityObjects[{oid!r}]"
         if not isinstance(o, dict):
-            raise InputError(ctx.path, "a CityObject is not an object", where=f"{ctx.where}CityObjects[{oid!r}]",
-                             fix="fix the exporter")
-        if o.get("type") in JOIN_PARENT_TYPES:
-            parents = [p for p in (o.get("parents") or []) if p in objs]
+            _object_failed(ctx, opts, meta, oid, InputError(ctx.path, "a CityObject is not an object", where=where,
+                                                            fix="fix the exporter"))
+            failed.add(oid)
+            continue
+        if not isinstance(o.get("type"), str):
+            _object_failed(ctx, opts, meta, oid, InputError(
+                ctx.path, f'"type" is {_brief(o.get("type"))}, not a string', where=f"{where}.type",
+                fix='every CityObject has a "type" such as "Building"'))
+            failed.add(oid)
+            continue
+        if o["type"] in JOIN_PARENT_TYPES:
+            parents = [p for p in _str_list(o.get("parents")) if p in objs]
             if not parents:
                 parents = [pid for pid, po in objs.items()
-                           if isinstance(po, dict) and oid in (po.get("children") or [])]
+                           if isinstance(po, dict) and oid in _str_list(po.get("children"))]
             parent = parents[0] if parents else None
-            if parent is None or objs[parent].get("type") not in types:
+            if parent is None or not isinstance(objs[parent], dict) or objs[parent].get("type") not in types:
                 if o.get("geometry"):
                     log.warning("%s: %s %r has no Building parent in the file; left out",
                                 ctx.path, o.get("type"), oid)
                     meta["skipped_objects"].append((oid, f"{o.get('type')} without a building parent"))
                 continue
             joins.setdefault(parent, []).append(oid)
-    matcher = opts["lod_matcher"]
+    return _object_meshes(ctx, objs, opts, geo, meta, joins, failed)
+
+
+def _object_meshes(ctx: _Ctx, objs: dict, opts: dict, geo: _Georef, meta: dict, joins: dict, failed: set):
     for oid, o in objs.items():
-        t = o.get("type")
         meta["n_objects"] += 1
-        if t not in types:
-            if t not in JOIN_PARENT_TYPES:
-                meta["ignored_types"][t] = meta["ignored_types"].get(t, 0) + 1
+        if oid in failed:
             continue
-        sel = _select(ctx, oid, o, matcher)
-        lods = sorted({l for l in (_geometry_info(ctx, g, "")[1] for g in (o.get("geometry") or [])) if l},
-                      key=_lod_key)
-        chosen = sel[0][2] if sel else None
-        finer = _finer_children_lod(ctx, objs, o, types, chosen) if matcher is None and sel else None
-        if finer is not None:
-            # a Building whose own geometry is coarser than its parts' (3D BAG: an LoD 0
-            # footprint over parts of LoD 1.2 / 1.3 / 2.2): its parts are the building;
-            # reading it too would count the footprint as one more (up-facing) surface.
-            # Writers still write it, from the parts' parent_type / parent_attributes.
-            reason = f"its geometry is LoD {chosen}, its parts have LoD {finer}: the parts are read"
-            meta["skipped_objects"].append((oid, reason))
-            log.info("%s: %s %r: %s", ctx.path, t, oid, reason)
+        try:
+            mesh = _object_mesh(ctx, objs, oid, o, opts, geo, meta, joins)
+        except (InputError,) + _MALFORMED as exc:
+            _object_failed(ctx, opts, meta, oid,
+                           _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{oid!r}]"))
             continue
-        own = _object_geoms(ctx, oid, sel)
-        inst_ids, inst_geoms = [], []
-        for iid in joins.get(oid, []):
-            io = objs[iid]
+        if mesh is not None:
+            yield mesh
+
+
+def _check_depth(ctx: _Ctx, oid, key: str, value):
+    if _depth_exceeds(value, ctx.max_attribute_depth):
+        raise InputError(ctx.path, f'"{key}" nests arrays / objects more than {ctx.max_attribute_depth} levels deep',
+                         where=f"{ctx.where}CityObjects[{oid!r}].{key}",
+                         fix="such values cannot be written back; flatten them, or raise the reader option "
+                             "max_attribute_depth")
+
+
+def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, meta: dict,
+                 joins: dict) -> BuildingMesh | None:
+    """The BuildingMesh of one CityObject, or None (not a building type, nothing at the LoD)."""
+    types, matcher = opts["types"], opts["lod_matcher"]
+    t = o.get("type")
+    if t not in types:
+        if t not in JOIN_PARENT_TYPES:
+            meta["ignored_types"][t] = meta["ignored_types"].get(t, 0) + 1
+        return None
+    own_attrs = o.get("attributes")
+    _check_depth(ctx, oid, "attributes", own_attrs)
+    _check_depth(ctx, oid, "address", o.get("address"))
+    sel = _select(ctx, oid, o, matcher)
+    geoms = o.get("geometry")
+    lods = sorted({l for l in (_geometry_info(ctx, g, "")[1] for g in (geoms if isinstance(geoms, list) else ()))
+                   if l}, key=_lod_key)
+    chosen = sel[0][2] if sel else None
+    finer = _finer_children_lod(ctx, objs, o, types, chosen) if matcher is None and sel else None
+    if finer is not None:
+        # a Building whose own geometry is coarser than its parts' (3D BAG: an LoD 0
+        # footprint over parts of LoD 1.2 / 1.3 / 2.2): its parts are the building;
+        # reading it too would count the footprint as one more (up-facing) surface.
+        # Writers still write it, from the parts' parent_type / parent_attributes.
+        reason = f"its geometry is LoD {chosen}, its parts have LoD {finer}: the parts are read"
+        meta["skipped_objects"].append((oid, reason))
+        log.info("%s: %s %r: %s", ctx.path, t, oid, reason)
+        return None
+    own = _object_geoms(ctx, oid, sel)
+    inst_ids, inst_geoms = [], []
+    for iid in joins.get(oid, []):
+        io = objs[iid]
+        try:  # a broken installation is skipped; the building is read without it
             isel = _select(ctx, iid, io, matcher, prefer=_lod_key(chosen) if sel else None)
-            if isel:
-                inst_geoms.append(_object_geoms(ctx, iid, isel, {"object": iid, "object_type": io.get("type")}))
-                inst_ids.append(iid)
-                chosen = chosen or isel[0][2]
-        if not sel and not inst_ids:
-            if o.get("geometry") or joins.get(oid):
-                reason = (f"no surface geometry at LoD {opts['lod']} (has {', '.join(lods) or 'none'})"
-                          if matcher is not None else "no surface geometry")
-                meta["skipped_objects"].append((oid, reason))
-                log.info("%s: %s %r: %s; left out", ctx.path, t, oid, reason)
+            ig = _object_geoms(ctx, iid, isel, {"object": iid, "object_type": io.get("type")}) if isel else None
+        except (InputError,) + _MALFORMED as exc:
+            _object_failed(ctx, opts, meta, iid,
+                           _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{iid!r}]"))
             continue
-        # one vectorized CRS conversion for every polygon of the object, then the rule in metres
-        groups = [own] + inst_geoms
-        flat = geo.convert([p for gl in groups for g in gl for p in g.polys])
-        k = 0
-        for gl in groups:
-            for g in gl:
-                g.polys, k = flat[k:k + len(g.polys)], k + len(g.polys)
-        kept, skipped, extra = _one_geometry(own)
-        polys: list[SourcePolygon] = []
-        for g in kept:
-            if len(kept) > 1:  # complementary geometries: say which polygon came from which type
-                polys += [SourcePolygon(p.id, p.rings, p.truth, p.truth_surface, {**p.attributes, "geometry": g.gtype})
-                          for p in g.polys]
-            else:
-                polys += g.polys
-        for gl in inst_geoms:
-            ikept, iskipped, _ = _one_geometry(gl)
-            polys += [p for g in ikept for p in g.polys]
-            skipped += iskipped
-        gtypes = [g.outer_type for g in kept]
-        gtypes += [x for x in extra if x not in gtypes]
-        own_attrs = o.get("attributes")
-        attrs = {"format": "CityJSON", "version": ctx.version, "type": t, "lod": chosen, "lods": lods,
-                 "geometry_types": gtypes, "attributes": own_attrs if isinstance(own_attrs, dict) else {},
-                 "source_path": os.path.abspath(ctx.path)}
-        if skipped:
-            attrs["skipped_geometries"] = skipped
-            meta["skipped_geometries"] += len(skipped)
-            if meta["skipped_geometry_example"] is None:
-                meta["skipped_geometry_example"] = skipped[0]
-        parents = o.get("parents") or []
-        if t == "BuildingPart" or parents:
-            pid = parents[0] if parents else None
-            attrs["parent"] = pid
-            po = objs.get(pid) if isinstance(pid, str) else None
-            if isinstance(po, dict):
-                attrs["parent_type"] = po.get("type")
-                pa = po.get("attributes")
-                attrs["parent_attributes"] = pa if isinstance(pa, dict) else {}
-        if o.get("children"):
-            attrs["children"] = list(o["children"])
-        if isinstance(o.get("address"), (list, dict)) and o["address"]:
-            attrs["address"] = o["address"]
-        if inst_ids:
-            attrs["installations"] = inst_ids
-        attrs.update(ctx.extra_attrs)
-        mesh = BuildingMesh.from_polygons(oid, polys, crs=geo.metric, source_crs=geo.src, attributes=attrs)
-        meta["n_buildings"] += 1
-        if chosen is not None and chosen not in meta["lods"]:
-            meta["lods"].append(chosen)
-        yield mesh
+        if isel:
+            inst_geoms.append(ig)
+            inst_ids.append(iid)
+            chosen = chosen or isel[0][2]
+    if not sel and not inst_ids:
+        if o.get("geometry") or joins.get(oid):
+            reason = (f"no surface geometry at LoD {opts['lod']} (has {', '.join(lods) or 'none'})"
+                      if matcher is not None else "no surface geometry")
+            meta["skipped_objects"].append((oid, reason))
+            log.info("%s: %s %r: %s; left out", ctx.path, t, oid, reason)
+        return None
+    # one vectorized CRS conversion for every polygon of the object, then the rule in metres
+    groups = [own] + inst_geoms
+    flat = geo.convert([p for gl in groups for g in gl for p in g.polys])
+    k = 0
+    for gl in groups:
+        for g in gl:
+            g.polys, k = flat[k:k + len(g.polys)], k + len(g.polys)
+    kept, skipped, extra = _one_geometry(own)
+    polys: list[SourcePolygon] = []
+    for g in kept:
+        if len(kept) > 1:  # complementary geometries: say which polygon came from which type
+            polys += [SourcePolygon(p.id, p.rings, p.truth, p.truth_surface, {**p.attributes, "geometry": g.gtype})
+                      for p in g.polys]
+        else:
+            polys += g.polys
+    for gl in inst_geoms:
+        ikept, iskipped, _ = _one_geometry(gl)
+        polys += [p for g in ikept for p in g.polys]
+        skipped += iskipped
+    gtypes = [g.outer_type for g in kept]
+    gtypes += [x for x in extra if x not in gtypes]
+    attrs = {"format": "CityJSON", "version": ctx.version, "type": t, "lod": chosen, "lods": lods,
+             "geometry_types": gtypes, "attributes": own_attrs if isinstance(own_attrs, dict) else {},
+             "source_path": os.path.abspath(ctx.path)}
+    if skipped:
+        attrs["skipped_geometries"] = skipped
+    parents = _str_list(o.get("parents"))
+    if t == "BuildingPart" or parents:
+        pid = parents[0] if parents else None
+        attrs["parent"] = pid
+        po = objs.get(pid) if isinstance(pid, str) else None
+        if isinstance(po, dict):
+            attrs["parent_type"] = po.get("type") if isinstance(po.get("type"), str) else None
+            pa = po.get("attributes")
+            # too deep: the parent itself is reported when it is read
+            ok = isinstance(pa, dict) and not _depth_exceeds(pa, ctx.max_attribute_depth)
+            attrs["parent_attributes"] = pa if ok else {}
+    children = _str_list(o.get("children"))
+    if children:
+        attrs["children"] = children
+    if isinstance(o.get("address"), (list, dict)) and o["address"]:
+        attrs["address"] = o["address"]
+    if inst_ids:
+        attrs["installations"] = inst_ids
+    attrs.update(ctx.extra_attrs)
+    mesh = BuildingMesh.from_polygons(oid, polys, crs=geo.metric, source_crs=geo.src, attributes=attrs)
+    meta["n_buildings"] += 1
+    if skipped:
+        meta["skipped_geometries"] += len(skipped)
+        if meta["skipped_geometry_example"] is None:
+            meta["skipped_geometry_example"] = skipped[0]
+    if chosen is not None and chosen not in meta["lods"]:
+        meta["lods"].append(chosen)
+    return mesh
+
+
+def _limit(path, options: dict, name: str, default, kind):
+    v = options.get(name)
+    if v is None:
+        return default
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or (kind is int and v != int(v)):
+        raise InputError(path, f"{name}={v!r} is not a positive {'integer' if kind is int else 'number'}",
+                         fix=f"leave it out for the default {default:g}")
+    return kind(v)
 
 
 def _options(path, options: dict) -> dict:
-    known = {"lod", "target_crs", "crs", "types"}
+    known = {"lod", "target_crs", "crs", "types", "max_coordinate", "max_attribute_depth"}
     extra = set(options) - known
     if extra:
         log.debug("%s: options %s are not CityJSON reader options; ignored", path, sorted(extra))
@@ -879,12 +1166,16 @@ def _options(path, options: dict) -> dict:
     types = options.get("types") or BUILDING_TYPES
     types = (types,) if isinstance(types, str) else tuple(types)
     return {"lod": lod, "lod_matcher": matcher, "types": types, "crs": options.get("crs"),
-            "target_crs": options.get("target_crs")}
+            "target_crs": options.get("target_crs"),
+            "max_coordinate": _limit(path, options, "max_coordinate", MAX_COORDINATE, float),
+            "max_attribute_depth": _limit(path, options, "max_attribute_depth", MAX_ATTRIBUTE_DEPTH, int),
+            "_errors": []}
 
 
 def _init_meta(meta: dict):
     meta.update({"format": "CityJSON", "n_objects": 0, "n_buildings": 0, "skipped_objects": [],
-                 "ignored_types": {}, "lods": [], "skipped_geometries": 0, "skipped_geometry_example": None})
+                 "failed_buildings": [], "object_errors": 0, "ignored_types": {}, "lods": [], "skipped_geometries": 0,
+                 "skipped_geometry_example": None})
 
 
 @register_reader("CityJSON", ".json", ".city.json", ".jsonl", ".city.jsonl")
@@ -898,10 +1189,13 @@ def read_cityjson(path, meta: dict, **options) -> Iterator[BuildingMesh]:
     meta : dict filled with ``version`` ("1.0", "1.1", "2.0"), ``crs`` (pyproj.CRS of
         the file or None), ``metric_crs`` (the CRS of the meshes), ``transform``
         ((scale, translate) or None), ``n_objects``, ``n_buildings``, ``lods``,
-        ``skipped_objects`` [(id, reason)], ``ignored_types`` {type: count},
-        ``skipped_geometries`` (count of geometries left out by the one-geometry
-        rule; ``skipped_geometry_example`` the first (description, reason)),
-        and ``n_features`` for CityJSONSeq
+        ``skipped_objects`` [(id, reason)] (objects left out: LoD, parts, and those that
+        cannot be read, with the error message), ``failed_buildings`` [(id, message)]
+        (only those that could not be read; the key the CityGML reader fills too),
+        ``object_errors`` (their number), ``ignored_types`` {type: count}, ``skipped_geometries``
+        (count of geometries left out by the one-geometry rule;
+        ``skipped_geometry_example`` the first (description, reason)), and for
+        CityJSONSeq ``n_features`` and ``failed_features`` [(line number, message)]
     lod : None | int | str | float
         None: per object the highest LoD with surfaces; ``2`` the highest 2.x;
         ``"2.2"`` exactly LoD 2.2
@@ -910,18 +1204,31 @@ def read_cityjson(path, meta: dict, **options) -> Iterator[BuildingMesh]:
     crs : str | pyproj.CRS, the CRS of the coordinates when the file has none or
         one pyproj does not know (it wins over the file's)
     types : CityObject types that become meshes (default Building, BuildingPart)
+    max_coordinate : float, real coordinates beyond +- this are refused (default
+        ``MAX_COORDINATE`` = 1e12)
+    max_attribute_depth : int, a CityObject whose attributes nest deeper is skipped
+        with an error (default ``MAX_ATTRIBUTE_DEPTH`` = 100)
 
     Raises
     ------
-    InputError (GeometryError, CRSError) naming the file, the JSON path and the fix.
+    InputError (GeometryError, CRSError) naming the file, the JSON path and the fix,
+    for the whole file: unreadable JSON (nested too deeply, numbers too long), a broken
+    header, transform or vertices array, or no building read while some objects /
+    lines could not be read (then the first error). Never another exception type on
+    hostile content (OverflowError, RecursionError, TypeError ... become InputError).
     """
     path = os.fspath(path)
     opts = _options(path, options)
     _init_meta(meta)
-    if path.lower().endswith(".jsonl"):
-        yield from _read_seq(path, meta, opts)
-    else:
-        yield from _read_document(path, meta, opts)
+    try:
+        if path.lower().endswith(".jsonl"):
+            yield from _read_seq(path, meta, opts)
+        else:
+            yield from _read_document(path, meta, opts)
+    except InputError:
+        raise
+    except _MALFORMED as exc:  # hostile content the checks above do not name
+        raise _as_input_error(path, exc, "CityJSON", None) from None
 
 
 def _read_text(path) -> str:
@@ -936,12 +1243,12 @@ def _read_text(path) -> str:
 def _read_document(path, meta, opts, text: str | None = None):
     text = _read_text(path) if text is None else text
     try:
-        doc = json.loads(text)
+        doc = _loads(text, path)
     except json.JSONDecodeError as e:
         if e.msg == "Extra data":
             first = text.lstrip().split("\n", 1)[0]
             try:
-                head = json.loads(first)
+                head = _loads(first, path, "line 1")
             except json.JSONDecodeError:
                 head = None
             if isinstance(head, dict) and head.get("type") == "CityJSON":
@@ -954,20 +1261,37 @@ def _read_document(path, meta, opts, text: str | None = None):
     del text
     _check_type(doc, path)
     version = meta["version"] = _version(doc, path)
-    tr = _decode_transform(doc.get("transform"), path)
-    meta["transform"] = None if tr is None else (tr[0].tolist(), tr[1].tolist())
+    lim = opts["max_coordinate"]
+    tr = _decode_transform(doc.get("transform"), path, max_coordinate=lim)
+    meta["transform"] = None if tr is None else (tr.scale.tolist(), tr.translate.tolist())
     if tr is None and version in ("1.1", "2.0"):
         log.warning("%s: CityJSON %s without \"transform\"; vertices read as real coordinates", path, version)
     crs = _file_crs(doc, path, opts["crs"])
     geo = _Georef(path, crs, opts["target_crs"], meta)
-    verts = _decode_vertices(doc.get("vertices"), tr, path)
+    verts = _decode_vertices(doc.get("vertices"), tr, path, max_coordinate=lim)
     meta["n_vertices"] = len(verts)
-    ctx = _Ctx(path, version, verts, _templates(doc, path), "", "the file", {})
+    ctx = _Ctx(path, version, verts, _templates(doc, path, max_coordinate=lim), "", "the file", {}, opts)
     yield from _objects(ctx, doc.get("CityObjects"), opts, geo, meta)
-    _finish(path, meta)
+    _finish(path, meta, opts)
 
 
-def _finish(path, meta):
+def _finish(path, meta, opts):
+    """Closing warnings; the first error when nothing could be read because of errors."""
+    errors = opts["_errors"]
+    if errors and meta["n_buildings"] == 0:
+        first = errors[0]
+        if len(errors) == 1:
+            raise first
+        raise type(first)(first.path, f"{first.what} (and {len(errors) - 1} more errors: no building could be read)",
+                          where=first.where, fix=first.fix)
+    if errors:
+        nf = len(meta.get("failed_features", ()))
+        parts = [f"{meta['object_errors']} CityObject(s)" if meta["object_errors"] else "",
+                 f"{nf} line(s)" if nf else ""]
+        log.warning("%s: %s could not be read and were skipped (listed in meta %s); %d buildings read", path,
+                    " and ".join(p for p in parts if p),
+                    " and ".join(k for k, n in (("skipped_objects", meta["object_errors"]), ("failed_features", nf))
+                                 if n), meta["n_buildings"])
     if meta["skipped_geometries"]:
         n = meta["skipped_geometries"]
         log.warning("%s: %d geometr%s left out as duplicates of another geometry of the same object and LoD "
@@ -982,11 +1306,43 @@ def _finish(path, meta):
             log.warning("%s: no Building / BuildingPart with surfaces (other object types: %s)", path, kinds)
 
 
+def _feature_failed(path, opts: dict, meta: dict, lineno: int, exc: InputError):
+    """Report a CityJSONSeq line that cannot be read; it is skipped, the others are read."""
+    msg = _message(exc)
+    meta["failed_features"].append((lineno, msg))
+    opts["_errors"].append(_kept(exc))
+    if len(opts["_errors"]) <= WARN_FIRST:
+        log.warning("%s: line %d skipped (the other lines are read): %s", path, lineno, msg)
+    else:
+        log.debug("%s: line %d skipped: %s", path, lineno, msg)
+
+
+def _feature(path, text: str, complete: bool, lineno: int, meta: dict, opts: dict, tr, templates):
+    """(_Ctx, CityObjects) of one CityJSONFeature line; InputError when the line is broken."""
+    where = f"line {lineno}"
+    obj = _parse_json(text, path, where=where, complete=complete)
+    _check_type(obj, path, where=where, expected="CityJSONFeature")
+    lim = opts["max_coordinate"]
+    feat_templates = _templates(obj, path, where_prefix=f"{where}: ", max_coordinate=lim) or templates
+    verts = _decode_vertices(obj.get("vertices"), tr, path, where=f"{where}: vertices",
+                             what=f"the CityJSONFeature on {where}", max_coordinate=lim)
+    fid = obj.get("id")
+    ctx = _Ctx(path, meta["version"], verts, feat_templates, f"{where}: ", "the feature",
+               {"feature": fid if isinstance(fid, str) else None, "line": lineno}, opts)
+    return ctx, obj.get("CityObjects")
+
+
 def _read_seq(path, meta, opts):
-    """CityJSONSeq: header line, then one CityJSONFeature per line; one feature in memory."""
+    """CityJSONSeq: header line, then one CityJSONFeature per line; one feature in memory.
+
+    A broken header (line 1) fails the file; a broken feature line is reported
+    (``meta["failed_features"]``, a warning) and skipped, the others are read.
+    """
     meta["n_features"] = 0
+    meta["failed_features"] = []
     header = None
     geo = tr = templates = None
+    lim = opts["max_coordinate"]
     with open(path, "rb") as f:
         for lineno, raw in enumerate(f, 1):
             line = raw.strip().lstrip(b"\x1e").strip()  # RFC 7464 record separators allowed
@@ -998,18 +1354,22 @@ def _read_seq(path, meta, opts):
             try:
                 text = line.decode("utf-8")
             except UnicodeDecodeError as exc:
-                raise InputError(path, f"not UTF-8 text (byte 0x{line[exc.start]:02x})", where=where,
-                                 fix="a CityJSONSeq file is UTF-8 JSON text, one object per line") from None
+                err = InputError(path, f"not UTF-8 text (byte 0x{line[exc.start]:02x})", where=where,
+                                 fix="a CityJSONSeq file is UTF-8 JSON text, one object per line")
+                if header is None:
+                    raise err from None
+                _feature_failed(path, opts, meta, lineno, err)
+                continue
             if header is None:
                 try:
-                    obj = json.loads(text)
+                    obj = _loads(text, path, where)
                 except json.JSONDecodeError:
                     obj = None
                 if obj is None:  # a pretty-printed CityJSON file with the suffix .jsonl?
                     f.seek(0)
                     whole = f.read().decode("utf-8", errors="replace").lstrip("\ufeff")
                     try:
-                        doc = json.loads(whole)
+                        doc = _loads(whole, path)
                     except json.JSONDecodeError:
                         doc = None
                     if isinstance(doc, dict) and doc.get("type") == "CityJSON":
@@ -1021,30 +1381,29 @@ def _read_seq(path, meta, opts):
                 _check_type(obj, path, where=where)
                 header = obj
                 version = meta["version"] = _version(obj, path)
-                tr = _decode_transform(obj.get("transform"), path, where=f"{where}: transform")
-                meta["transform"] = None if tr is None else (tr[0].tolist(), tr[1].tolist())
+                tr = _decode_transform(obj.get("transform"), path, where=f"{where}: transform", max_coordinate=lim)
+                meta["transform"] = None if tr is None else (tr.scale.tolist(), tr.translate.tolist())
                 crs = _file_crs(obj, path, opts["crs"], where_prefix=f"{where}: ")
                 geo = _Georef(path, crs, opts["target_crs"], meta)
-                templates = _templates(obj, path, where_prefix=f"{where}: ")
+                templates = _templates(obj, path, where_prefix=f"{where}: ", max_coordinate=lim)
                 if obj.get("CityObjects"):  # a whole CityJSON object on the first line
-                    verts = _decode_vertices(obj.get("vertices"), tr, path, where=f"{where}: vertices")
-                    ctx = _Ctx(path, version, verts, templates, f"{where}: ", "the header", {"line": lineno})
+                    verts = _decode_vertices(obj.get("vertices"), tr, path, where=f"{where}: vertices",
+                                             max_coordinate=lim)
+                    ctx = _Ctx(path, version, verts, templates, f"{where}: ", "the header", {"line": lineno}, opts)
                     yield from _objects(ctx, obj["CityObjects"], opts, geo, meta)
                 continue
-            obj = _parse_json(text, path, where=where, complete=raw.endswith(b"\n"))
-            _check_type(obj, path, where=where, expected="CityJSONFeature")
-            feat_templates = _templates(obj, path, where_prefix=f"{where}: ") or templates
-            verts = _decode_vertices(obj.get("vertices"), tr, path, where=f"{where}: vertices",
-                                     what=f"the CityJSONFeature on {where}")
-            fid = obj.get("id")
-            ctx = _Ctx(path, meta["version"], verts, feat_templates, f"{where}: ", "the feature",
-                       {"feature": fid, "line": lineno})
+            try:
+                ctx, objs = _feature(path, text, raw.endswith(b"\n"), lineno, meta, opts, tr, templates)
+                meshes = _objects(ctx, objs, opts, geo, meta)
+            except (InputError,) + _MALFORMED as exc:
+                _feature_failed(path, opts, meta, lineno, _as_input_error(path, exc, "CityJSONFeature", where))
+                continue
             meta["n_features"] += 1
-            yield from _objects(ctx, obj.get("CityObjects"), opts, geo, meta)
-            del obj, verts, ctx
+            yield from meshes
+            del ctx, objs, meshes
     if header is None:
         raise InputError(path, "the file is empty", fix="a CityJSONSeq file starts with a CityJSON header line")
-    _finish(path, meta)
+    _finish(path, meta, opts)
 
 
 # ======================================================================= writer
@@ -1149,16 +1508,24 @@ def epsg_url(crs) -> str | None:
     return f"{_OGC_EPSG}{code}"
 
 
-def _jsonable(x):
-    """JSON-ready copy of attribute values (numpy scalars / arrays, tuples)."""
+def _jsonable(x, nonfinite: list | None = None):
+    """JSON-ready copy of attribute values (numpy scalars / arrays, tuples).
+
+    NaN and Infinity (a JSON ``1e400`` is read as Infinity) are not JSON: written as
+    null, and counted in ``nonfinite`` when given.
+    """
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): _jsonable(v, nonfinite) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [_jsonable(v, nonfinite) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return _jsonable(x.tolist(), nonfinite)
     if isinstance(x, np.generic):
-        return x.item()
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        if nonfinite is not None:
+            nonfinite.append(x)
+        return None
     return x
 
 
@@ -1324,6 +1691,7 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
 
     ring_k = 0
     degenerate = 0
+    nonfinite: list = []  # NaN / Infinity attribute values, written as null
     objects: dict = {}
     wanted_children: dict = {}   # object id -> children named by the input, in order
     n_polys = 0
@@ -1387,9 +1755,9 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
                      " (a BuildingPart without parent)" if otype == "BuildingPart" else "")
         obj = {"type": "BuildingPart" if is_part else "Building"}
         if attributes and a.get("attributes"):
-            obj["attributes"] = _jsonable(dict(a["attributes"]))
+            obj["attributes"] = _jsonable(dict(a["attributes"]), nonfinite)
         if attributes and isinstance(a.get("address"), (list, dict)) and a["address"]:
-            addr = _jsonable(a["address"])
+            addr = _jsonable(a["address"], nonfinite)
             obj["address"] = addr if isinstance(addr, list) else [addr]
         obj["geometry"] = own_geoms
         if is_part:
@@ -1416,7 +1784,7 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
                 ptype = "Building"
             par = {"type": ptype}
             if attributes and a.get("parent_attributes"):
-                par["attributes"] = _jsonable(dict(a["parent_attributes"]))
+                par["attributes"] = _jsonable(dict(a["parent_attributes"]), nonfinite)
             objects[str(parent)] = par
             wanted_children[str(parent)] = []
     # children: those the input named that were written and name this object as parent, then
@@ -1441,7 +1809,10 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
     if len(allpts):
         md["geographicalExtent"] = np.r_[allpts.min(axis=0), allpts.max(axis=0)].tolist()
     if metadata:
-        md.update(_jsonable(dict(metadata)))
+        md.update(_jsonable(dict(metadata), nonfinite))
+    if nonfinite:
+        log.warning("%s: %d attribute value(s) are NaN or Infinity, which JSON cannot hold: written as null",
+                    path, len(nonfinite))
     doc = {"type": "CityJSON", "version": "2.0",
            "transform": {"scale": sc.tolist(), "translate": translate.tolist()},
            "metadata": md, "CityObjects": objects, "vertices": uniq.tolist()}
@@ -1505,4 +1876,4 @@ def _atomic_json(doc, path, indent=None):
 
 
 __all__ = ["read_cityjson", "write_cityjson", "epsg_url", "BUILDING_TYPES", "SURFACE_NESTING", "SOLID_TYPES",
-           "DUPLICATE_TOL"]
+           "DUPLICATE_TOL", "MAX_COORDINATE", "MAX_ATTRIBUTE_DEPTH"]

@@ -446,16 +446,20 @@ def test_jsonl_equals_its_features_merged_into_one_document(data_dir, tmp_path):
         assert a.crs == b.crs == pyproj.CRS.from_epsg(7415)
 
 
-def test_jsonl_streams_line_by_line(data_dir, tmp_path):
-    """Buildings come out before a broken later line is even parsed."""
+def test_jsonl_streams_line_by_line(data_dir, tmp_path, caplog):
+    """Buildings come out before a broken later line is even parsed; the broken line is
+    reported (warning naming the file and line, ``meta["failed_features"]``) and skipped."""
     lines = (_cj(data_dir) / C4J_SEQ).read_text().splitlines()
     path = _write(tmp_path, "broken.city.jsonl", "\n".join(lines[:4] + ['{"type": "CityJSONFeature", oops'] + lines[4:]))
     stream = cms.open_stream(path)
     got = [next(stream) for _ in range(3)]
-    assert len(got) == 3 and stream.meta["n_features"] == 3
-    with pytest.raises(InputError) as ei:
-        next(stream)
-    assert path in str(ei.value) and "line 5" in str(ei.value) and "column" in str(ei.value)
+    assert len(got) == 3 and stream.meta["n_features"] == 3 and stream.meta["failed_features"] == []
+    with caplog.at_level(logging.WARNING, logger="citymesh_seg.io.cityjson"):
+        got += list(stream)
+    assert len(got) == 100 and stream.meta["n_features"] == 100  # all 100 features of the file
+    ((line, msg),) = stream.meta["failed_features"]
+    assert line == 5 and "line 5" in msg and "column" in msg, msg
+    assert any(path in r.getMessage() and "line 5 skipped" in r.getMessage() for r in caplog.records)
 
 
 # ============================================================== CRS
@@ -692,8 +696,21 @@ def test_bad_cityjsonseq_lines(tmp_path):
         for n in needles:
             assert n in msg, msg
 
-    fails("trunc.jsonl", header + "\n" + feature + "\n" + feature[:200], "line 3", "truncated")
-    fails("middle.jsonl", "\n".join([header, feature[:200], feature]), "line 2", "one complete JSON object")
+    def skips(name, text, line, *needles):
+        """A broken feature line beside good ones: reported and skipped, the rest is read."""
+        p = _write(tmp_path, name, text)
+        s = cms.open_stream(p)
+        assert [m.id for m in s] == ["abc"], name
+        ((ln, msg),) = s.meta["failed_features"]
+        assert ln == line and f"line {line}" in msg, msg
+        for n in needles:
+            assert n in msg, msg
+
+    skips("trunc.jsonl", header + "\n" + feature + "\n" + feature[:200], 3, "truncated")
+    skips("middle.jsonl", "\n".join([header, feature[:200], feature]), 2, "one complete JSON object")
+    # nothing but broken features: the file fails with the first error
+    fails("allbad.jsonl", "\n".join([header, feature[:200], feature[:100]]), "line 2", "one complete JSON object",
+          "1 more errors")
     fails("first.jsonl", "\n".join([feature, feature]), "line 1", "CityJSONFeature", "header")
     fails("twoheaders.jsonl", "\n".join([header, header]), "line 2", "second CityJSON header")
     novert = dict(feat)
