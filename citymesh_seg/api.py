@@ -64,6 +64,16 @@ def expand_paths_found(paths: Iterable) -> list[tuple[str, bool]]:
     return [(os.path.abspath(p), found) for p, found in out]
 
 
+#: reader meta keys that list the parts of a file (buildings, CityJSONSeq lines,
+#: objects) that could not be read while the rest of the file was
+PART_FAILURE_KEYS = ("failed_buildings", "failed_features")
+
+
+def part_failures(path, meta: dict) -> list[tuple[str, str]]:
+    """``(file: part, message)`` for the parts of a file its reader skipped as broken."""
+    return [(f"{path}: {what}", str(why)) for key in PART_FAILURE_KEYS for what, why in meta.get(key) or ()]
+
+
 def skip_notice(path, exc) -> str | None:
     """The one-line notice for a folder's file that is not a city model, or None
     when ``exc`` is a real failure to report."""
@@ -98,11 +108,13 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
         report(progress, share * i / max(len(files), 1), f"reading {os.path.basename(path)}")
         try:
             got = []
-            for mesh in open_stream(path, **opts):
+            stream = open_stream(path, **opts)
+            for mesh in stream:
                 got.append(mesh)
                 report(progress, share * i / max(len(files), 1),
                        f"reading {os.path.basename(path)}: {len(got)} buildings")
             meshes.extend(got)
+            failures.extend(part_failures(path, stream.meta))
         except Cancelled:
             raise
         except CityMeshError as exc:

@@ -80,6 +80,38 @@ def _ring_newell_vectors(points: np.ndarray, ring_start: np.ndarray) -> np.ndarr
     return np.add.reduceat(c, ring_start, axis=0) if n else np.zeros((0, 3))
 
 
+#: rings with more vertices than this are triangulated by GEOS's constrained Delaunay
+#: triangulation (O(n log n)); earcut, fast on the small rings of buildings, grows
+#: about quadratically on huge convex rings (100 000 vertices of a circle: 3.8 s;
+#: 10^6: minutes; GEOS: 8 s for 10^6 vertices, 30 s with a hole); see benchmarks/huge_polygon.py
+LARGE_RING = 20_000
+
+
+def _triangulate_2d(uv: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Flat (3t,) int64 indices into ``uv`` (k, 2) of the triangles of a polygon whose
+    rings end at ``ends`` (exterior first, then holes; open rings)."""
+    if len(uv) <= LARGE_RING:
+        return np.asarray(mapbox_earcut.triangulate_float64(uv, ends), dtype=np.int64)
+    import shapely
+
+    starts = np.r_[0, ends[:-1]].astype(np.int64)
+    rings = [uv[a:b] for a, b in zip(starts, ends.astype(np.int64))]
+    poly = shapely.Polygon(rings[0], rings[1:])
+    if not poly.is_valid:           # GEOS needs a valid polygon; earcut copes with more
+        return np.asarray(mapbox_earcut.triangulate_float64(uv, ends), dtype=np.int64)
+    tri = shapely.get_coordinates(shapely.get_parts(shapely.constrained_delaunay_triangles(poly)))
+    tri = tri.reshape(-1, 4, 2)[:, :3].reshape(-1, 2)     # closed triangles: drop the repeat
+    # back to indices: the triangulation adds no points, every corner is a ring vertex;
+    # numpy orders complex numbers lexicographically (real, then imaginary part)
+    key = uv[:, 0] + 1j * uv[:, 1]
+    order = np.argsort(key, kind="stable")
+    pos = np.clip(np.searchsorted(key[order], tri[:, 0] + 1j * tri[:, 1]), 0, len(uv) - 1)
+    hit = uv[order[pos]]
+    if not ((hit[:, 0] == tri[:, 0]) & (hit[:, 1] == tri[:, 1])).all():   # GEOS moved a point: be safe
+        return np.asarray(mapbox_earcut.triangulate_float64(uv, ends), dtype=np.int64)
+    return order[pos].astype(np.int64)
+
+
 _MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64)
 
 
@@ -214,7 +246,7 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
         if r1 - r0 == 1 and sizes[r0] == 3:
             t = np.array([0, 1, 2], dtype=np.int64)
         else:
-            t = np.asarray(mapbox_earcut.triangulate_float64(uv[p0:p1], ends), dtype=np.int64)
+            t = _triangulate_2d(uv[p0:p1], ends)
         if len(t) == 0:
             skipped.append((i, "triangulation failed (self-intersecting or collinear ring)"))
             continue

@@ -132,7 +132,8 @@ from ..polygons import SourcePolygon, open_ring
 from . import register_reader, register_writer
 from .atomic import atomic_output, check_output_path, input_paths
 from .results import as_meshes
-from .xmlsafe import RECOVER_OPTIONS, XMLErrors, not_well_formed, open_xml
+from .xmlsafe import (RECOVER_OPTIONS, XMLErrors, check_doctype, doctype_error, is_entity_error, not_well_formed,
+                      open_xml)
 
 log = logging.getLogger(__name__)
 
@@ -201,7 +202,7 @@ class _File:
 
 
 @register_reader("CityGML", ".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz")
-def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, **_ignored):
+def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip_ratio=None, **_ignored):
     """Yield one BuildingMesh per Building / BuildingPart of a CityGML file.
 
     Parameters
@@ -212,11 +213,19 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, **_ignor
     crs : str | pyproj.CRS | None, use this CRS instead of the file's srsName
     target_crs : metric CRS to convert coordinates to (default: the file's CRS,
         or the local UTM zone for a geographic CRS)
+    max_gzip_ratio : a ``.gz`` file may expand this many times (``xmlsafe.GZIP_MAX_RATIO``)
+
+    A building whose content cannot be read (a dangling xlink, coordinates that are
+    not numbers, a CRS that does not resolve) is reported (a warning, and
+    ``meta["failed_buildings"]``: ``(building id, message)``) and skipped; the other
+    buildings are read. Broken XML still fails the file.
     """
     st = _File(path, {"lod": lod, "crs": crs, "target_crs": target_crs})
     if lod is not None and not (isinstance(lod, (int, np.integer)) and 0 <= int(lod) <= 4):
         raise InputError(path, f"lod={lod!r} is not a CityGML LoD", fix="use 0, 1, 2, 3 or 4")
-    f = open_xml(path)
+    f = open_xml(path, max_gzip_ratio)
+    meta.setdefault("failed_buildings", [])
+    first_error, n_read = None, 0
     try:
         ctx = etree.iterparse(f, events=("start", "end"), **RECOVER_OPTIONS)
         errors = XMLErrors(path, ctx, log)
@@ -229,6 +238,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, **_ignor
                     if root is None:
                         root = el
                         errors.check()  # "<nope": broken XML, not an unknown root
+                        check_doctype(el, path)
                         _check_root(st, el)
                         meta["version"] = st.version
                     elif st.version is None:
@@ -252,7 +262,14 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, **_ignor
                     _read_local_crs(st, el)
                 else:
                     for b in _top_buildings(el):
-                        for mesh in _read_building(st, b):
+                        try:
+                            meshes = list(_read_building(st, b))
+                        except InputError as exc:      # this building only: the others are read
+                            _building_failed(meta, path, b, exc)
+                            first_error = first_error or exc
+                            continue
+                        n_read += len(meshes)
+                        for mesh in meshes:
                             if meta.get("crs") is None:
                                 meta["crs"] = mesh.source_crs
                             yield mesh
@@ -260,14 +277,32 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, **_ignor
                 while el.getprevious() is not None:
                     del root[0]
         except etree.XMLSyntaxError as exc:
+            if is_entity_error(exc.msg):
+                raise doctype_error(path) from None
             errors.check()
             line = exc.position[0] if exc.position else getattr(exc, "lineno", None)
             raise not_well_formed(path, exc.msg, line) from None
         errors.check()
         if root is None:
             raise InputError(path, "empty document", fix="the file is not XML")
+        if first_error is not None and n_read == 0:
+            # nothing could be read: the file's error, not an empty result
+            n = len(meta["failed_buildings"])
+            if n > 1:
+                first_error.args = (f"{first_error.args[0]} (and {n - 1} more building(s) that failed)",)
+            raise first_error
     finally:
         f.close()
+
+
+def _building_failed(meta, path, bldg, exc) -> None:
+    bid = _gml_id(bldg) or f"Building (line {bldg.sourceline})"
+    meta["failed_buildings"].append((bid, str(exc)))
+    n = len(meta["failed_buildings"])
+    if n <= 3:
+        log.warning("%s: building %s skipped: %s", path, bid, exc)
+    elif n == 4:
+        log.warning("%s: more buildings skipped (all in meta['failed_buildings'])", path)
 
 
 def _check_root(st: _File, root):

@@ -88,6 +88,7 @@ from ..errors import InputError
 from ..mesh import SURFACE_CLASSES, BuildingMesh
 from ..polygons import SourcePolygon
 from . import register_reader, register_writer
+from .atomic import atomic_output, check_output_path, input_paths
 from .xmlsafe import PARSER_OPTIONS, check_prolog
 
 log = logging.getLogger(__name__)
@@ -842,10 +843,7 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
     meshes = [getattr(m, "mesh", m) for m in items]
     # per face: the classes found (Segmentation) or the file's (BuildingMesh)
     face_classes = [np.asarray(it.classes) if hasattr(it, "classes") else it.truth for it in items]
-    for mesh in meshes:
-        src = mesh.attributes.get("source_path") or mesh.attributes.get("source_file")
-        if src and os.path.abspath(src) == os.path.abspath(os.fspath(path)):
-            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
+    check_output_path(path, input_paths(meshes))
     if isinstance(geographic_location, str):
         if geographic_location != "auto":
             raise ValueError(f"geographic_location={geographic_location!r}: 'auto', (lon, lat, alt) or None")
@@ -931,9 +929,8 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
         root.append(lib_mat)
     root.extend([lib_geom, E.library_visual_scenes(scene), E.scene(E.instance_visual_scene(url="#Scene"))])
     path = os.fspath(path)
-    tmp = path + ".part"
-    etree.ElementTree(root).write(tmp, xml_declaration=True, encoding="utf-8", pretty_print=True)
-    os.replace(tmp, path)
+    with atomic_output(path, input_paths(meshes)) as tmp:
+        etree.ElementTree(root).write(tmp, xml_declaration=True, encoding="utf-8", pretty_print=True)
     return str(path)
 
 

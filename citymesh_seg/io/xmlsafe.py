@@ -1,9 +1,20 @@
-"""Safe XML input: no external entities, no network, no entity expansion bombs.
+"""Safe XML input: no DTDs, no entities, no network, bounded decompression.
 
 Every XML reader of the package opens files through ``open_xml`` and parses with
 ``PARSER_OPTIONS``: DTDs are not loaded, entities are not resolved, the network is
-off. A document that declares entities (``<!ENTITY``, the mechanism of both XXE and
-"billion laughs") is refused before parsing starts, in constant time and memory.
+off. Any document type declaration (``<!DOCTYPE``, with or without an internal
+subset of ``<!ENTITY`` declarations: the mechanism of both XXE and "billion
+laughs") is refused by ``check_doctype`` as soon as the parser has read it (at the
+root element, before any content is used), wherever it is in the bytes and in
+any encoding: the check reads the parser's own document info, not the raw bytes.
+``huge_tree`` is on so that one coordinate list longer than libxml2's 10 MB text
+limit (a polygon of 10^6 vertices) is read, not reported as truncated; with
+entities off, what a document can make the parser hold stays bounded by its size.
+
+A gzip-compressed file is decompressed as a stream, and refused once it expands
+beyond ``GZIP_MAX_RATIO`` times its compressed size (and at least
+``GZIP_MIN_LIMIT`` bytes): real city models compress 5-30 fold, a gzip of
+repeated elements a thousand fold.
 
 Namespace errors only
 ---------------------
@@ -26,6 +37,7 @@ from __future__ import annotations
 
 import gzip
 import io
+import os
 import re
 
 from lxml import etree
@@ -34,7 +46,11 @@ from ..errors import InputError
 
 #: keyword arguments for ``lxml.etree.iterparse`` / ``XMLParser``
 PARSER_OPTIONS = dict(resolve_entities=False, no_network=True, load_dtd=False,
-                      huge_tree=False, remove_comments=True, remove_pis=True)
+                      huge_tree=True, remove_comments=True, remove_pis=True)
+#: a gzip stream may expand to this many times its compressed size (``max_gzip_ratio=``)
+GZIP_MAX_RATIO = 200
+#: ... and always to this many bytes (small files)
+GZIP_MIN_LIMIT = 1 << 20
 #: the same with lxml's recovering parser, for readers that use ``XMLErrors``
 RECOVER_OPTIONS = dict(PARSER_OPTIONS, recover=True)
 
@@ -89,53 +105,106 @@ _ROOT_START = re.compile(rb"<[A-Za-z_]")
 
 
 def check_prolog(head: bytes, path) -> None:
-    """Refuse entity declarations in the prolog (bytes before the root element)."""
+    """Quick refusal of entity declarations in the first bytes (readers that parse a
+    whole document also call ``check_doctype`` on the result, which is the real check)."""
     m = _ROOT_START.search(head)
     prolog = head if m is None else head[: m.start()]
     if _ENTITY.search(prolog):
-        raise InputError(path, "the XML declares entities (<!ENTITY ...>), which are refused "
-                         "(XXE / entity-expansion protection)", where="DOCTYPE",
-                         fix="remove the DOCTYPE internal subset")
+        raise _doctype_error(path)
 
 
-def open_xml(path):
-    """Binary file object of an XML file (``.gz`` decompressed), prolog checked.
+def _doctype_error(path) -> InputError:
+    return InputError(path, "the XML has a document type declaration (<!DOCTYPE ...>: a DTD, or entities "
+                      "declared), which is refused (XXE / entity-expansion protection)", where="DOCTYPE",
+                      fix="remove the DOCTYPE; city models do not need one")
 
-    The caller closes it. Raises InputError for entity declarations or a broken
-    gzip stream.
+
+def is_entity_error(message: str) -> bool:
+    """True for a libxml2 error about entities (declarations, references, amplification)."""
+    return "entity" in message.lower()
+
+
+def doctype_error(path) -> InputError:
+    """The InputError of a document with a DOCTYPE / entities."""
+    return _doctype_error(path)
+
+
+def check_doctype(el, path) -> None:
+    """Refuse a document whose parser saw a DOCTYPE (internal subset or external DTD).
+
+    ``el``: any element of the parsed (or being parsed) document, e.g. the root at
+    iterparse's first "start" event.
+    """
+    info = el.getroottree().docinfo
+    if info.internalDTD is not None or info.doctype or info.system_url or info.public_id:
+        raise _doctype_error(path)
+
+
+def open_xml(path, max_gzip_ratio: float | None = None):
+    """Binary file object of an XML file (``.gz`` decompressed as a stream, bounded).
+
+    The caller closes it. Raises InputError for a broken gzip stream, and while
+    reading for one that expands beyond ``max_gzip_ratio`` (default
+    ``GZIP_MAX_RATIO``) times the compressed size.
     """
     p = str(path)
     raw = open(p, "rb")
     try:
         magic = raw.read(2)
         raw.seek(0)
-        f = gzip.GzipFile(fileobj=raw) if magic == b"\x1f\x8b" else raw
-        head = f.read(_PROLOG_BYTES)
+        if magic != b"\x1f\x8b":
+            check_prolog(raw.read(_PROLOG_BYTES), p)     # the quick refusal; check_doctype is the rule
+            raw.seek(0)
+            return raw
+        ratio = GZIP_MAX_RATIO if max_gzip_ratio is None else float(max_gzip_ratio)
+        limit = max(int(ratio * max(os.path.getsize(p), 1)), GZIP_MIN_LIMIT)
+        f = _Closing(gzip.GzipFile(fileobj=raw), raw, p, limit, ratio)
+        check_prolog(f.peek_head(_PROLOG_BYTES), p)
+        return f
     except (OSError, EOFError) as exc:
         raw.close()
         raise InputError(p, f"cannot decompress ({exc})", fix="check that the .gz file is complete") from None
-    check_prolog(head, p)
-    if f is raw:
-        raw.seek(0)
-        return raw
-    raw.seek(0)
-    return _Closing(gzip.GzipFile(fileobj=raw), raw)
+    except InputError:
+        raw.close()
+        raise
 
 
 class _Closing(io.RawIOBase):
-    """A gzip stream that closes its underlying file too."""
+    """A gzip stream that closes its underlying file too and stops past ``limit`` bytes."""
 
-    def __init__(self, gz, raw):
+    def __init__(self, gz, raw, path, limit, ratio):
         self._gz, self._raw = gz, raw
+        self._path, self._limit, self._ratio = path, limit, ratio
+        self._n = 0
 
     def readable(self):
         return True
 
+    def peek_head(self, n) -> bytes:
+        """The first ``n`` decompressed bytes; reading then starts again at 0."""
+        head = self._gz.read(n)
+        self._gz.seek(0)
+        return head
+
+    def _count(self, k):
+        self._n += k
+        if self._n > self._limit:
+            raise InputError(self._path, f"the gzip stream expands beyond {self._limit >> 20} MB "
+                             f"({self._ratio:g} times its compressed size)",
+                             fix="a city model compresses 5-30 fold; if this one is real, raise the "
+                                 "limit with max_gzip_ratio= or decompress it first")
+
     def read(self, n=-1):
-        return self._gz.read(n)
+        try:
+            data = self._gz.read(n)
+        except (OSError, EOFError) as exc:
+            raise InputError(self._path, f"cannot decompress ({exc})",
+                             fix="check that the .gz file is complete") from None
+        self._count(len(data))
+        return data
 
     def readinto(self, b):
-        data = self._gz.read(len(b))
+        data = self.read(len(b))
         b[: len(data)] = data
         return len(data)
 
