@@ -89,7 +89,7 @@ from ..mesh import SURFACE_CLASSES, BuildingMesh
 from ..polygons import SourcePolygon
 from . import register_reader, register_writer
 from .atomic import atomic_output, check_output_path, input_paths
-from .xmlsafe import PARSER_OPTIONS, check_prolog
+from .xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error
 
 log = logging.getLogger(__name__)
 
@@ -185,6 +185,8 @@ def parse_xml(data: bytes, label) -> etree._ElementTree:
     try:
         tree = etree.parse(io.BytesIO(data), parser)
     except etree.XMLSyntaxError as exc:
+        if is_entity_error(str(exc)):
+            raise doctype_error(label) from None
         msg = str(exc)
         low = msg.lower()
         last_line = data.rstrip().count(b"\n") + 1
@@ -197,6 +199,7 @@ def parse_xml(data: bytes, label) -> etree._ElementTree:
             fix = "check that this is a COLLADA .dae file"
         raise InputError(label, what, where=f"line {exc.lineno}" if exc.lineno else None, fix=fix) from None
     root = tree.getroot()
+    check_doctype(root, label)
     if _local(root.tag) != "COLLADA":
         raise InputError(label, f"the root element is <{_local(root.tag)}>, not <COLLADA>",
                          where=f"line {root.sourceline}", fix="this is not a COLLADA document")

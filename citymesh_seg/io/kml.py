@@ -97,7 +97,7 @@ from .. import georef
 from ..errors import InputError
 from . import register_reader
 from .collada import _unique_ids, build_mesh, load_model
-from .xmlsafe import PARSER_OPTIONS, check_prolog
+from .xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error
 
 log = logging.getLogger(__name__)
 
@@ -327,9 +327,12 @@ def _parse_kml(data: bytes, label):
     try:
         root = etree.fromstring(data, etree.XMLParser(**PARSER_OPTIONS))
     except etree.XMLSyntaxError as exc:
+        if is_entity_error(str(exc)):
+            raise doctype_error(label) from None
         raise InputError(label, f"not well-formed XML ({exc})",
                          where=f"line {exc.lineno}" if exc.lineno else None,
                          fix="the file may be truncated; check that it is KML") from None
+    check_doctype(root, label)
     if _local(root.tag) != "kml":
         raise InputError(label, f"the root element is <{_local(root.tag)}>, not <kml>",
                          fix="this is not a KML document")

@@ -74,3 +74,16 @@ def test_a_dangling_xlink_skips_that_building_only(tmp_path):
     results, failures = segment_files([p], k=1)
     assert [r.mesh.id for r in results] == ["B1", "B3"]
     assert len(failures) == 1 and failures[0][0] == f"{p}: B2" and "does not resolve" in failures[0][1]
+
+
+@pytest.mark.parametrize("suffix, body", [
+    (".dae", '<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1"><asset/></COLLADA>'),
+    (".kml", '<kml xmlns="http://www.opengis.net/kml/2.2"><Document/></kml>'),
+])
+@pytest.mark.parametrize("pad", ["", "<!--" + "x" * (1 << 21) + "-->"])
+def test_doctype_refused_by_every_xml_reader(tmp_path, suffix, body, pad):
+    """Collada and KML: a DOCTYPE past the first MiB (after a long comment) is refused too."""
+    p = tmp_path / f"dtd{suffix}"
+    p.write_text(f'<?xml version="1.0"?>{pad}<!DOCTYPE x [<!ENTITY e "1">]>{body}')
+    with pytest.raises(InputError, match="document type declaration"):
+        list(read(p))

@@ -308,7 +308,9 @@ def test_kmz_bomb_is_refused_at_the_default_ratio_in_bounded_memory(tmp_path):
     assert out["message"].startswith(f"{p}: KMZ member bomb.dae expands beyond {limit_mb:.0f} MB, "
                                      f"more than 100 times its {info.compress_size} compressed bytes"), out
     assert "max_member_mb=" in out["message"] and "max_expansion_ratio=" in out["message"]
-    assert out["maxrss_mb"] < 400, out
+    # bounded by the cap, not by the member's 1.25 GiB: the chunks read (at most the cap,
+    # joined once) plus the imports (~250 MB with Open3D); 4.3 GB before
+    assert out["maxrss_mb"] < 3 * limit_mb + 300, out
 
 
 def test_kmz_member_past_the_absolute_cap(tmp_path):
