@@ -145,20 +145,22 @@ def cmd_segment(args) -> int:
         return 2
     finally:
         bar.close()
+    # nothing segmented: OUT is still written, valid and empty, so that an earlier
+    # run's file never stands in for this run's result (and the exit status is 1)
+    opts = {"level": args.level}
+    if args.citygml_version:
+        opts["version"] = args.citygml_version
+    if args.attributes:
+        opts["attributes"] = True
+    try:
+        to_crs = common_crs(results, args.to_crs)
+        if to_crs is not None:
+            opts["to_crs"] = to_crs
+        cio.save(results, out, **opts)
+    except CityMeshError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     if results:
-        opts = {"level": args.level}
-        if args.citygml_version:
-            opts["version"] = args.citygml_version
-        if args.attributes:
-            opts["attributes"] = True
-        try:
-            to_crs = common_crs(results, args.to_crs)
-            if to_crs is not None:
-                opts["to_crs"] = to_crs
-            cio.save(results, out, **opts)
-        except CityMeshError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
         if args.png:
             from .render import render_classes
             render_classes(results, args.png, title=f"{args.method}: classes")
@@ -173,7 +175,12 @@ def cmd_segment(args) -> int:
     for c, a in sorted(areas.items(), key=lambda kv: -kv[1]):
         print(f"  {c:<20} {a:12.1f} m2  {100 * a / total_area:5.1f} %")
     for what, why in failures:
-        print(f"failed: {what}: {why}", file=sys.stderr)
+        # the package's messages start with the file already
+        print(f"failed: {why}" if why.startswith(str(what).split(": ")[0]) else f"failed: {what}: {why}",
+              file=sys.stderr)
+    if not results:
+        print(f"error: no building was segmented; {out} was written empty", file=sys.stderr)
+        return 1
     return 1 if failures else 0
 
 

@@ -116,3 +116,22 @@ def test_default_k_on_a_building_smaller_than_k(data_dir):
         assert seg.n_segments == m.n_faces and seg.params["n_segments"] == m.n_faces
         with pytest.raises(ValueError, match="exceeds the"):
             segment_mesh(m, k=5)
+
+
+@pytest.mark.parametrize("suffix", [".gpkg", ".geojson", ".gml", ".city.json", ".seg"])
+def test_nothing_segmented_writes_an_empty_output_and_exits_1(data_dir, tmp_path, capsys, suffix):
+    """An earlier run's file never stands in for this run's: it is replaced by a valid empty one."""
+    out = tmp_path / f"o{suffix}"
+    assert main(["segment", str(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml"), "-o", str(out)]) == 0
+    before = out.read_bytes()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["segment", str(empty), "-o", str(out)]) == 1
+    assert "no building was segmented" in capsys.readouterr().err
+    assert out.read_bytes() != before
+    if suffix in (".gpkg", ".geojson"):
+        assert len(pyogrio.read_dataframe(out)) == 0
+    elif suffix == ".seg":
+        assert out.read_text() == ""
+    else:
+        assert list(read(out)) == []
