@@ -21,7 +21,7 @@ import os
 from typing import Iterable
 
 from .errors import CityMeshError, CRSError, NotACityModelError
-from .io import open_stream, readable_suffixes, save
+from .io import check_reader_options, open_stream, readable_suffixes, save
 from .io.vector import COLUMNS, LEVELS, to_geodataframe
 from .pipeline import segment_mesh
 from .render import CLASS_COLORS, OTHER_COLOR
@@ -104,6 +104,7 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
     meshes, failures = [], []
     skipped = 0
     opts = _reader_options(lod, crs, **options)
+    check_reader_options(opts)        # a typo in an option fails before anything is read
     for i, (path, in_folder) in enumerate(found):
         report(progress, share * i / max(len(files), 1), f"reading {os.path.basename(path)}")
         try:

@@ -26,3 +26,14 @@ def test_cli_usage_errors_before_reading(sample_dir, tmp_path, capsys, args, wor
 def test_api_k_is_checked(sample_dir, k):
     with pytest.raises(ValueError, match=r"\bk must be an integer"):
         segment_files([sample_dir / "neighbourhood.gml"], k=k)
+
+
+def test_unknown_reader_option_is_refused_before_reading(sample_dir):
+    from citymesh_seg.io import read
+
+    with pytest.raises(ValueError, match="unknown reader option lodd"):
+        list(read(sample_dir / "neighbourhood.gml", lodd=2))
+    with pytest.raises(ValueError, match="unknown reader option"):
+        segment_files([sample_dir / "neighbourhood.gml"], reader_options={"skip_mising": True})
+    # an option of another format's reader is accepted (one run, many formats)
+    assert len(list(read(sample_dir / "neighbourhood.gml", missing="skip", split="node"))) == 15

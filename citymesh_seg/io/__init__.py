@@ -11,6 +11,7 @@ registered with ``@register_reader("CityGML", ".gml", ".citygml", ...)``.
 from __future__ import annotations
 
 import importlib
+import inspect
 import logging
 import os
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ class Reader:
     format: str
     suffixes: tuple
     func: Callable
+    options: tuple = ()   # the keyword options the reader takes
 
 
 @dataclass(frozen=True)
@@ -43,10 +45,21 @@ class Writer:
     func: Callable
 
 
-def register_reader(format: str, *suffixes: str):
-    """Decorator: register ``func(path, meta, **options)`` for these suffixes."""
+def _keyword_names(func) -> tuple:
+    sig = inspect.signature(func)
+    return tuple(n for n, p in sig.parameters.items()
+                 if n not in ("path", "meta") and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+
+def register_reader(format: str, *suffixes: str, options: tuple | None = None):
+    """Decorator: register ``func(path, meta, **options)`` for these suffixes.
+
+    ``options``: the keyword options the reader takes (default: the named keyword
+    parameters of ``func``); an option no reader takes is refused by ``open_stream``.
+    """
     def deco(func):
-        r = Reader(format, tuple(s.lower() for s in suffixes), func)
+        opts = tuple(options) if options is not None else _keyword_names(func)
+        r = Reader(format, tuple(s.lower() for s in suffixes), func, opts)
         for s in r.suffixes:
             _READERS[s] = r
         return func
@@ -89,6 +102,22 @@ def writer_for(path) -> Writer:
     return _match(path, _WRITERS, "writer")
 
 
+def reader_options() -> frozenset:
+    """Every keyword option some reader takes. One run passes the same options to files
+    of every format (``lod`` means nothing to an OBJ file), so an option is accepted
+    when any reader knows it, and refused when none does (a typo)."""
+    _load_modules()
+    return frozenset(o for r in _READERS.values() for o in r.options)
+
+
+def check_reader_options(options: dict, path=None) -> None:
+    """ValueError naming an option no reader takes, and the ones that exist."""
+    unknown = sorted(set(options) - reader_options())
+    if unknown:
+        raise ValueError(f"unknown reader option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
+                         f"{f' for {path}' if path else ''}; the readers take: {', '.join(sorted(reader_options()))}")
+
+
 def readable_suffixes() -> tuple[str, ...]:
     _load_modules()
     return tuple(sorted(_READERS))
@@ -110,6 +139,7 @@ class MeshStream:
         if not os.path.isfile(self.path):
             raise InputError(self.path, "no such file" if not os.path.exists(self.path) else "not a file")
         self.reader = reader_for(self.path)
+        check_reader_options(options, self.path)
         self.meta: dict = {"format": self.reader.format, "version": None, "crs": None}
         self._it = self._checked(self.reader.func(self.path, self.meta, **options), options.get("crs"))
 

@@ -1178,7 +1178,8 @@ def _init_meta(meta: dict):
                  "skipped_geometry_example": None})
 
 
-@register_reader("CityJSON", ".json", ".city.json", ".jsonl", ".city.jsonl")
+@register_reader("CityJSON", ".json", ".city.json", ".jsonl", ".city.jsonl",
+                 options=("lod", "target_crs", "crs", "types", "max_coordinate", "max_attribute_depth"))
 def read_cityjson(path, meta: dict, **options) -> Iterator[BuildingMesh]:
     """Yield one BuildingMesh per Building / BuildingPart of a CityJSON or CityJSONSeq file.
 

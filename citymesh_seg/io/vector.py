@@ -494,12 +494,38 @@ def _multipolygons(pts, ring_sizes, part_rings, feat_parts):
     return shapely.from_ragged_array(shapely.GeometryType.MULTIPOLYGON, closed, offsets)
 
 
+def as_segmentations(items) -> list:
+    """Segmentation objects of ``items``: a Segmentation, a BuildingMesh, or an iterable of them.
+
+    A BuildingMesh (not segmented) becomes one segment per source polygon with the
+    classes the file gave (``truth``; empty where none), confidence 1 and the
+    file's face normals: a layer of the model as it is.
+    """
+    from ..mesh import BuildingMesh
+    from ..result import Segmentation
+
+    if isinstance(items, (BuildingMesh, Segmentation)):
+        items = [items]
+    out = []
+    for it in items:
+        if isinstance(it, BuildingMesh):
+            cls = it.truth if it.truth is not None else np.full(it.n_faces, "", dtype=str)
+            it = Segmentation.build(it, it.face_polygon, cls, np.ones(it.n_faces), it.face_normals,
+                                    method="none (as read)")
+        elif not isinstance(it, Segmentation):
+            raise TypeError(f"a GIS layer is written from Segmentation or BuildingMesh objects, "
+                            f"got {type(it).__name__}")
+        out.append(it)
+    return out
+
+
 def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bool = False):
     """GeoDataFrame of MultiPolygonZ features for an iterable of Segmentation.
 
     Parameters
     ----------
-    results : iterable of Segmentation; all georeferenced, or none
+    results : Segmentation / BuildingMesh or an iterable of them (see ``as_segmentations``);
+        all georeferenced, or none
     level : "segment", "polygon" or "face" (see the module docstring)
     to_crs : output CRS (anything pyproj accepts); None = the first building's input CRS
     attributes : add the input's own attributes as columns (``attribute_columns``)
@@ -514,7 +540,7 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         raise ValueError(f"level={level!r}: use one of {', '.join(LEVELS)}")
     parts, geoms, counts, attrs = [], [], [], []
     crs, first = None, True
-    for seg in results:
+    for seg in as_segmentations(results):
         mesh = seg.mesh
         # one layer, one CRS: to_crs, else the first building's output CRS for all
         dst = _target_crs(mesh, to_crs) if first else crs
@@ -587,7 +613,7 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
     version = "1.3" if gpkg_version is None else str(gpkg_version)
     if version not in GPKG_VERSIONS:
         raise ValueError(f"gpkg_version={gpkg_version!r}: use one of {', '.join(GPKG_VERSIONS)}")
-    results = list(results)
+    results = as_segmentations(results)
     check_output_path(path, input_paths(results))
     gdf = to_geodataframe(results, level=level, to_crs=to_crs, attributes=attributes)
     stem = os.path.basename(path)[:-len(suffix)]

@@ -173,3 +173,26 @@ def test_polygon_level_planar_on_berlin(data_dir, tmp_path):
     cms.save(segs, out, level="polygon")
     g = gpd.read_file(out)
     assert g["area"].sum() == pytest.approx(sum(s.mesh.face_areas.sum() for s in segs), rel=1e-9)
+
+
+def test_a_mesh_as_read_is_a_layer_with_the_files_classes(data_dir, tmp_path):
+    """save() of plain BuildingMesh objects (not segmented) to a GIS format: one feature
+    per source polygon with the class the file gave it, areas per class as read."""
+    import numpy as np
+    import pyogrio
+
+    import citymesh_seg as cms
+
+    meshes = list(cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"))
+    out = tmp_path / "asread.gpkg"
+    cms.save(meshes, out, level="polygon")
+    cms.save(meshes[0], tmp_path / "one.geojson")           # a single mesh too
+    g = pyogrio.read_dataframe(out)
+    assert len(g) == sum(len(m.polygons) for m in meshes)
+    want = {}
+    for m in meshes:
+        for c in np.unique(m.truth):
+            want[c] = want.get(c, 0.0) + float(m.face_areas[m.truth == c].sum())
+    got = g.groupby("class")["area"].sum().to_dict()
+    assert got.keys() == want.keys() and all(abs(got[c] - a) <= 1e-6 * a for c, a in want.items())
+    assert set(g["method"]) == {"none (as read)"}
