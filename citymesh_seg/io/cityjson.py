@@ -1627,12 +1627,8 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
     if parts not in ("keep", "flatten"):
         raise ValueError(f"parts={parts!r}; use 'keep' or 'flatten'")
     meshes, classes, surface_ids = as_meshes(meshes, classes, surface_ids)
-    seen: set = set()
+    seen = {m.id for m in meshes}   # unique: as_meshes renamed repeated ones (results.unique_ids)
     for m in meshes:
-        if m.id in seen:
-            raise ValueError(f"two buildings have the id {m.id!r}; CityJSON ids are unique "
-                             f"(give them unique ids with mesh.replace(id=...))")
-        seen.add(m.id)
         src = m.attributes.get("source_path")
         if src and os.path.exists(path) and _same_file(src, path):
             raise InputError(path, f"is the input file of building {m.id!r}; refusing to overwrite it",

@@ -7,10 +7,95 @@ thematic surface with the id ``<building>_<class>_<segment>``.
 """
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from ..mesh import BuildingMesh
 from ..result import Segmentation
+
+log = logging.getLogger(__name__)
+
+
+def unique_ids(items):
+    """``items`` (BuildingMesh / Segmentation) with building ids made unique for one output.
+
+    Two inputs can hold the same building (tiles that overlap, a file given twice):
+    the first occurrence of an id keeps it, a later one becomes ``<id>_2``,
+    ``<id>_3``, ...; its original id stays in ``attributes["source_id"]``. A part's
+    ``parent`` and a building's ``children`` follow the copy they belong to: the
+    k-th occurrence of a part in a file hangs under the k-th occurrence of its
+    parent in that file (a parent that is not a mesh gets one id per copy too).
+    One warning per output.
+    """
+    items = list(items)
+    meshes = [getattr(it, "mesh", it) for it in items]
+    used: set = set()
+    claims: dict = {}         # (source, original id) -> [new id of the 1st, 2nd, ... occurrence]
+
+    def source(m):
+        return m.attributes.get("source_path") or m.attributes.get("source_file")
+
+    def claim(key):
+        new, k = key[1], 1
+        while new in used:
+            k += 1
+            new = f"{key[1]}_{k}"
+        used.add(new)
+        claims.setdefault(key, []).append(new)
+        return new
+
+    copy_no = []              # which occurrence of its (source, id) each mesh is: 0, 1, ...
+    new_ids = []
+    for m in meshes:
+        key = (source(m), str(m.id))
+        copy_no.append(len(claims.get(key, ())))
+        new_ids.append(claim(key))
+
+    def resolve(src, ref, k):
+        lst = claims.get((src, str(ref)))
+        if lst is None:
+            return ref
+        return lst[min(k, len(lst) - 1)]
+
+    # parents that are not meshes: one id per copy of their parts
+    mesh_keys = {(source(m), str(m.id)) for m in meshes}
+    for m, k in zip(meshes, copy_no):
+        parent = m.attributes.get("parent")
+        if parent is not None:
+            key = (source(m), str(parent))
+            while key not in mesh_keys and len(claims.get(key, ())) <= k:
+                claim(key)
+    if all(n == m.id for n, m in zip(new_ids, meshes)) and all(len(v) == 1 for v in claims.values()):
+        return items
+    out = []
+    n_renamed = 0
+    for it, m, new, k in zip(items, meshes, new_ids, copy_no):
+        src = source(m)
+        attrs = dict(m.attributes)
+        changed = new != m.id
+        n_renamed += changed
+        if changed:
+            attrs["source_id"] = m.id
+        if attrs.get("parent") is not None:
+            p = resolve(src, attrs["parent"], k)
+            changed |= p != attrs["parent"]
+            attrs["parent"] = p
+        if attrs.get("children"):
+            ch = [resolve(src, c, k) for c in attrs["children"]]
+            changed |= ch != list(attrs["children"])
+            attrs["children"] = ch
+        if changed:
+            nm = m.replace(id=new, attributes=attrs)
+            it = nm if isinstance(it, BuildingMesh) else Segmentation(
+                nm, it.labels, it.classes, it.confidence, it.normals, it.method, it.params)
+        out.append(it)
+    if n_renamed:
+        first = next(m.id for m, n in zip(meshes, new_ids) if n != m.id)
+        log.warning("%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
+                    "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
+                    n_renamed, first)
+    return out
 
 
 def as_meshes(items, classes=None, surface_ids=None):
@@ -22,6 +107,7 @@ def as_meshes(items, classes=None, surface_ids=None):
     """
     if isinstance(items, (BuildingMesh, Segmentation)):
         items = [items]
+    items = unique_ids(items)
     meshes, cls, sids = [], {}, {}
     any_seg = False
     for it in items:

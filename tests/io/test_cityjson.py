@@ -605,9 +605,10 @@ def test_writer_leaves_nothing_half_written(rotterdam, tmp_path):
         write_cityjson([bad] + rotterdam[1:], out)
     assert out.read_text() == "old content"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.city.json"]  # no temporary file left
-    with pytest.raises(ValueError, match="unique"):
-        write_cityjson([rotterdam[0], rotterdam[0]], out)
-    assert out.read_text() == "old content"
+    # the same building twice: written twice under unique ids (results.unique_ids)
+    write_cityjson([rotterdam[0], rotterdam[0]], out)
+    doc = json.loads(out.read_text())
+    assert set(doc["CityObjects"]) == {rotterdam[0].id, rotterdam[0].id + "_2"}
 
 
 # ============================================================== bad input

@@ -158,3 +158,30 @@ def test_cli_citygml_version(sample_dir, tmp_path, schemas, capsys):
     bad = tmp_path / "x.gpkg"
     assert main(["segment", src, "-o", str(bad), "--citygml-version", "3.0"]) == 2
     assert "applies to CityGML output" in capsys.readouterr().err and not bad.exists()
+
+
+@pytest.mark.parametrize("suffix", [".gml", ".city.json"])
+def test_duplicate_building_ids_are_made_unique(data_dir, tmp_path, schemas, suffix, caplog):
+    """Two tiles holding the same buildings: written once each under unique ids, one warning."""
+    import shutil
+
+    a = tmp_path / "tile_a.gml"
+    b = tmp_path / "tile_b.gml"
+    src = data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+    shutil.copy(src, a)
+    shutil.copy(src, b)
+    segs = [classify(m) for p in (a, b) for m in cms.read(p)]
+    out = tmp_path / f"both{suffix}"
+    with caplog.at_level("WARNING", logger="citymesh_seg.io.results"):
+        cms.save(segs, out)
+    assert sum("occur more than once" in r.getMessage() for r in caplog.records) == 1
+    if suffix == ".gml":
+        assert schemas["2.0"].validate(etree.parse(str(out)))
+    back = list(cms.read(out))
+    assert len(back) == len(segs) and len({m.id for m in back}) == len(back)
+    ids_a = {s.mesh.id for s in segs[: len(segs) // 2]}
+    assert {m.id for m in back} >= ids_a
+    # every part of the second tile hangs under the second tile's copy of its building
+    for m in back:
+        if m.attributes.get("parent") and m.id not in ids_a:
+            assert m.attributes["parent"] not in ids_a, m.id
