@@ -57,6 +57,8 @@ def file_info(path, **options) -> dict:
         "truth_classes": dict(sorted(classes.items())),
         "skipped": n_skip,
         "skipped_polygons": [list(s) for s in skipped],
+        "failed": [[str(w), str(m)] for key in ("failed_buildings", "failed_features")
+                   for w, m in (meta.get(key) or ())],
         "skipped_geometries": len(skipped_geoms),
         "skipped_geometry_list": [list(map(str, g)) for g in skipped_geoms[:20]],
     }
@@ -89,6 +91,10 @@ def format_info(info: dict) -> str:
     lines.append(f"  skipped    {info['skipped']} degenerate polygon(s)")
     for pid, reason in info["skipped_polygons"][:5]:
         lines.append(f"             {pid}: {reason}")
+    if info.get("failed"):
+        lines.append(f"  failed     {len(info['failed'])} building(s) / line(s) could not be read and were left out")
+        for what, why in info["failed"][:5]:
+            lines.append(f"             {what}: {why}")
     if info.get("skipped_geometries"):
         lines.append(f"             {info['skipped_geometries']} duplicate geometr"
                      f"{'y' if info['skipped_geometries'] == 1 else 'ies'} (same surfaces at the same LoD)")

@@ -125,3 +125,23 @@ def test_segment_sharp_vertex_berlin(data_dir, tmp_path, capsys):
     # a face of zero area has no normal: no slope, no azimuth (not "vertical")
     zero = g["area"] == 0
     assert zero.any() and g.loc[zero, "slope"].isna().all() and g.loc[zero, "azimuth"].isna().all()
+
+
+def test_info_lists_the_parts_left_out(tmp_path, capsys):
+    """A building with a dangling xlink is left out and shown by info (text and --json)."""
+    head = ('<CityModel xmlns="http://www.opengis.net/citygml/2.0" xmlns:bldg="http://www.opengis.net/citygml/building/2.0" '
+            'xmlns:gml="http://www.opengis.net/gml" xmlns:xlink="http://www.w3.org/1999/xlink">')
+    good = ('<cityObjectMember><bldg:Building gml:id="G"><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
+            '<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>0 0 0 1 0 0 1 1 0 0 0 0'
+            '</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>'
+            '</bldg:lod2MultiSurface></bldg:Building></cityObjectMember>')
+    bad = ('<cityObjectMember><bldg:Building gml:id="X"><bldg:lod2MultiSurface><gml:MultiSurface>'
+           '<gml:surfaceMember xlink:href="#gone"/></gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building>'
+           '</cityObjectMember>')
+    p = tmp_path / "x.gml"
+    p.write_text(f"<?xml version='1.0'?>{head}{good}{bad}</CityModel>")
+    assert main(["info", "--json", str(p)]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["buildings"] == 1 and [w for w, _ in row["failed"]] == ["X"] and "gone" in row["failed"][0][1]
+    assert main(["info", str(p)]) == 0
+    assert "failed     1 building(s)" in capsys.readouterr().out
