@@ -14,7 +14,7 @@ QGIS_PY    := $(QGIS_VENV)/bin/python
 QGIS_STAMP := $(QGIS_VENV)/.installed
 QGIS_APT   := qgis python3-qgis qgis-providers python3-venv python3-dev gcc libgeos-dev libproj-dev proj-bin
 
-.PHONY: demo test sysdeps venv sample-data clean qgis-sysdeps qgis-venv test-qgis plugin-zip
+.PHONY: demo test fuzz sysdeps venv sample-data clean qgis-sysdeps qgis-venv test-qgis plugin-zip
 
 # System library Open3D needs at import time on Debian (libusb-1.0).
 sysdeps:
@@ -48,6 +48,11 @@ test: venv qgis-venv
 	CITYMESH_SHARED=$(SHARED) $(PY) -m pytest -q tests --ignore=tests/qgis; rc=$$?; [ $$rc -eq 5 ] && rc=0; \
 	$(MAKE) --no-print-directory test-qgis; rq=$$?; \
 	[ $$rc -ne 0 ] && exit $$rc; exit $$rq
+
+# the readers' fuzz tests with many more examples than `make test` runs (FUZZ_EXAMPLES=N)
+FUZZ_EXAMPLES ?= 2000
+fuzz: venv
+	CITYMESH_SHARED=$(SHARED) CITYMESH_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q tests/fuzz
 
 # Debian's QGIS 3.22 (with qgis_process) and what building shapely/pyproj against
 # QGIS's own GEOS/PROJ needs; quick when everything is installed.
