@@ -144,7 +144,6 @@ import os
 import re
 import reprlib
 import sys
-import tempfile
 from typing import Callable, Iterator, NamedTuple
 
 import numpy as np
@@ -154,6 +153,7 @@ from .. import georef
 from ..errors import CRSError, GeometryError, InputError, NotACityModelError
 from ..mesh import SURFACE_CLASSES, BuildingMesh
 from ..polygons import SourcePolygon
+from .atomic import atomic_output, input_paths
 from .results import as_meshes
 from . import register_reader, register_writer
 
@@ -1813,7 +1813,7 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
     doc = {"type": "CityJSON", "version": "2.0",
            "transform": {"scale": sc.tolist(), "translate": translate.tolist()},
            "metadata": md, "CityObjects": objects, "vertices": uniq.tolist()}
-    _atomic_json(doc, path, indent)
+    _atomic_json(doc, path, indent, input_paths(meshes))
     log.info("%s: wrote %d buildings (%d objects), %d polygons, %d vertices", path, len(meshes), len(objects),
              n_polys, len(uniq))
     return {"path": path, "buildings": len(meshes), "objects": len(objects), "polygons": n_polys,
@@ -1852,24 +1852,13 @@ def _standard_json():
         enc.c_make_encoder = c_encoder
 
 
-def _atomic_json(doc, path, indent=None):
-    """Write JSON to a temporary file beside ``path`` and move it into place."""
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
-    try:
-        mode = (os.stat(path).st_mode & 0o777) if os.path.exists(path) else 0o644
-        os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as f, _standard_json():
-            json.dump(doc, f, indent=indent, separators=None if indent else (",", ":"), allow_nan=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+def _atomic_json(doc, path, indent=None, inputs=()):
+    """Write JSON through ``io.atomic.atomic_output``: a temporary name unique to the
+    process beside ``path``, moved into place (file mode kept), removed on any failure."""
+    with atomic_output(path, inputs) as tmp, open(tmp, "w", encoding="utf-8") as f, _standard_json():
+        json.dump(doc, f, indent=indent, separators=None if indent else (",", ":"), allow_nan=False)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 __all__ = ["read_cityjson", "write_cityjson", "epsg_url", "BUILDING_TYPES", "SURFACE_NESTING", "SOLID_TYPES",
