@@ -141,8 +141,12 @@ def test_missing_grid_is_named(caplog):
 
     georef._add_system_grids()
     pairs = [(28992, 4258), (27700, 4258), (4267, 4269), (7415, 4937)]
+    import warnings
+
     for a, b in pairs:
-        group = TransformerGroup(pyproj.CRS.from_epsg(a), pyproj.CRS.from_epsg(b), always_xy=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)    # pyproj's own note on the missing grid
+            group = TransformerGroup(pyproj.CRS.from_epsg(a), pyproj.CRS.from_epsg(b), always_xy=True)
         if not group.best_available:
             break
     else:
