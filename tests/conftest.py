@@ -22,3 +22,11 @@ def data_dir() -> Path:
 @pytest.fixture(scope="session")
 def sample_dir() -> Path:
     return ROOT / "sample_data"
+
+
+@pytest.fixture(scope="session")
+def citygml_schemas(data_dir, tmp_path_factory):
+    """The official CityGML 2.0 / 3.0 building + generics schemas: ``{"2.0": XMLSchema, ...}``."""
+    from .support import citygml_schemas as load
+
+    return load(data_dir, tmp_path_factory.mktemp("xsd"))

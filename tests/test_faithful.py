@@ -110,14 +110,8 @@ def segmented(data_dir, sample_dir):
 
 
 @pytest.fixture(scope="module")
-def gml_schema(data_dir, tmp_path_factory):
-    xsd = {n: (data_dir.parent / f"schemas/citygml/2.0/{n}.xsd").resolve() for n in ("building", "generics")}
-    wrapper = tmp_path_factory.mktemp("xsd") / "wrapper.xsd"
-    wrapper.write_text('<xs:schema xmlns:xs="http://www.w3.org/2001/XMLSchema" targetNamespace="urn:w">'
-                       f'<xs:import namespace="http://www.opengis.net/citygml/building/2.0" schemaLocation="{xsd["building"].as_uri()}"/>'
-                       f'<xs:import namespace="http://www.opengis.net/citygml/generics/2.0" schemaLocation="{xsd["generics"].as_uri()}"/>'
-                       '</xs:schema>')
-    return etree.XMLSchema(etree.parse(str(wrapper)))
+def gml_schema(citygml_schemas):
+    return citygml_schemas["2.0"]
 
 
 def _class_areas(results) -> dict:

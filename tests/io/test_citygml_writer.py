@@ -17,20 +17,9 @@ HREF = "{http://www.w3.org/1999/xlink}href"
 
 
 @pytest.fixture(scope="module")
-def schemas(data_dir, tmp_path_factory):
-    """The official CityGML 2.0 and 3.0 building and generics schemas (offline)."""
-    out = {}
-    for v in ("2.0", "3.0"):
-        base = (data_dir.parent / f"schemas/citygml/{v}").resolve()
-        wrapper = tmp_path_factory.mktemp("xsd") / "wrapper.xsd"
-        wrapper.write_text(
-            '<xs:schema xmlns:xs="http://www.w3.org/2001/XMLSchema" targetNamespace="urn:w">'
-            f'<xs:import namespace="http://www.opengis.net/citygml/building/{v}" '
-            f'schemaLocation="{(base / "building.xsd").as_uri()}"/>'
-            f'<xs:import namespace="http://www.opengis.net/citygml/generics/{v}" '
-            f'schemaLocation="{(base / "generics.xsd").as_uri()}"/></xs:schema>')
-        out[v] = etree.XMLSchema(etree.parse(str(wrapper)))
-    return out
+def schemas(citygml_schemas):
+    """The official CityGML 2.0 and 3.0 building and generics schemas (tests/conftest.py)."""
+    return citygml_schemas
 
 
 def _write(meshes, path, schemas, version="2.0", **opts):

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from ..support import read_limited
+
 from citymesh_seg.errors import InputError
 from citymesh_seg.io import open_stream, read
 from citymesh_seg.io import kml as kml_mod
@@ -268,33 +270,9 @@ def bomb_kmz(path: Path, n_bytes: int, *, member="bomb.dae", level=9, doc=None) 
     return path
 
 
-CHILD = r"""
-import json, resource, sys
-import citymesh_seg as cms
-import citymesh_seg.io.kml, collada  # imports happen before the limit
-from citymesh_seg.errors import CityMeshError
-vm = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmSize:")][0]
-limit = vm + int(sys.argv[2])
-resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-out = {}
-try:
-    list(cms.read(sys.argv[1]))
-    out["result"] = "read"
-except CityMeshError as e:
-    out["result"], out["message"] = "package error", str(e)
-except MemoryError:
-    out["result"] = "MemoryError"
-out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps(out))
-"""
-
-
 def run_limited(path, extra_mb=800):
     """Read ``path`` in a child whose address space may grow by ``extra_mb`` MB (about 1 GB in all)."""
-    r = subprocess.run([sys.executable, "-c", CHILD, str(path), str(extra_mb << 20)], capture_output=True,
-                       text=True, cwd=ROOT, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return read_limited(path, extra_mb << 20)
 
 
 def test_kmz_bomb_is_refused_at_the_default_ratio_in_bounded_memory(tmp_path):

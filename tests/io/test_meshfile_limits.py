@@ -4,20 +4,17 @@ header announcing 10^8 vertices made it allocate 2.5 GB, 2*10^9 gave
 ``MemoryError: std::bad_alloc``)."""
 from __future__ import annotations
 
-import json
-import os
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from ..support import read_limited
+
 from citymesh_seg.errors import InputError
 from citymesh_seg.io import read
 
-ROOT = Path(__file__).resolve().parents[2]
 
 TRI = "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
 PLY_HEAD = ("ply\nformat {fmt} 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
@@ -44,34 +41,9 @@ def _bombs(tmp_path) -> dict:
     return out
 
 
-CHILD = r"""
-import json, resource, sys
-import open3d  # the reader's own import happens before the limit
-import citymesh_seg as cms
-from citymesh_seg.errors import CityMeshError
-vm = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmSize:")][0]
-limit = vm + int(sys.argv[2])
-resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-out = {}
-try:
-    list(cms.read(sys.argv[1]))
-    out["result"] = "read"
-except CityMeshError as e:
-    out["result"], out["type"], out["message"] = "package error", type(e).__name__, str(e)
-except MemoryError as e:
-    out["result"], out["message"] = "MemoryError", str(e)
-out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps(out))
-"""
-
-
 def _run_limited(path, extra_bytes=1 << 30) -> dict:
     """Read ``path`` in a child process whose address space may grow by ``extra_bytes`` (1 GiB)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    r = subprocess.run([sys.executable, "-c", CHILD, str(path), str(extra_bytes)], capture_output=True, text=True,
-                       env=env, timeout=300, cwd=str(ROOT))
-    assert r.returncode == 0, r.stderr[-2000:]
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return read_limited(path, extra_bytes)
 
 
 @pytest.mark.parametrize("name", ["v1e8.off", "v2e9.off", "v1e8.ply", "v1e8_bin.ply", "t4e9.stl"])

@@ -26,19 +26,9 @@ from citymesh_seg.io.segfile import read_seg
 
 
 @pytest.fixture(scope="module")
-def schemas(data_dir, tmp_path_factory):
-    """The official CityGML 2.0 and 3.0 building schemas (offline, ../shared/schemas)."""
-    out = {}
-    for v in ("2.0", "3.0"):
-        xsd = (data_dir.parent / f"schemas/citygml/{v}/building.xsd").resolve()
-        wrapper = tmp_path_factory.mktemp("xsd") / "wrapper.xsd"
-        wrapper.write_text(f'<xs:schema xmlns:xs="http://www.w3.org/2001/XMLSchema" targetNamespace="urn:w">'
-                           f'<xs:import namespace="http://www.opengis.net/citygml/building/{v}" '
-                           f'schemaLocation="{xsd.as_uri()}"/><xs:import '
-                           f'namespace="http://www.opengis.net/citygml/generics/{v}" '
-                           f'schemaLocation="{xsd.with_name("generics.xsd").as_uri()}"/></xs:schema>')
-        out[v] = etree.XMLSchema(etree.parse(str(wrapper)))
-    return out
+def schemas(citygml_schemas):
+    """The official CityGML 2.0 and 3.0 building and generics schemas (tests/conftest.py)."""
+    return citygml_schemas
 
 
 SOURCES = ["citygml/berlin/berlin_open_data_sample_data.citygml", "citygml/plateau/52397519_bldg_6697_op.gml",
