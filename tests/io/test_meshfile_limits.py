@@ -5,7 +5,6 @@ header announcing 10^8 vertices made it allocate 2.5 GB, 2*10^9 gave
 from __future__ import annotations
 
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
