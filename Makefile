@@ -27,7 +27,7 @@ sysdeps:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[all,dev]'
 	@touch $(STAMP)
 
 venv: sysdeps $(STAMP)
@@ -72,7 +72,7 @@ qgis-sysdeps:
 # copies, which clash inside qgis_process: wrong results, crashes at exit).
 $(QGIS_STAMP): pyproject.toml qgis_plugin/constraints-qgis.txt qgis_plugin/build-constraints.txt
 	@test -x $(QGIS_PY) || $(SYSPY) -m venv --system-site-packages $(QGIS_VENV)
-	$(QGIS_PY) -m pip install -q -c qgis_plugin/constraints-qgis.txt -e . pytest
+	$(QGIS_PY) -m pip install -q -c qgis_plugin/constraints-qgis.txt -e '.[pointcloud,plot]' pytest
 	$(QGIS_PY) -m pip install -q -c qgis_plugin/constraints-qgis.txt --no-binary shapely --no-deps \
 	  --force-reinstall "shapely==$$($(QGIS_PY) -c 'import shapely; print(shapely.__version__)')"
 	PIP_CONSTRAINT=qgis_plugin/build-constraints.txt PROJ_DIR=/usr $(QGIS_PY) -m pip install -q \

@@ -184,6 +184,15 @@ def cmd_segment(args) -> int:
     return 1 if failures else 0
 
 
+def cmd_sample_data(args) -> int:
+    from .sample_data import neighbourhood, write
+
+    meshes = neighbourhood()
+    for path in write(meshes, args.outdir):
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="citymesh-seg",
                                 description="Segment 3D building models into roofs, walls and ground.")
@@ -226,6 +235,10 @@ def build_parser() -> argparse.ArgumentParser:
     sg.add_argument("--param", action="append", metavar="KEY=VALUE",
                     help="a parameter of the method, e.g. --param preset=building --param angle_tol=3 (repeatable)")
     sg.set_defaults(func=cmd_segment)
+
+    sd = sub.add_parser("sample-data", help="write the sample neighbourhood (CityGML, CityJSON, Collada) into a folder")
+    sd.add_argument("outdir", metavar="DIR", help="folder to write neighbourhood.gml, .city.json and .dae into")
+    sd.set_defaults(func=cmd_sample_data)
     return p
 
 

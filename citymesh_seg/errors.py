@@ -51,3 +51,20 @@ class NotACityModelError(InputError):
     """A file with a city-model suffix (``.xml``, ``.json``) whose content is not a
     city model (metadata, codelists, schema catalogues of a delivery). A folder
     run skips such files with a notice instead of reporting a failure."""
+
+
+class MissingDependencyError(CityMeshError, ImportError):
+    """An optional part of the package is used without its extra installed; the
+    message gives the pip command (``pip install 'citymesh_seg[pointcloud]'``)."""
+
+
+def require(module: str, extra: str, what: str):
+    """Import ``module`` or raise MissingDependencyError naming ``what`` needs it and the pip command."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise MissingDependencyError(
+            f"{what} needs {module.split('.')[0]}, which is not installed: "
+            f"pip install 'citymesh_seg[{extra}]'") from None

@@ -21,8 +21,9 @@ def render_classes(results, path, *, title=None, elev=35.0, azim=-60.0, size=(10
     All buildings are drawn in one metric frame (``vertices + origin`` relative to
     the first building's origin), so a neighbourhood appears as laid out.
     """
-    import matplotlib
+    from .errors import require
 
+    matplotlib = require("matplotlib", "plot", "drawing a picture (--png)")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch

@@ -11,11 +11,19 @@ SHARED = Path(os.environ.get("CITYMESH_SHARED", ROOT.parent / "shared")).resolve
 DATA = SHARED / "data"
 
 
+#: CI (``.ci/run`` sets CI=1) requires the shared data; a plain clone skips what needs it
+DATA_REQUIRED = bool(os.environ.get("CI"))
+NO_DATA = (f"the shared test data is expected at {DATA} (make test SHARED=/path/to/shared, "
+           f"or CITYMESH_SHARED=/path/to/shared for pytest)")
+
+
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    """../shared/data; the suite needs it (CI provides it beside the clone)."""
+    """../shared/data: required in CI; elsewhere the tests that need it are skipped."""
     if not DATA.is_dir():
-        pytest.fail(f"shared data not found at {DATA}; set CITYMESH_SHARED to the shared folder")
+        if DATA_REQUIRED:
+            pytest.fail(NO_DATA)
+        pytest.skip(NO_DATA)
     return DATA
 
 
@@ -30,3 +38,12 @@ def citygml_schemas(data_dir, tmp_path_factory):
     from .support import citygml_schemas as load
 
     return load(data_dir, tmp_path_factory.mktemp("xsd"))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Every test skipped for want of the shared data is reported on one line (one location)."""
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and isinstance(rep.longrepr, tuple) and len(rep.longrepr) == 3 and rep.longrepr[2].endswith(NO_DATA):
+        rep.longrepr = (__file__, 0, rep.longrepr[2])

@@ -75,7 +75,13 @@ def test_segment_failures_listed_and_rest_written(sample_dir, tmp_path, capsys):
     # buildings with fewer than 13 faces fail with the package's message, the others are written
     assert "exceeds the" in err
     import geopandas as gpd
-    assert len(gpd.read_file(out)) > 0
+
+    import citymesh_seg as cms
+    meshes = list(cms.read(sample_dir / "neighbourhood.gml"))
+    big = {m.id for m in meshes if m.n_faces >= 13}
+    small = {m.id for m in meshes if m.n_faces < 13}
+    assert big and small and all(f"building {b}" in err for b in small)
+    assert set(gpd.read_file(out)["building_id"]) == big
 
 
 def test_segment_usage_errors(sample_dir, tmp_path, capsys):
@@ -116,7 +122,8 @@ def test_segment_sharp_vertex_berlin(data_dir, tmp_path, capsys):
     meshes = list(cms.read(src))
     assert set(g["method"]) == {"sharp-vertex"} and len(g) == sum(m.n_faces for m in meshes)
     assert g["building_id"].nunique() == len(meshes)
-    assert (g.groupby("building_id")["segment"].nunique() >= 1).all()
+    # segments of each building are numbered 0..k-1
+    assert g.groupby("building_id")["segment"].agg(lambda s: sorted(set(s)) == list(range(s.nunique()))).all()
     assert g.groupby("building_id")["segment"].nunique().max() >= 2
     # every face within 2° of vertical is a wall, every face tilted by less than 80° faces up or down
     assert (g.loc[(g["slope"] - 90).abs() <= 2, "class"] == "WallSurface").all()
@@ -145,3 +152,13 @@ def test_info_lists_the_parts_left_out(tmp_path, capsys):
     assert row["buildings"] == 1 and [w for w, _ in row["failed"]] == ["X"] and "gone" in row["failed"][0][1]
     assert main(["info", str(p)]) == 0
     assert "failed     1 building(s)" in capsys.readouterr().out
+
+
+def test_sample_data_command_writes_the_committed_samples(tmp_path, sample_dir, capsys):
+    """`citymesh-seg sample-data DIR` (for users who installed a wheel) writes what sample_data/ holds."""
+    assert main(["sample-data", str(tmp_path)]) == 0
+    written = capsys.readouterr().out.split()
+    assert sorted(p.rsplit("/", 1)[1] for p in written) == ["neighbourhood.city.json", "neighbourhood.dae",
+                                                            "neighbourhood.gml"]
+    for name in ("neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"):
+        assert (tmp_path / name).read_bytes() == (sample_dir / name).read_bytes(), name

@@ -47,7 +47,7 @@ import re
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, require
 from ..mesh import BuildingMesh
 from ..polygons import SourcePolygon
 from . import register_reader
@@ -324,10 +324,7 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None, **opt
     if suffix == ".obj":
         yield _obj_mesh(path)
         return
-    try:
-        import open3d as o3d
-    except ImportError:
-        raise ImportError(f"reading {suffix} files needs open3d (pip install open3d)") from None
+    o3d = require("open3d", "pointcloud", f"reading {suffix} files")
     counts = _header_counts(path, suffix)  # before Open3D reserves what the header announces
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         m = o3d.io.read_triangle_mesh(path, enable_post_processing=False, print_progress=False)

@@ -46,9 +46,10 @@ def write(tmp_path, name, text):
     """``tmp_path / name`` holding ``text``, with geometry/CU-Macky.dae beside it (links stay in the folder)."""
     from tests.conftest import DATA
     dae = tmp_path / "geometry" / "CU-Macky.dae"
-    if not dae.exists():
+    src = DATA / "collada/kml-samples/geometry/CU-Macky.dae"
+    if not dae.exists() and src.exists():     # without the shared data: tests that need it skip
         dae.parent.mkdir(exist_ok=True)
-        shutil.copyfile(DATA / "collada/kml-samples/geometry/CU-Macky.dae", dae)
+        shutil.copyfile(src, dae)
     p = tmp_path / name
     p.write_text(text)
     return p

@@ -153,7 +153,11 @@ def plugin(plugin_module):
 @pytest.fixture(scope="session")
 def berlin() -> Path:
     if not BERLIN.is_file():
-        pytest.fail(f"shared data not found: {BERLIN}; set CITYMESH_SHARED to the shared folder")
+        msg = (f"the shared test data is expected at {BERLIN.parents[2]} (make test SHARED=/path/to/shared, "
+               f"or CITYMESH_SHARED=/path/to/shared for pytest)")
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
     return BERLIN
 
 
