@@ -61,6 +61,7 @@ def build(out_dir: str) -> str:
         for path in _files(src):
             z.write(path, os.path.join(NAME, os.path.relpath(path, src)))
         z.write(os.path.join(PLUGIN_ROOT, "README.md"), os.path.join(NAME, "README.md"))
+        z.write(os.path.join(REPO, "LICENSE"), os.path.join(NAME, "LICENSE"))   # the plugin repository asks for one
         pkg = os.path.join(REPO, "citymesh_seg")
         for path in _files(pkg):
             if path.endswith(".py"):
