@@ -29,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from .figures import vote
 from .mesh import BuildingMesh
 from .orient import orient, oriented_normals
 from .result import Segmentation
@@ -154,18 +155,3 @@ def classify(mesh: BuildingMesh, labels: np.ndarray | None = None, *, per: str =
     if per == "segment":
         cls, conf = vote(labels, cls, mesh.face_areas)
     return Segmentation.build(mesh, labels, cls, conf, normals, method=method, params=params or {})
-
-
-def vote(labels: np.ndarray, classes: np.ndarray, weights: np.ndarray):
-    """Area-weighted majority class per segment, broadcast to its faces.
-
-    Returns classes (m,) str and confidence (m,) = the winner's share of the segment area.
-    """
-    names, ci = np.unique(classes, return_inverse=True)
-    seg, si = np.unique(labels, return_inverse=True)
-    tally = np.zeros((len(seg), len(names)))
-    np.add.at(tally, (si, ci), weights)
-    total = tally.sum(axis=1)
-    win = tally.argmax(axis=1)
-    share = np.divide(tally[np.arange(len(seg)), win], total, out=np.ones(len(seg)), where=total > 0)
-    return names[win][si], share[si]

@@ -6,23 +6,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .figures import slope_azimuth, vote
 from .mesh import BuildingMesh
-
-
-def slope_azimuth(normals: np.ndarray):
-    """Slope (degrees from horizontal of the surface, 0 = flat, 90 = vertical) and
-    azimuth (degrees clockwise from grid north of the horizontal normal component,
-    NaN for horizontal surfaces) of (s, 3) unit normals. A zero normal (a face of
-    zero area has none) gets NaN for both."""
-    n = np.asarray(normals, dtype=np.float64)
-    slope = np.degrees(np.arccos(np.clip(np.abs(n[:, 2]), 0, 1)))
-    horiz = np.hypot(n[:, 0], n[:, 1])
-    az = np.degrees(np.arctan2(n[:, 0], n[:, 1])) % 360.0
-    az[horiz < 1e-9] = np.nan
-    none = np.einsum("ij,ij->i", n, n) < 0.25
-    slope[none] = np.nan
-    az[none] = np.nan
-    return slope, az
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,7 +67,6 @@ class Segmentation:
         zmax = np.full(s, -np.inf)
         np.minimum.at(zmin, lab, z.min(axis=1))
         np.maximum.at(zmax, lab, z.max(axis=1))
-        from .classify import vote
         seg_cls, _ = vote(lab, self.classes, a)
         _, first = np.unique(lab, return_index=True)  # a face of each segment
         conf = np.divide(np.bincount(lab, self.confidence * a, s), area, out=np.ones(s), where=area > 0)
@@ -99,7 +83,6 @@ class Segmentation:
 
     def polygon_classes(self):
         """Area-weighted majority class of each source polygon, (p,) str and share (p,)."""
-        from .classify import vote
         c, share = vote(self.mesh.face_polygon, self.classes, self.mesh.face_areas)
         p = len(self.mesh.polygons)
         out = np.full(p, "", dtype=object)

@@ -11,6 +11,7 @@ import logging
 
 import numpy as np
 
+from ..figures import vote
 from ..mesh import BuildingMesh
 from ..result import Segmentation
 
@@ -116,7 +117,6 @@ def as_meshes(items, classes=None, surface_ids=None):
             mesh = it.mesh
             pc, _ = it.polygon_classes()
             # majority segment of each polygon (by area)
-            from ..classify import vote
             seg_of, _ = vote(mesh.face_polygon, it.labels.astype(str), mesh.face_areas)
             pseg = np.full(len(mesh.polygons), "", dtype=object)
             pseg[mesh.face_polygon] = seg_of

@@ -91,7 +91,7 @@ import shapely
 from shapely.geometry.polygon import orient
 
 from .. import georef
-from ..result import slope_azimuth
+from ..figures import slope_azimuth
 from . import register_writer
 from .atomic import atomic_output, check_output_path, input_paths
 
