@@ -1,0 +1,351 @@
+"""CityGML 1.0 / 2.0 / 3.0 reader (streaming): the file, its buildings and their geometry properties.
+
+The file is parsed with ``lxml.etree.iterparse``; every top-level member of the
+CityModel is processed when its end tag arrives and then cleared, so memory
+follows the largest building, not the file. Every Building and BuildingPart
+becomes one ``BuildingMesh`` (a part's ``attributes["parent"]`` names its
+building); BuildingInstallations and openings (Window, Door) join their owner.
+A Building without geometry of its own (only parts) is no mesh; its parts carry
+its type and attributes (``parent_type``, ``parent_attributes``).
+
+XML errors: a file whose only errors are namespace errors (an ADE element such
+as ``<uro:buildingDetails>`` whose prefix is never declared) is read with lxml's
+recovering parser (entities, DTDs and network still off) and one warning names
+the first such line and prefix; elements and attributes with an undeclared
+prefix have no namespace and are ignored. Any other error (a truncated file,
+mismatched tags, not XML) raises InputError "not well-formed XML" with its line
+(see ``xmlsafe.XMLErrors``).
+
+Geometry comes from the ``lodN...`` properties (``lodNSolid``, ``lodNMultiSurface``,
+``lodNGeometry``, ``lod0FootPrint`` / ``lod0RoofEdge``) of the building and of its
+thematic boundary surfaces. Surfaces: gml:Polygon (interior rings kept),
+gml:Surface / PolygonPatch, Triangle / TriangulatedSurface, Rectangle, through
+CompositeSurface, Shell, Solid, MultiSurface, OrientableSurface; coordinates in
+``posList``, ``pos`` or ``coordinates`` (and GML 2 ``coord``). ``xlink:href`` is
+resolved inside the top-level member; a polygon element reached twice (from a
+Solid and from a thematic surface) is counted once. The thematic surface that
+physically contains a polygon gives its ``truth`` label. Interior objects (rooms,
+furniture, interior installations) are left out: they are not the building's
+outer shell.
+
+LoD: per building, the highest LoD that has surfaces, or ``lod=N``.
+
+How a mesh is built from the chosen geometries (coordinates, the one-geometry
+rule, CRS) is in ``citygml_geometry``; the attributes read are listed in
+``citygml_attributes``.
+"""
+from __future__ import annotations
+
+import copy
+import logging
+import re
+
+import numpy as np
+from lxml import etree
+
+from ..errors import GeometryError, InputError, NotACityModelError
+from . import register_reader
+from .citygml_attributes import _object_attributes
+from .citygml_elements import (INTERIOR, OWNERS, SOLIDS, SURFACES, THEMATIC, XLINK_HREF, _File, _gml_id,
+                               _local, _ns, _srs, _where)
+from .citygml_geometry import _mesh
+from .xmlsafe import (RECOVER_OPTIONS, XMLErrors, check_doctype, doctype_error, is_entity_error, not_well_formed,
+                      open_xml)
+
+#: one logger for the format (reader and writer), named as before the split
+log = logging.getLogger("citymesh_seg.io.citygml")
+
+_VERSION_NS = re.compile(r"http://www\.opengis\.net/citygml/(?:[a-z]+/)?(\d\.\d)")
+_LOD_PROP = re.compile(r"^lod([0-4])(Solid|MultiSolid|MultiSurface|Geometry|FootPrint|RoofEdge|CompositeSurface)$")
+
+
+@register_reader("CityGML", ".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz")
+def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip_ratio=None, **_ignored):
+    """Yield one BuildingMesh per Building / BuildingPart of a CityGML file.
+
+    Parameters
+    ----------
+    path : str, .gml / .citygml / .xml, optionally gzip-compressed
+    meta : dict filled with ``version`` and ``crs`` (the file's CRS)
+    lod : int | None, the LoD to read (default: the highest one each building has)
+    crs : str | pyproj.CRS | None, use this CRS instead of the file's srsName
+    target_crs : metric CRS to convert coordinates to (default: the file's CRS,
+        or the local UTM zone for a geographic CRS)
+    max_gzip_ratio : a ``.gz`` file may expand this many times (``xmlsafe.GZIP_MAX_RATIO``)
+
+    A building whose content cannot be read (a dangling xlink, coordinates that are
+    not numbers, a CRS that does not resolve) is reported (a warning, and
+    ``meta["failed_buildings"]``: ``(building id, message)``) and skipped; the other
+    buildings are read. Broken XML still fails the file.
+    """
+    st = _File(path, {"lod": lod, "crs": crs, "target_crs": target_crs})
+    if lod is not None and not (isinstance(lod, (int, np.integer)) and 0 <= int(lod) <= 4):
+        raise InputError(path, f"lod={lod!r} is not a CityGML LoD", fix="use 0, 1, 2, 3 or 4")
+    f = open_xml(path, max_gzip_ratio)
+    meta.setdefault("failed_buildings", [])
+    first_error, n_read = None, 0
+    try:
+        ctx = etree.iterparse(f, events=("start", "end"), **RECOVER_OPTIONS)
+        errors = XMLErrors(path, ctx, log)
+        depth = 0
+        root = None
+        try:
+            for event, el in ctx:
+                if event == "start":
+                    depth += 1
+                    if root is None:
+                        root = el
+                        errors.check()  # "<nope": broken XML, not an unknown root
+                        check_doctype(el, path)
+                        _check_root(st, el)
+                        meta["version"] = st.version
+                    elif st.version is None:
+                        m = _VERSION_NS.match(_ns(el))
+                        if m:
+                            st.version = meta["version"] = m.group(1)
+                    continue
+                depth -= 1
+                if depth != 1:
+                    continue
+                errors.check()  # before the member is used: a broken member is never read
+                name = _local(el.tag)
+                if name == "boundedBy" and st.srs_name is None:
+                    env = next(el.iterchildren(), None)
+                    if env is not None:
+                        st.srs_name = env.get("srsName")
+                        st.srs_dim = env.get("srsDimension")
+                        if st.srs_name and not st.srs_name.startswith("#") and meta.get("crs") is None:
+                            meta["crs"] = _srs(st, st.srs_name, env).crs
+                elif name in ("engineeringCRS", "EngineeringCRS", "metaDataProperty"):
+                    _read_local_crs(st, el)
+                else:
+                    for b in _top_buildings(el):
+                        try:
+                            meshes = list(_read_building(st, b))
+                        except InputError as exc:      # this building only: the others are read
+                            _building_failed(meta, path, b, exc)
+                            first_error = first_error or exc
+                            continue
+                        n_read += len(meshes)
+                        for mesh in meshes:
+                            if meta.get("crs") is None:
+                                meta["crs"] = mesh.source_crs
+                            yield mesh
+                el.clear()
+                while el.getprevious() is not None:
+                    del root[0]
+        except etree.XMLSyntaxError as exc:
+            if is_entity_error(exc.msg):
+                raise doctype_error(path) from None
+            errors.check()
+            line = exc.position[0] if exc.position else getattr(exc, "lineno", None)
+            raise not_well_formed(path, exc.msg, line) from None
+        errors.check()
+        if root is None:
+            raise InputError(path, "empty document", fix="the file is not XML")
+        if first_error is not None and n_read == 0:
+            # nothing could be read: the file's error, not an empty result
+            n = len(meta["failed_buildings"])
+            if n > 1:
+                first_error.args = (f"{first_error.args[0]} (and {n - 1} more building(s) that failed)",)
+            raise first_error
+    finally:
+        f.close()
+
+
+def _building_failed(meta, path, bldg, exc) -> None:
+    bid = _gml_id(bldg) or f"Building (line {bldg.sourceline})"
+    meta["failed_buildings"].append((bid, str(exc)))
+    n = len(meta["failed_buildings"])
+    if n <= 3:
+        log.warning("%s: building %s skipped: %s", path, bid, exc)
+    elif n == 4:
+        log.warning("%s: more buildings skipped (all in meta['failed_buildings'])", path)
+
+
+def _check_root(st: _File, root):
+    name = _local(root.tag)
+    ns = _ns(root)
+    if name not in {"CityModel", *OWNERS}:
+        raise NotACityModelError(st.path, f"unknown root element <{root.tag}>",
+                         where=f"line {root.sourceline}",
+                         fix="a CityGML file has a core:CityModel root")
+    m = _VERSION_NS.match(ns)
+    st.version = m.group(1) if m else None
+    if st.version is None:
+        for uri in (root.nsmap or {}).values():
+            m = _VERSION_NS.match(uri or "")
+            if m:
+                st.version = m.group(1)
+                break
+
+
+def _read_local_crs(st: _File, el):
+    """Record local EngineeringCRS definitions: id -> (anchor CRS name, anchor offset)."""
+    for crs_el in el.iter("{*}EngineeringCRS"):
+        cid = _gml_id(crs_el)
+        anchor = next(crs_el.iter("{*}anchorDefinition", "{*}anchorPoint"), None)
+        if cid is None or anchor is None:
+            continue
+        try:
+            off = np.array((anchor.text or "").split(), dtype=np.float64)
+        except ValueError:
+            raise GeometryError(st.path, f"anchor of local CRS {cid!r} is not numbers",
+                                where=_where(anchor)) from None
+        if len(off) < 2:
+            continue
+        off = np.r_[off, np.zeros(3 - len(off))][:3]
+        st.local_crs[cid] = (anchor.get("codeSpace") or "", off)
+
+
+def _top_buildings(member):
+    if _local(member.tag) in OWNERS:
+        yield member
+        return
+    for el in member.iter("{*}Building"):
+        anc = el.getparent()
+        nested = False
+        while anc is not None and anc is not member:
+            if _local(anc.tag) in OWNERS:
+                nested = True
+                break
+            anc = anc.getparent()
+        if not nested:
+            yield el
+
+
+class _Geom:
+    """One ``lodN...`` geometry property of an object at one LoD.
+
+    polys : polygon elements it reaches (through xlinks too), each once, in reach order
+    semantic : the property belongs to a thematic surface (or an opening in one)
+    solid : "Solid" / "CompositeSolid" / "MultiSolid" for solid geometries, else None
+    """
+
+    __slots__ = ("prop", "lod", "polys", "semantic", "solid", "desc")
+
+    def __init__(self, prop, lod, polys, semantic, solid, desc):
+        self.prop, self.lod, self.polys = prop, lod, polys
+        self.semantic, self.solid, self.desc = semantic, solid, desc
+
+
+def _read_building(st: _File, bldg):
+    """All meshes (the building's own and one per BuildingPart) of one Building element."""
+    ids = {}
+    for e in bldg.iter():
+        gid = _gml_id(e) if isinstance(e.tag, str) else None
+        if gid is not None:
+            ids[gid] = e
+    first_owner: dict = {}  # polygon element -> owner of the first geometry that reaches it
+    order: dict = {}        # polygon element -> rank of its first reach (file order)
+    geoms: dict = {}        # owner -> [_Geom]
+    for prop in bldg.iter():
+        m = _LOD_PROP.match(_local(prop.tag))
+        if not m:
+            continue
+        owner = _owner_of(prop, bldg)
+        if owner is None:
+            continue
+        polys = []
+        for poly in _surfaces(st, prop, ids):
+            if poly not in order:
+                order[poly] = len(order)
+                first_owner[poly] = owner
+            if first_owner[poly] is owner:
+                polys.append(poly)
+        polys = list(dict.fromkeys(polys))
+        if polys:
+            geoms.setdefault(owner, []).append(_geom(prop, int(m.group(1)), m.group(2), polys, owner, ids))
+    owners = [bldg] + [e for e in bldg.iter("{*}BuildingPart") if e is not bldg]
+    bid = _gml_id(bldg)
+    parent = None
+    for owner in owners:
+        gs = geoms.get(owner)
+        if not gs:
+            continue
+        available = sorted({g.lod for g in gs})
+        if st.lod is not None:
+            if int(st.lod) not in available:
+                log.info("%s: %s has no LoD %s (has %s); skipped", st.path, _where(owner), st.lod, available)
+                continue
+            lod = int(st.lod)
+        else:
+            lod = available[-1]
+        if owner is not bldg and parent is None:
+            parent = (bid, _local(bldg.tag), _object_attributes(st, bldg))
+        yield _mesh(st, owner, _ranked([g for g in gs if g.lod == lod]), lod, available, order,
+                    _object_attributes(st, owner),
+                    (parent[0], parent[1], copy.deepcopy(parent[2])) if owner is not bldg else None)
+
+
+def _geom(prop, lod, kind, polys, owner, ids) -> _Geom:
+    """The _Geom of one ``lodN...`` property (``kind``: Solid, MultiSurface, ...)."""
+    semantic = False
+    anc = prop.getparent()
+    while anc is not None and anc is not owner:
+        if _local(anc.tag) in THEMATIC:
+            semantic = True
+            break
+        anc = anc.getparent()
+    child = next((c for c in prop if isinstance(c.tag, str)), None)
+    geometry = child
+    href = prop.get(XLINK_HREF)
+    if geometry is None and href is not None and href.startswith("#"):
+        geometry = ids.get(href[1:])  # <bldg:lod2Solid xlink:href="#solid"/>
+    solid = None
+    if kind in ("Solid", "MultiSolid", "Geometry") and geometry is not None and _local(geometry.tag) in SOLIDS:
+        solid = _local(geometry.tag)
+    desc = f"{_local(prop.tag)} {_where(child if child is not None else prop)}"
+    return _Geom(prop, lod, polys, semantic, solid, desc)
+
+
+def _ranked(gs):
+    """The rule's order: the thematic surfaces (one candidate), then solids, then the rest."""
+    sem = [g for g in gs if g.semantic]
+    out = []
+    if sem:
+        polys = list(dict.fromkeys(p for g in sem for p in g.polys))
+        out.append(_Geom(None, sem[0].lod, polys, True, None, "the thematic boundary surfaces"))
+    out += [g for g in gs if not g.semantic and g.solid]
+    out += [g for g in gs if not g.semantic and not g.solid]
+    return out
+
+
+def _owner_of(el, bldg):
+    """Nearest Building/BuildingPart ancestor (None inside interior objects)."""
+    anc = el.getparent()
+    while anc is not None:
+        name = _local(anc.tag)
+        if name in INTERIOR:
+            return None
+        if name in OWNERS:
+            return anc
+        if anc is bldg:
+            return bldg
+        anc = anc.getparent()
+    return bldg
+
+
+def _surfaces(st: _File, prop, ids):
+    """Polygon-like elements under a geometry property, following xlinks (no cycles)."""
+    stack = [prop]
+    seen = set()
+    while stack:
+        el = stack.pop()
+        for e in el.iter():
+            name = _local(e.tag)
+            if name in SURFACES:
+                yield e
+                continue
+            href = e.get(XLINK_HREF)
+            if href is not None and len(e) == 0:
+                target = ids.get(href.lstrip("#")) if href.startswith("#") else None
+                if target is None:
+                    raise InputError(st.path, f"xlink:href {href!r} does not resolve inside this building",
+                                     where=_where(e), fix="the referenced element must be in the same city object")
+                if target not in seen:
+                    seen.add(target)
+                    if _local(target.tag) in SURFACES:
+                        yield target
+                    else:
+                        stack.append(target)
