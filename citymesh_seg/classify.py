@@ -31,7 +31,6 @@ from scipy.sparse.csgraph import connected_components
 
 from .figures import vote
 from .mesh import BuildingMesh
-from .orient import orient, oriented_normals
 from .result import Segmentation
 
 ROOF, WALL, GROUND, CEILING = "RoofSurface", "WallSurface", "GroundSurface", "OuterCeilingSurface"
@@ -84,7 +83,7 @@ def face_classes(mesh: BuildingMesh, *, wall_angle: float = 10.0, clearance: flo
     """
     v, f = mesh.vertices, mesh.faces
     if normals is None:
-        normals = oriented_normals(v, f, orient(v, f, mesh.face_areas))
+        normals = mesh.outward_normals          # the orientation repair, cached on the mesh
     phi = np.degrees(np.arcsin(np.clip(normals[:, 2], -1, 1)))
     cls = np.full(len(f), WALL, dtype=object)
     cls[phi >= wall_angle] = ROOF

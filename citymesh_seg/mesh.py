@@ -12,6 +12,7 @@ from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import pyproj
 
 from . import features
 from .polygons import SourcePolygon, triangulate
@@ -97,6 +98,13 @@ class BuildingMesh:
         set_(self, "polygons", tuple(self.polygons))
         set_(self, "skipped", tuple(self.skipped))
         set_(self, "attributes", MappingProxyType(dict(self.attributes)))
+        for name in ("crs", "source_crs"):      # "EPSG:25832" -> pyproj.CRS
+            val = getattr(self, name)
+            if val is not None and not isinstance(val, pyproj.CRS):
+                try:
+                    set_(self, name, pyproj.CRS.from_user_input(val))
+                except pyproj.exceptions.CRSError as exc:
+                    raise ValueError(f"{name}={val!r} of building {self.id} is not a CRS ({exc})") from None
         if self.source_crs is None and self.crs is not None:
             set_(self, "source_crs", self.crs)
 
@@ -165,6 +173,21 @@ class BuildingMesh:
     def face_areas(self) -> np.ndarray:
         """(m,) float64, squared units of the vertices."""
         return _frozen(features.face_areas(self.vertices, self.faces))
+
+    @cached_property
+    def face_flip(self) -> np.ndarray:
+        """(m,) bool: faces whose winding the orientation repair reverses (``orient.orient``:
+        consistent across edges, then outward), computed once per mesh."""
+        from .orient import orient
+
+        return _frozen(orient(self.vertices, self.faces, self.face_areas))
+
+    @cached_property
+    def outward_normals(self) -> np.ndarray:
+        """(m, 3) float64 unit face normals after the orientation repair (zero for degenerate faces)."""
+        from .orient import oriented_normals
+
+        return _frozen(oriented_normals(self.vertices, self.faces, self.face_flip))
 
     @cached_property
     def face_centroids(self) -> np.ndarray:

@@ -80,3 +80,27 @@ def test_real_building_adjacency_is_consistent(data_dir):
     assert (A != A.T).nnz == 0 and A.diagonal().sum() == 0
     # the FZK-Haus LoD2 is a closed solid: every face has at least 3 neighbours
     assert np.asarray(A.sum(axis=1)).ravel().min() >= 3
+
+
+def test_crs_given_as_text_becomes_a_pyproj_crs():
+    import numpy as np
+    import pyproj
+    import pytest
+
+    from citymesh_seg import BuildingMesh
+
+    m = BuildingMesh("b", np.eye(3), [[0, 1, 2]], crs="EPSG:25832")
+    assert isinstance(m.crs, pyproj.CRS) and m.crs.to_epsg() == 25832 and m.source_crs == m.crs
+    assert "EPSG:25832" in repr(m)
+    with pytest.raises(ValueError, match="not a CRS"):
+        BuildingMesh("b", np.eye(3), [[0, 1, 2]], crs="EPSG:nope")
+
+
+def test_orientation_is_computed_once_and_cached(sample_dir):
+    import citymesh_seg as cms
+    from citymesh_seg.classify import classify
+
+    m = next(cms.read(sample_dir / "neighbourhood.dae"))     # some faces flipped on purpose
+    assert m.face_flip.any() and m.outward_normals is m.outward_normals
+    seg = classify(m)
+    assert (seg.normals == m.outward_normals).all()
