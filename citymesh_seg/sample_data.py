@@ -464,6 +464,13 @@ def flip_masks(meshes, fraction=0.1) -> list[np.ndarray]:
     return [np.random.default_rng(zlib.crc32(m.id.encode())).random(m.n_faces) < fraction for m in meshes]
 
 
+def flipped(meshes, masks) -> list[BuildingMesh]:
+    """The meshes with the triangles where ``masks`` (one (m,) bool per mesh) is True
+    wound the other way, facing inward (as SketchUp exports often do)."""
+    return [m.replace(faces=np.where(np.asarray(k, bool)[:, None], m.faces[:, ::-1], m.faces))
+            for m, k in zip(meshes, masks)]
+
+
 def centre_wgs84(meshes, crs="EPSG:25832") -> tuple[float, float, float]:
     """(longitude, latitude, altitude) degrees / metres of the centre of the meshes' bounds."""
     lo = np.min([m.bounds[0] for m in meshes], axis=0)
@@ -476,16 +483,19 @@ def centre_wgs84(meshes, crs="EPSG:25832") -> tuple[float, float, float]:
 def write(meshes, outdir, crs="EPSG:25832", flip_fraction=0.1) -> list[str]:
     """Write ``neighbourhood.gml``, ``.city.json`` and ``.dae`` into ``outdir``.
 
-    Each goes through ``citymesh_seg.io.save``. Returns the paths written.
+    Each goes through ``citymesh_seg.io.save``; in the .dae about ``flip_fraction``
+    of the triangles face inward (``flip_masks``). Returns the paths written.
     """
     os.makedirs(outdir, exist_ok=True)
     dae = dict(up_axis="Y_UP", unit_meter=0.01, geographic_location=centre_wgs84(meshes, crs),
-               flip_faces=flip_masks(meshes, flip_fraction), created="2026-01-01T00:00:00+00:00")
-    jobs = [("neighbourhood.gml", {}), ("neighbourhood.city.json", {}), ("neighbourhood.dae", dae)]
+               created="2026-01-01T00:00:00+00:00")
+    inconsistent = flipped(meshes, flip_masks(meshes, flip_fraction))
+    jobs = [("neighbourhood.gml", meshes, {}), ("neighbourhood.city.json", meshes, {}),
+            ("neighbourhood.dae", inconsistent, dae)]
     written = []
-    for name, options in jobs:
+    for name, items, options in jobs:
         path = os.path.join(str(outdir), name)
-        cio.save(meshes, path, **options)
+        cio.save(items, path, **options)
         log.info("wrote %s", path)
         written.append(path)
     return written

@@ -431,19 +431,24 @@ def test_writer_round_trip(tmp_path, kw):
         assert f'meter="{kw["unit_meter"]!r}"' in text
 
 
-def test_writer_flip_faces(tmp_path):
+def flipped(mesh, mask):
+    """``mesh`` with the triangles where ``mask`` (m,) bool is True wound the other way."""
+    return mesh.replace(faces=np.where(mask[:, None], mesh.faces[:, ::-1], mesh.faces))
+
+
+def test_writer_keeps_each_face_winding(tmp_path):
     m = utm_house()
     mask = np.arange(m.n_faces) % 3 == 0
-    write_collada(m, tmp_path / "f.dae", flip_faces=mask, materials=False)  # one primitive: face order kept
+    write_collada(flipped(m, mask), tmp_path / "f.dae", materials=False)  # one primitive: face order kept
     (r,) = list(read(tmp_path / "f.dae"))
-    # faces come back in order; the masked ones point the other way
+    # faces come back in order; the flipped ones point the other way
     dots = np.einsum("ij,ij->i", r.face_normals, m.face_normals)
     np.testing.assert_allclose(dots, np.where(mask, -1.0, 1.0), atol=1e-9)
-    write_collada(m, tmp_path / "g.dae", flip_faces=0.5, random_state=0, materials=False)
-    (g,) = list(read(tmp_path / "g.dae"))
-    assert (np.einsum("ij,ij->i", g.face_normals, m.face_normals) < 0).sum() == round(0.5 * m.n_faces)
-    with pytest.raises(ValueError, match="flip_faces"):
-        write_collada(m, tmp_path / "h.dae", flip_faces=np.ones(3, bool))
+    # the writer flips nothing itself: its former test-fixture options are refused
+    for option in ({"flip_faces": mask}, {"random_state": 0}):
+        with pytest.raises(TypeError, match=next(iter(option))):
+            write_collada(m, tmp_path / "h.dae", **option)
+    assert not (tmp_path / "h.dae").exists()
 
 
 def test_writer_round_trip_real_model(tmp_path, data_dir):
