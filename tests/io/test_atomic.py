@@ -118,9 +118,10 @@ def test_sigterm_during_a_write_leaves_no_temporary_file(sample_dir, tmp_path):
             "sys.exit(c.main(['segment', sys.argv[1], '-o', sys.argv[2]]))\n")
     p = subprocess.Popen([sys.executable, "-c", code, str(sample_dir / "neighbourhood.gml"), str(out)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
+    deadline = time.time() + 600           # a loaded machine: the child may take long to get there
     while not any(f.endswith(".started") for f in os.listdir(tmp_path)) and time.time() < deadline:
         time.sleep(0.1)
+    assert any(f.endswith(".started") for f in os.listdir(tmp_path)), "the write never started"
     p.send_signal(signal.SIGTERM)
     assert p.wait(timeout=60) == 128 + signal.SIGTERM
     left = [f for f in os.listdir(tmp_path) if not f.endswith(".started")]
