@@ -55,7 +55,7 @@ import logging
 import numpy as np
 import scipy.sparse as sp
 
-from .features import edge_face_incidence, face_cross
+from .features import edge_face_incidence, face_cross, face_normals
 
 logger = logging.getLogger(__name__)
 
@@ -111,16 +111,15 @@ def edge_dihedral_signed(vertices, faces):
     a = f[f1, c1 % 3]
     b = f[f1, (c1 % 3 + 1) % 3]
     a2 = f[f2, c2 % 3]
-    cross = face_cross(v, f)
-    nrm = np.linalg.norm(cross, axis=1, keepdims=True)
-    n = np.divide(cross, nrm, out=np.zeros_like(cross), where=nrm > 0)
+    n = face_normals(v, f)                              # zero rows for zero-area faces
+    flat = ~n.any(axis=1)
     n1 = n[f1]
     n2 = n[f2] * np.where(a2 == a, -1.0, 1.0)[:, None]  # same traversal: inconsistent winding
     d = v[b] - v[a]
     ln = np.linalg.norm(d, axis=1, keepdims=True)
     d = np.divide(d, ln, out=np.zeros_like(d), where=ln > 0)
     beta = np.arctan2(np.einsum("ij,ij->i", np.cross(n1, n2), d), np.einsum("ij,ij->i", n1, n2))
-    beta[(nrm[f1, 0] == 0) | (nrm[f2, 0] == 0)] = 0.0
+    beta[flat[f1] | flat[f2]] = 0.0
     return edges[e_sorted[s]], np.stack([f1, f2], axis=1), beta
 
 

@@ -1,7 +1,8 @@
 """Per-face geometric quantities of a triangle mesh, vectorized over all faces.
 
 Every function takes plain arrays so it can be used on any mesh; ``BuildingMesh``
-exposes them as cached properties.
+exposes them as cached properties. Also the vertex graph of the mesh edges and
+geodesic (graph) distances over it.
 
 Shapes: ``vertices (n, 3) float64`` and ``faces (m, 3) int64``.
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 
 
 def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -68,13 +70,23 @@ def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pairs : (p, 2) int64, face indices with ``pairs[:, 0] < pairs[:, 1]``, unique
     shared_edge : (p, 2) int64, the vertex indices of the shared edge
     """
-    edges, eoc = edge_face_incidence(faces)
-    m = len(faces)
-    edge_id = eoc.ravel()
+    return adjacent_pairs(*edge_face_incidence(faces))
+
+
+def adjacent_pairs(edges: np.ndarray, edge_of_corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`face_adjacency` from the output of :func:`edge_face_incidence` (when it is at hand).
+
+    ``edges (e, 2)``, ``edge_of_corner (m, 3)``. Returns the same ``pairs (p, 2)``
+    and ``shared_edge (p, 2)`` int64, sorted by (first, second) face; a pair
+    that shares two edges (a degenerate face) keeps the first in edge-multiplicity
+    then edge order.
+    """
+    m = len(edge_of_corner)
+    edge_id = edge_of_corner.ravel()
     face_id = np.repeat(np.arange(m, dtype=np.int64), 3)
     order = np.argsort(edge_id, kind="stable")
     e_sorted, f_sorted = edge_id[order], face_id[order]
-    starts = np.flatnonzero(np.r_[True, e_sorted[1:] != e_sorted[:-1]])
+    starts = np.flatnonzero(np.r_[True, e_sorted[1:] != e_sorted[:-1]]) if m else np.zeros(0, np.int64)
     counts = np.diff(np.r_[starts, len(e_sorted)])
     if len(counts) == 0 or counts.max() < 2:
         return np.empty((0, 2), np.int64), np.empty((0, 2), np.int64)
@@ -91,8 +103,9 @@ def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     keep = a != b  # a degenerate face can use the same edge twice
     a, b, e = a[keep], b[keep], e[keep]
     lo, hi = np.minimum(a, b), np.maximum(a, b)
-    pairs, idx = np.unique(np.stack([lo, hi], axis=1), axis=0, return_index=True)
-    return pairs, edges[e[idx]]
+    # unique over 1-D int64 keys (first occurrence): much faster than np.unique(axis=0) on rows
+    _, idx = np.unique(lo * m + hi, return_index=True)
+    return np.stack([lo[idx], hi[idx]], axis=1), edges[e[idx]]
 
 
 def adjacency_matrix(pairs: np.ndarray, m: int, weights: np.ndarray | None = None) -> sp.csr_matrix:
@@ -106,3 +119,81 @@ def dihedral_angles(normals: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """Angle between the normals of each adjacent face pair, (p,) float64 radians in [0, pi]."""
     d = np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]])
     return np.arccos(np.clip(d, -1.0, 1.0))
+
+
+# ------------------------------------------------------------------ geodesics
+#: Dijkstra runs over chunks of sources holding at most this many float64 distances (32 MB)
+DIJKSTRA_CHUNK_ELEMENTS = 4_000_000
+
+
+def edge_graph(n_vertices: int, edges: np.ndarray, weights: np.ndarray) -> sp.csr_matrix:
+    """Symmetric sparse (n, n) graph over the mesh edges with the given positive weights.
+
+    ``edges (e, 2)`` vertex indices, ``weights (e,)``. Self-loops are dropped;
+    weights are raised to at least 1e-12 of the largest, so that a zero-length
+    edge (coincident vertices) stays an edge of the graph.
+    """
+    keep = edges[:, 0] != edges[:, 1]
+    e, w = edges[keep], np.asarray(weights, dtype=np.float64)[keep]
+    w = np.maximum(w, 1e-12 * max(float(w.max()) if len(w) else 1.0, 1e-300))
+    g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
+    return (g + g.T).tocsr()
+
+
+def vertex_graph(vertices: np.ndarray, faces: np.ndarray, edges: np.ndarray | None = None) -> sp.csr_matrix:
+    """Symmetric sparse (n, n) graph of the mesh edges weighted by their Euclidean length.
+
+    ``edges (e, 2)`` from :func:`edge_face_incidence` (computed when None);
+    weights in the vertices' length unit (see :func:`edge_graph`).
+    """
+    if edges is None:
+        edges, _ = edge_face_incidence(faces)
+    return edge_graph(len(vertices), edges, np.linalg.norm(vertices[edges[:, 1]] - vertices[edges[:, 0]], axis=1))
+
+
+def dijkstra_chunks(graph: sp.csr_matrix, sources, callback=None, fraction=(0.0, 1.0), label: str = "geodesics"):
+    """Dijkstra from ``sources`` a chunk at a time: yields ``(start, block)``, ``block (c, n)``
+    float64 the distances from ``sources[start:start + c]`` (inf where there is no path).
+
+    ``c · n <= DIJKSTRA_CHUNK_ELEMENTS`` (at least one source). ``callback(fraction,
+    message)``, if given, is called before each chunk with a fraction inside
+    ``fraction = (start, end)``; it may raise to stop.
+    """
+    sources = np.asarray(sources, dtype=np.int64)
+    n = graph.shape[0]
+    chunk = max(1, DIJKSTRA_CHUNK_ELEMENTS // max(n, 1))
+    f0, f1 = fraction
+    for i in range(0, len(sources), chunk):            # loop over chunks of sources
+        if callback is not None:
+            callback(f0 + (f1 - f0) * i / max(len(sources), 1), f"{label} {i}/{len(sources)}")
+        yield i, dijkstra(graph, directed=True, indices=sources[i:i + chunk])
+
+
+def geodesic_distances(graph: sp.csr_matrix, sources, targets=None, vertices=None,
+                       callback=None, fraction=(0.0, 1.0)) -> np.ndarray:
+    """Graph geodesic distances from ``sources`` (Dijkstra in chunks of sources).
+
+    Parameters
+    ----------
+    graph : (n, n) sparse symmetric, e.g. :func:`vertex_graph`
+    sources : (s,) int vertex indices
+    targets : (t,) int vertex indices, or None for all n vertices
+    vertices : (n, 3) float64 or None; when given, pairs without a path
+        (different connected components) get their Euclidean distance
+        instead of ``inf``
+    callback, fraction : as :func:`dijkstra_chunks`
+
+    Returns
+    -------
+    (s, t) float64, in the units of the graph's weights. Memory: the result
+    plus one (chunk, n) block (:data:`DIJKSTRA_CHUNK_ELEMENTS`).
+    """
+    sources = np.asarray(sources, dtype=np.int64)
+    tg = np.arange(graph.shape[0]) if targets is None else np.asarray(targets, dtype=np.int64)
+    out = np.empty((len(sources), len(tg)))
+    for i, d in dijkstra_chunks(graph, sources, callback, fraction):
+        out[i:i + len(d)] = d if targets is None else d[:, tg]
+    if vertices is not None and len(out) and not np.isfinite(out).all():
+        r, c = np.nonzero(~np.isfinite(out))
+        out[r, c] = np.linalg.norm(vertices[sources[r]] - vertices[tg[c]], axis=1)
+    return out

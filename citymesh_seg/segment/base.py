@@ -4,16 +4,22 @@ A segmenter is a small class::
 
     @register("my-method")
     class MyMethod(Segmenter):
+        parameters = {"n_segments": Int(1), "random_state": Seed()}   # each __init__ parameter, once
+
         def __init__(self, *, n_segments=5, random_state=None):   # keyword-only, stores only
             self.n_segments = n_segments
             self.random_state = random_state
 
-        def _validate_params(self):            # called by fit()
-            ...
-
         def _fit(self, mesh, progress):        # returns (m,) integer labels
             report(progress, 0.5, "half way")  # raises Cancelled if the caller says stop
             ...
+
+``parameters`` declares every ``__init__`` parameter once (type, range or
+choices); :func:`check_params` checks them all against it, with one message
+style (``ValueError`` naming the parameter and its allowed values), when
+``_validate_params()`` runs: in ``fit`` and, before any file is read, in
+``pipeline.make_segmenter``. A subclass overrides ``_validate_params`` only for
+rules between parameters (calling ``super()._validate_params()`` first).
 
 ``fit(mesh, progress=None)`` validates the parameters and the input, calls
 ``_fit`` and stores ``labels_ (m,) int64`` with contiguous values 0..n-1 (one
@@ -26,8 +32,10 @@ the segmenter to stop, which it does by raising :class:`Cancelled`.
 """
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
+import math
 import numbers
 from typing import Callable, ClassVar, Protocol, TypeVar
 
@@ -38,7 +46,8 @@ from ..mesh import BuildingMesh
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Segmenter", "Progress", "Cancelled", "report", "contiguous_labels", "check_count",
+__all__ = ["Segmenter", "Progress", "Cancelled", "report", "reporter", "contiguous_labels", "check_count",
+           "Param", "Int", "Real", "Choice", "Bool", "Seed", "check_params",
            "SEGMENTERS", "register", "get_segmenter", "available_methods"]
 
 
@@ -61,14 +70,152 @@ def report(progress: Progress | None, fraction: float, message: str) -> None:
         raise Cancelled(f"cancelled: {message}")
 
 
+def reporter(progress: Progress | None) -> Callable[[float, str], None] | None:
+    """:func:`report` bound to ``progress``, for helpers that take a plain
+    ``callback(fraction, message)`` (``features.geodesic_distances``); None without progress."""
+    return None if progress is None else functools.partial(report, progress)
+
+
+# ------------------------------------------------------------- parameters
+class Param:
+    """The declared type and allowed values of one parameter (see :class:`Int`, :class:`Real`,
+    :class:`Choice`, :class:`Bool`, :class:`Seed`).
+
+    ``none``: what None means where None is allowed (e.g. ``"automatic"``), else None.
+    """
+
+    none: str | None = None
+
+    def accepts(self, value) -> bool:
+        """True when ``value`` is allowed."""
+        raise NotImplementedError
+
+    def allowed(self) -> str:
+        """The allowed values in words, e.g. ``"an integer >= 1 or None (automatic)"``."""
+        raise NotImplementedError
+
+    def _or_none(self, text: str) -> str:
+        return text if self.none is None else f"{text} or None ({self.none})"
+
+    def message(self, name: str, value) -> str:
+        return f"{name} must be {self.allowed()}, got {value!r}"
+
+    def check(self, name: str, value) -> None:
+        """Raise ``ValueError`` naming ``name`` and the allowed values unless ``value`` is allowed."""
+        if not (self.none is not None if value is None else self.accepts(value)):
+            raise ValueError(self.message(name, value))
+
+    def __repr__(self):
+        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in vars(self).items())})"
+
+
+def _bounds(low, high, low_open: bool, high_open: bool) -> str:
+    if low is not None and high is not None:
+        return f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    if low is not None:
+        return f"{'>' if low_open else '>='} {low:g}"
+    return f"{'<' if high_open else '<='} {high:g}" if high is not None else ""
+
+
+def _within(v, low, high, low_open: bool, high_open: bool) -> bool:
+    return ((low is None or (v > low if low_open else v >= low))
+            and (high is None or (v < high if high_open else v <= high)))
+
+
+class Int(Param):
+    """An integer (not a bool) in [low, high] (None: unbounded)."""
+
+    def __init__(self, low: int | None = None, high: int | None = None, *, none: str | None = None):
+        self.low, self.high, self.none = low, high, none
+
+    def accepts(self, value) -> bool:
+        return (isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+                and _within(value, self.low, self.high, False, False))
+
+    def allowed(self) -> str:
+        return self._or_none(" ".join(filter(None, ["an integer", _bounds(self.low, self.high, False, False)])))
+
+
+class Real(Param):
+    """A real number (not a bool, never NaN; finite unless ``finite=False``) within the bounds;
+    ``unit`` is named after the range (e.g. ``"degrees"``)."""
+
+    def __init__(self, low: float | None = None, high: float | None = None, *, low_open: bool = False,
+                 high_open: bool = False, finite: bool = True, unit: str = "", none: str | None = None):
+        self.low, self.high, self.low_open, self.high_open = low, high, low_open, high_open
+        self.finite, self.unit, self.none = finite, unit, none
+
+    def accepts(self, value) -> bool:
+        if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
+            return False
+        try:
+            v = float(value)
+        except OverflowError:                          # an int beyond float's range
+            return False
+        return (v == v and (math.isfinite(v) or not self.finite)
+                and _within(v, self.low, self.high, self.low_open, self.high_open))
+
+    def allowed(self) -> str:
+        bounded = self.low is not None and self.high is not None
+        kind = "a finite number" if self.finite and not bounded else "a number"
+        text = " ".join(filter(None, [kind, _bounds(self.low, self.high, self.low_open, self.high_open)]))
+        return self._or_none(f"{text} ({self.unit})" if self.unit else text)
+
+
+class Choice(Param):
+    """One of the given strings."""
+
+    def __init__(self, *choices: str, none: str | None = None):
+        self.choices, self.none = tuple(choices), none
+
+    def accepts(self, value) -> bool:
+        return isinstance(value, str) and value in self.choices
+
+    def allowed(self) -> str:
+        return self._or_none(f"one of {', '.join(map(repr, self.choices))}")
+
+    def message(self, name: str, value) -> str:
+        return f"{name}={value!r} is not {self.allowed()}"
+
+
+class Bool(Param):
+    """True or False (numpy's bool too)."""
+
+    def accepts(self, value) -> bool:
+        return isinstance(value, (bool, np.bool_))
+
+    def allowed(self) -> str:
+        return "True or False"
+
+
+class Seed(Param):
+    """A ``random_state``: None, an int >= 0 or a numpy Generator."""
+
+    none = "fresh randomness"
+
+    def accepts(self, value) -> bool:
+        return isinstance(value, np.random.Generator) or Int(0).accepts(value)
+
+    def allowed(self) -> str:
+        return "None, an int >= 0 or a numpy Generator"
+
+
+def check_params(params: dict, declared: dict[str, Param]) -> None:
+    """Check every declared parameter: ``ValueError`` naming the first refused one and its allowed values.
+
+    ``params`` : name -> value (``Segmenter.get_params()``); ``declared`` : name -> :class:`Param`
+    (``Segmenter.parameters``). Names without a declaration are not checked here
+    (:func:`register` refuses a class that leaves one out).
+    """
+    for name, spec in declared.items():
+        if name in params:
+            spec.check(name, params[name])
+
+
 def check_count(name: str, value, *, automatic: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer >= 1 (not a bool), or
     None when ``automatic`` (the segmenter then chooses it)."""
-    if automatic and value is None:
-        return
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        alt = " or None (automatic)" if automatic else ""
-        raise ValueError(f"{name} must be an integer >= 1{alt}, got {value!r}")
+    Int(1, none="automatic" if automatic else None).check(name, value)
 
 
 def contiguous_labels(labels: np.ndarray) -> np.ndarray:
@@ -104,6 +251,8 @@ class Segmenter:
     name: ClassVar[str] = ""
     #: kinds of input ``fit`` takes ("mesh"; point-cloud methods add "points")
     accepts: ClassVar[tuple[str, ...]] = ("mesh",)
+    #: name -> :class:`Param`, one for every ``__init__`` parameter
+    parameters: ClassVar[dict[str, Param]] = {}
 
     # --------------------------------------------------------------- params
     @classmethod
@@ -169,7 +318,12 @@ class Segmenter:
 
     # ------------------------------------------------------------- override
     def _validate_params(self) -> None:
-        """Raise ValueError for bad parameter values (called by ``fit``)."""
+        """Raise ValueError for bad parameter values (called by ``fit`` and ``pipeline.make_segmenter``).
+
+        Checks ``parameters`` (:func:`check_params`); overrides add the rules
+        between parameters after ``super()._validate_params()``.
+        """
+        check_params(self.get_params(), self.parameters)
 
     def _fit(self, mesh: BuildingMesh, progress: Progress | None) -> np.ndarray:
         """Return (m,) integer labels; subclasses implement this."""
@@ -201,13 +355,20 @@ S = TypeVar("S", bound=type)
 
 
 def register(name: str) -> Callable[[S], S]:
-    """Class decorator: make a Segmenter subclass available as ``name``."""
+    """Class decorator: make a Segmenter subclass available as ``name``.
+
+    Raises TypeError unless ``cls.parameters`` declares exactly its ``__init__`` parameters.
+    """
     def deco(cls):
         if not (isinstance(cls, type) and issubclass(cls, Segmenter)):
             raise TypeError(f"@register({name!r}) needs a Segmenter subclass, got {cls!r}")
         other = SEGMENTERS.get(name)
         if other is not None and other.__qualname__ != cls.__qualname__:
             raise ValueError(f"segmentation method {name!r} is already registered by {other.__module__}.{other.__qualname__}")
+        names, declared = set(cls._get_param_names()), set(cls.parameters)
+        if names != declared:
+            raise TypeError(f"{cls.__name__}.parameters must declare exactly the __init__ parameters; "
+                            f"undeclared: {sorted(names - declared)}, not in __init__: {sorted(declared - names)}")
         cls.name = name
         SEGMENTERS[name] = cls
         return cls

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..orient import orient, oriented_normals
-from .base import Segmenter, register, report
+from .base import Bool, Int, Real, Segmenter, register, report
 
 
 def _components(pairs, keep, m):
@@ -65,22 +65,16 @@ class PlanarRegions(Segmenter):
     relative : bool, ``distance_tol`` and ``min_area`` as fractions of the max radius
     """
 
+    parameters = {"angle_tol": Real(0, 90, low_open=True, high_open=True, unit="degrees"),
+                  "distance_tol": Real(0, low_open=True, finite=False), "min_area": Real(0, finite=False),
+                  "max_refine": Int(0), "relative": Bool()}
+
     def __init__(self, *, angle_tol=5.0, distance_tol=0.1, min_area=1.0, max_refine=3, relative=False):
         self.angle_tol = angle_tol
         self.distance_tol = distance_tol
         self.min_area = min_area
         self.max_refine = max_refine
         self.relative = relative
-
-    def _validate_params(self):
-        if not 0 < float(self.angle_tol) < 90:
-            raise ValueError(f"angle_tol={self.angle_tol} must be in (0, 90) degrees")
-        if not float(self.distance_tol) > 0:
-            raise ValueError(f"distance_tol={self.distance_tol} must be > 0")
-        if float(self.min_area) < 0:
-            raise ValueError(f"min_area={self.min_area} must be >= 0")
-        if int(self.max_refine) < 0:
-            raise ValueError(f"max_refine={self.max_refine} must be >= 0")
 
     def _fit(self, mesh, progress):
         v, f = mesh.vertices, mesh.faces

@@ -5,121 +5,29 @@ Segmentation Using Negative Curvature and Dihedral Angle" (§3), recursive
 2-way spectral clustering with the Normalized Cheeger Cut. The paper's preset
 (``preset="paper"``), step by step:
 
-1. **Dual graph.** Faces are nodes; two faces are adjacent when they share an
-   edge (``BuildingMesh.face_adjacency``: a non-manifold edge of k faces links
-   all k(k−1)/2 pairs). Each connected component of the dual graph is its own
-   segment before any cut.
-2. **Principal curvatures per face** on the normalized mesh
-   (:func:`citymesh_seg.normalize.normalize`: unit maximum radius, so that μ is
-   scale-free) with the normal-cycle tensor of Cohen-Steiner & Morvan
-   (:mod:`citymesh_seg.curvature`, one-ring of barycentric cells, vertex values
-   averaged to faces) instead of the paper's Chen & Wang (2005) estimator.
-   Convex curvature is positive. Faces are first wound consistently and
-   outward (:func:`citymesh_seg.orient.orient`), which changes nothing on a
-   mesh that already is.
-3. **Concave candidates**: faces ``f`` with ``max(k_min(f), k_min(g) for g
-   adjacent to f) <= μ``, μ = −5.
-4. **Convex candidates**: faces whose mean dihedral angle with their
-   neighbours (eq. 7: the unsigned angle between unit normals, degrees) lies
-   in [θ_min, θ_max] = [9°, 50°] (eq. 8).
-5. **Post-processing**: connected components (faces sharing a vertex) of
-   each candidate set whose total face area is below ``min_boundary_area`` (a
-   fraction of the mesh area) are dropped.
-6. **Affinity** W (eq. 9), sparse: 0.1 between adjacent faces both concave,
-   0.2 both convex, 1 for every other adjacent pair, 0 for non-adjacent faces.
-7. **Cut**: the Fiedler vector of ``L v = λ D v`` (``L = D − W``, ``D`` the
-   degrees) of the segment's induced subgraph; the faces sorted by it are
-   swept and the segment is cut at the threshold of smallest Normalized
-   Cheeger Cut (eq. 6) ``NCC = Cut(C1, C2) / min(vol C1, vol C2)``, ``vol`` the
-   sum of the degrees.
-8. **Recursion** until k segments: every segment keeps its best cut; each step
-   splits the segment whose best cut has the lowest NCC. Without k
-   (``n_segments=None``) a segment is final once its best cut no longer
-   follows a boundary (below), and the recursion stops when every segment is
-   final or at ``max_segments``.
+1. dual graph of the faces (``BuildingMesh.face_adjacency``); each connected
+   component is its own segment before any cut;
+2. principal curvatures per face on the normalized, outward-oriented mesh
+   (:mod:`citymesh_seg.curvature`, normal-cycle tensor);
+3-6. concave candidates (k_min <= μ), convex candidates (mean dihedral angle
+   in [θ_min, θ_max]), small candidate components dropped, affinity W of
+   eq. 9: :mod:`citymesh_seg.segment.spectral_affinity`;
+7. cut: the Fiedler vector of ``L v = λ D v`` swept for the smallest
+   Normalized Cheeger Cut (:func:`fiedler_vector`, :func:`ncc_sweep`);
+8. recursion until k segments, the segment with the lowest best NCC first;
+   without k, until no cut follows a boundary (``max_cut_affinity``).
 
-Where the paper is ambiguous, and what is done here
----------------------------------------------------
-- *Curvature estimator*: Chen & Wang (2005) is replaced by the normal-cycle
-  tensor (allowed by the issue; shared with the sharp-vertex method). Vertex
-  values are averaged to faces (mean of the three corners).
-- *Scale of μ*: the paper does not say in which units curvature is; μ is
-  applied to curvatures of the mesh normalized to a unit maximum radius
-  (curvature × radius), the only scale-free reading.
-- *"All n neighbours"* (step 3) and the neighbours of the mean dihedral angle
-  (step 4) are the edge-adjacent faces of the dual graph (not the vertex
-  one-ring). Faces of zero area (no normal) are left out of both means.
-- *Eq. 9 has no case for a pair with one concave and one convex face (or one
-  candidate and one plain face)*: such pairs get 1 ("otherwise", as the issue
-  states). A pair that is both concave and convex gets 0.1 (eq. 9's first case).
-- *Post-processing threshold*: the paper says small boundaries are removed by
-  the area of their faces but gives no number: ``min_boundary_area = 0.002``
-  of the mesh area, applied to the components of each candidate set
-  separately. Components are vertex-connected: along a triangulated crease
-  the faces that carry the dihedral angle alternate sides and share only
-  vertices, so edge-connected components would cut every boundary into
-  pairs of faces and drop them all.
-- *Laplacian of a sub-segment*: the induced subgraph's own ``L`` and ``D``
-  (degrees inside the segment), as in recursive 2-way spectral clustering.
-- *Which segment to split next*: the paper only says "recursive … until the
-  desired k clusters"; the issue's rule is used: the segment whose best cut has
-  the lowest NCC (a cut across a weak boundary first, whatever the segment's
-  size).
-- *Disconnected sides*: a sweep cut can leave a side in several pieces (rare
-  with an exact Fiedler vector); the paper does not say what then. Each side
-  keeps its largest piece (by volume) and the other pieces move across, which
-  keeps every segment connected and every step +1 segment.
-- *Automatic k*: the paper always takes k. ``n_segments=None`` makes a
-  segment final when its best cut crosses edges of mean affinity above
-  ``max_cut_affinity = 0.5``, i.e. when less than about half of the cut runs
-  along detected concave (0.1) or convex (0.2) boundaries; the others are
-  split in NCC order until none is left or ``max_segments``. A fixed NCC
-  threshold would not do: NCC of the same cut falls as 1/sqrt(faces) when the
-  mesh is refined, the mean affinity along it does not.
-- *k below the number of components*: components are never merged; the result
-  then has more than k segments (a warning says so).
-
-The building preset (``preset="building"``)
--------------------------------------------
-CAD-like building models have few, large triangles and all their curvature
-sits on sharp roof/wall edges: a curvature tensor over one-ring neighbourhoods
-says more about the triangulation than the shape, and with face-based
-candidate regions nearly every face of a box-like building touches a crease,
-so eq. 9 makes W almost uniform. The building preset therefore classifies
-*edges* (``affinity="edges"``) by their signed dihedral angle: a concave edge
-(bending inward by at least θ_min) weighs 0.1, a convex edge with dihedral
-angle in [θ_min, θ_max] weighs 0.2, every other edge 1; θ_min = 20°,
-θ_max = 180°, no curvature, no post-processing. Everything else (steps 1, 7,
-8) is the paper's. Any of its values can be overridden by the explicit
-parameters.
-
-Solvers
--------
-``solver="lobpcg-amg"`` (default): LOBPCG (``scipy.sparse.linalg.lobpcg``) on
-the equivalent standard problem of the normalized Laplacian
-``N = D^-1/2 L D^-1/2`` (``v = D^-1/2 x``; the constant vector of ``L v = λ D v``
-is ``D^1/2 1`` there and is deflated as a constraint, i.e. the Fiedler vector
-is D-orthogonal to the constant), preconditioned by one V-cycle of a pyamg
-smoothed-aggregation hierarchy of ``N + 1e-6 I`` built with the exact null
-space ``D^1/2 1``. A child segment starts from its parent's Fiedler vector
-restricted to it (``warm_start=True``, as the issue asks; on the benchmark
-meshes it is no faster than a random start, within the noise: the parent's
-vector is nearly monotone on a child and LOBPCG + AMG needs about ten
-iterations from anywhere). ``solver="eigsh"``: ARPACK shift-invert
-``eigsh(L, k=2, M=D, sigma=-1e-3, which="LM")`` (a sparse LU factorization),
-the second eigenvector. Segments of at most ``DENSE_MAX`` faces are solved
-densely (a 256 × 256 matrix at most); nothing larger is ever dense.
-``fit`` limits BLAS to one thread while it runs (:func:`single_threaded_blas`,
-through threadpoolctl when installed): the solver's dense work is on (n, 1)
-blocks, where BLAS threads only spin and, on a busy machine, took the core
-from the solver (10-15x slower measured on 2 shared cores).
+The building preset (``preset="building"``) weighs *edges* by their signed
+dihedral angle instead (no curvature, no post-processing). Where the paper is
+ambiguous and what is done here, the building preset's reasons, and the
+solvers (LOBPCG + AMG, ARPACK, dense below :data:`DENSE_MAX` faces; BLAS
+limited to one thread while ``fit`` runs): ``docs/methods/spectral.md``.
 """
 from __future__ import annotations
 
 import contextlib
 import heapq
 import logging
-import numbers
 import warnings
 
 import numpy as np
@@ -130,7 +38,10 @@ from ..curvature import face_curvatures
 from ..mesh import BuildingMesh
 from ..normalize import normalize
 from ..orient import orient, oriented_normals
-from .base import Segmenter, check_count, register, report
+from .base import Bool, Choice, Int, Real, Seed, Segmenter, register, report
+from .spectral_affinity import (affinity_matrix, concave_candidates, convex_candidates,  # noqa: F401
+                                drop_small_components, edge_affinity_matrix, mean_dihedral_degrees,
+                                signed_pair_dihedral)
 
 logger = logging.getLogger(__name__)
 
@@ -151,121 +62,6 @@ PRESETS = {
 }
 
 SOLVERS = ("lobpcg-amg", "eigsh")
-
-
-# ------------------------------------------------------------ steps 3 - 6
-def _neighbour_max(values: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """(m,) max of ``values`` over each face and its dual-graph neighbours."""
-    out = np.array(values, dtype=np.float64, copy=True)
-    if len(pairs):
-        np.maximum.at(out, pairs[:, 0], values[pairs[:, 1]])
-        np.maximum.at(out, pairs[:, 1], values[pairs[:, 0]])
-    return out
-
-
-def concave_candidates(k_min: np.ndarray, pairs: np.ndarray, mu: float) -> np.ndarray:
-    """Step 3: faces whose ``k_min`` and every neighbour's ``k_min`` are <= ``mu``.
-
-    k_min : (m,) float64 per-face minimal curvature (normalized mesh, convex > 0)
-    pairs : (p, 2) int64 adjacent faces
-    Returns (m,) bool.
-    """
-    return _neighbour_max(np.asarray(k_min, np.float64), pairs) <= mu
-
-
-def mean_dihedral_degrees(normals: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """(m,) mean angle between each face's unit normal and its neighbours' (eq. 7), degrees.
-
-    Faces with a zero normal (zero area) are left out of every mean; a face
-    without any (valid) neighbour gets NaN.
-    """
-    m = len(normals)
-    ok = np.linalg.norm(normals, axis=1) > 0
-    p = pairs[ok[pairs[:, 0]] & ok[pairs[:, 1]]] if len(pairs) else pairs
-    ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", normals[p[:, 0]], normals[p[:, 1]]), -1, 1)))
-    s = np.bincount(p[:, 0], ang, m) + np.bincount(p[:, 1], ang, m)
-    c = np.bincount(p[:, 0], minlength=m) + np.bincount(p[:, 1], minlength=m)
-    return np.divide(s, c, out=np.full(m, np.nan), where=c > 0)
-
-
-def convex_candidates(normals: np.ndarray, pairs: np.ndarray, theta_min: float,
-                      theta_max: float) -> np.ndarray:
-    """Step 4 (eq. 8): faces whose mean dihedral angle lies in [theta_min, theta_max] degrees.
-
-    normals : (m, 3) unit face normals (consistently oriented); Returns (m,) bool.
-    """
-    mean = mean_dihedral_degrees(normals, pairs)
-    with np.errstate(invalid="ignore"):
-        return (mean >= theta_min) & (mean <= theta_max)
-
-
-def drop_small_components(mask: np.ndarray, faces: np.ndarray, areas: np.ndarray,
-                          min_area: float) -> np.ndarray:
-    """Step 5: ``mask`` without its components of total area < ``min_area``.
-
-    Components join candidate faces that share a vertex: a boundary strip of a
-    triangulated crease is a zig-zag of faces that touch only at vertices.
-
-    mask : (m,) bool, faces : (m, 3) int64, areas : (m,) float64 (same units as min_area)
-    """
-    mask = np.asarray(mask, bool)
-    if min_area <= 0 or not mask.any():
-        return mask.copy()
-    m = len(mask)
-    n = int(faces.max()) + 1
-    idx = np.flatnonzero(mask)
-    # bipartite graph: candidate face i -- its three vertices (nodes m + v)
-    rows = np.repeat(idx, 3)
-    cols = m + faces[idx].ravel()
-    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(m + n, m + n))
-    _, comp = connected_components(g, directed=False)
-    comp = comp[:m]
-    area = np.bincount(comp[idx], areas[idx], comp.max() + 1)
-    return mask & (area[comp] >= min_area)
-
-
-def _sym(pairs: np.ndarray, w: np.ndarray, m: int) -> sp.csr_matrix:
-    a = sp.coo_matrix((w, (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    return (a + a.T).tocsr()
-
-
-def affinity_matrix(pairs: np.ndarray, m: int, concave: np.ndarray, convex: np.ndarray,
-                    weights=(0.1, 0.2, 1.0)) -> sp.csr_matrix:
-    """Step 6 (eq. 9): sparse symmetric (m, m) W of the face-based affinity.
-
-    ``weights = (both concave, both convex, otherwise)``; 0 off the dual graph.
-    """
-    w_cc, w_cv, w_1 = weights
-    a, b = pairs[:, 0], pairs[:, 1]
-    w = np.full(len(pairs), float(w_1))
-    w[convex[a] & convex[b]] = w_cv
-    w[concave[a] & concave[b]] = w_cc                 # eq. 9's first case wins
-    return _sym(pairs, w, m)
-
-
-def signed_pair_dihedral(vertices, faces, normals, pairs, shared_edges) -> np.ndarray:
-    """(p,) signed angle between the normals of each adjacent pair, degrees; convex > 0.
-
-    The sign: convex when face 2's far vertex lies below face 1's plane.
-    """
-    f2 = faces[pairs[:, 1]]
-    far = f2.sum(axis=1) - shared_edges.sum(axis=1)   # the vertex of face 2 off the edge
-    ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]]), -1, 1)))
-    below = np.einsum("ij,ij->i", vertices[far] - vertices[shared_edges[:, 0]], normals[pairs[:, 0]])
-    return np.where(below > 0, -ang, ang)
-
-
-def edge_affinity_matrix(signed_deg: np.ndarray, pairs: np.ndarray, m: int, theta_min: float,
-                         theta_max: float, weights=(0.1, 0.2, 1.0)) -> sp.csr_matrix:
-    """Building preset: W from each adjacent pair's own signed dihedral angle (degrees).
-
-    concave (<= −theta_min): weights[0]; convex in [theta_min, theta_max]: weights[1];
-    otherwise weights[2].
-    """
-    w = np.full(len(pairs), float(weights[2]))
-    w[(signed_deg >= theta_min) & (signed_deg <= theta_max)] = weights[1]
-    w[signed_deg <= -theta_min] = weights[0]
-    return _sym(pairs, w, m)
 
 
 # ------------------------------------------------------------------ step 7
@@ -337,7 +133,7 @@ def fiedler_vector(W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng
     ----------
     W : (n, n) sparse symmetric affinity, n >= 2, connected, positive weights
     x0 : (n,) initial guess (e.g. the parent segment's vector restricted), or None
-    solver : "lobpcg-amg" or "eigsh" (see the module docstring)
+    solver : "lobpcg-amg" or "eigsh" (``docs/methods/spectral.md``, "Solvers")
     rng : numpy Generator / seed for the random start
     tol, maxiter : LOBPCG residual tolerance and iteration limit
 
@@ -369,8 +165,7 @@ def fiedler_vector(W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng
         v = V[:, i]
         v = v - (v @ d) / d.sum()
         return v / np.sqrt(v @ (d * v)), float(lam[i])
-    if solver != "lobpcg-amg":
-        raise ValueError(f"solver={solver!r} is not one of {', '.join(map(repr, SOLVERS))}")
+    Choice(*SOLVERS).check("solver", solver)
     import pyamg
     from scipy.sparse.linalg import lobpcg
     inv = 1.0 / sq
@@ -412,7 +207,7 @@ def single_threaded_blas():
 
 def _connected_sides(W: sp.csr_matrix, side: np.ndarray) -> np.ndarray:
     """Make both sides of a cut connected: each keeps its largest-volume piece,
-    the other pieces move to the other side (two passes suffice, see the module doc)."""
+    the other pieces move to the other side (``docs/methods/spectral.md``, "Disconnected sides")."""
     d = _degrees(W)
     side = side.copy()
     for s in (True, False):
@@ -452,7 +247,7 @@ class SpectralNCC(Segmenter):
     max_cut_affinity : float, 0.5   automatic k: a segment whose best cut crosses edges of mean
                                     affinity above this is final (the cut follows no boundary)
     max_segments : int, 20          automatic k: at most this many segments
-    solver : "lobpcg-amg" | "eigsh" Fiedler vector solver (module docstring)
+    solver : "lobpcg-amg" | "eigsh" Fiedler vector solver (docs/methods/spectral.md, "Solvers")
     tol : float, 1e-5               LOBPCG residual tolerance
     warm_start : bool, True         start a child's solve from its parent's Fiedler vector
                                     (False: a random vector; benchmarks/spectral_speed.py
@@ -471,6 +266,18 @@ class SpectralNCC(Segmenter):
     n_components_ : int connected components of the dual graph
     params_ : dict the resolved parameter values used
     """
+
+    parameters = {
+        "n_segments": Int(1, none="automatic"), "preset": Choice(*PRESETS),
+        "mu": Real(none="the preset's value"),
+        "theta_min": Real(0, 180, unit="degrees", none="the preset's value"),
+        "theta_max": Real(0, 180, unit="degrees", none="the preset's value"),
+        "min_boundary_area": Real(0, 1, high_open=True, unit="a fraction of the mesh area",
+                                  none="the preset's value"),
+        "max_cut_affinity": Real(0, low_open=True, finite=False), "max_segments": Int(1),
+        "solver": Choice(*SOLVERS), "tol": Real(0, low_open=True), "warm_start": Bool(),
+        "curvature_rings": Int(0), "random_state": Seed(),
+    }
 
     def __init__(self, *, n_segments=None, preset="paper", mu=None, theta_min=None, theta_max=None,
                  min_boundary_area=None, max_cut_affinity=0.5, max_segments=20, solver="lobpcg-amg",
@@ -492,8 +299,7 @@ class SpectralNCC(Segmenter):
     # --------------------------------------------------------- parameters
     def resolved_params(self) -> dict:
         """The preset's values with the explicit (non-None) parameters on top."""
-        if self.preset not in PRESETS:
-            raise ValueError(f"preset={self.preset!r} is not one of {', '.join(map(repr, PRESETS))}")
+        self.parameters["preset"].check("preset", self.preset)
         p = dict(PRESETS[self.preset])
         for name in ("mu", "theta_min", "theta_max", "min_boundary_area"):
             if getattr(self, name) is not None:
@@ -501,36 +307,10 @@ class SpectralNCC(Segmenter):
         return p
 
     def _validate_params(self):
+        super()._validate_params()
         p = self.resolved_params()
-        check_count("n_segments", self.n_segments, automatic=True)
-        for name in ("theta_min", "theta_max"):
-            v = p[name]
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= v <= 180:
-                raise ValueError(f"{name} must be an angle in degrees within [0, 180], got {v!r}")
         if p["theta_min"] > p["theta_max"]:
             raise ValueError(f"theta_min={p['theta_min']} exceeds theta_max={p['theta_max']}")
-        if p["affinity"] == "faces" and (isinstance(p["mu"], bool) or not isinstance(p["mu"], numbers.Real)
-                                         or not np.isfinite(p["mu"])):
-            raise ValueError(f"mu must be a finite number (the paper uses -5), got {p['mu']!r}")
-        mba = p["min_boundary_area"]
-        if isinstance(mba, bool) or not isinstance(mba, numbers.Real) or not 0 <= mba < 1:
-            raise ValueError(f"min_boundary_area is a fraction of the mesh area in [0, 1), got {mba!r}")
-        for name in ("max_cut_affinity", "tol"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not v > 0:
-                raise ValueError(f"{name} must be a number > 0, got {v!r}")
-        check_count("max_segments", self.max_segments)
-        if self.solver not in SOLVERS:
-            raise ValueError(f"solver={self.solver!r} is not one of {', '.join(map(repr, SOLVERS))}")
-        if not isinstance(self.warm_start, (bool, np.bool_)):
-            raise ValueError(f"warm_start must be True or False, got {self.warm_start!r}")
-        r = self.curvature_rings
-        if isinstance(r, bool) or not isinstance(r, numbers.Integral) or r < 0:
-            raise ValueError(f"curvature_rings must be an integer >= 0, got {r!r}")
-        rs = self.random_state
-        if not (rs is None or isinstance(rs, np.random.Generator)
-                or (isinstance(rs, numbers.Integral) and not isinstance(rs, bool) and rs >= 0)):
-            raise ValueError(f"random_state must be None, an int >= 0 or a numpy Generator, got {rs!r}")
 
     # ------------------------------------------------------------ graph
     def affinity(self, mesh: BuildingMesh) -> sp.csr_matrix:

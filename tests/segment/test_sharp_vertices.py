@@ -10,15 +10,17 @@ from scipy.cluster.hierarchy import linkage
 from scipy.spatial.distance import squareform
 
 import citymesh_seg as cms
-import citymesh_seg.segment.sharp_vertices as sv
+import citymesh_seg.features as features
+import citymesh_seg.segment.sharp_marks as sharp_marks
 from citymesh_seg import BuildingMesh
-from citymesh_seg.features import edge_face_incidence, face_adjacency
+from citymesh_seg.features import face_adjacency
 from citymesh_seg.segment import SEGMENTERS, Cancelled, get_segmenter
 from citymesh_seg.segment.sharp_vertices import (Mark, SharpVertexHierarchical, approximate_convex_patches,
-                                                 choose_n_clusters, convex_edges, cut_tree, edge_table,
-                                                 curvature_unit, face_pairs, geodesic_distances, medoids,
-                                                 merge_curve, nearest_member_distances, sharp_priorities,
-                                                 vertex_graph, vertex_marks)
+                                                 choose_n_clusters, convex_edges, cut_tree, curvature_unit,
+                                                 geodesic_distances, medoids, merge_curve,
+                                                 nearest_member_distances, sharp_priorities, vertex_graph,
+                                                 vertex_marks)
+from tests.segment.shapes import block, grid, mesh_from_quads, voxel_quads, voxels
 
 FZK = "citygml/fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml"
 
@@ -27,43 +29,6 @@ E, P, H, LID, B = (int(Mark.EXTREME), int(Mark.IN_POCKET_FACE), int(Mark.IN_HULL
 
 
 # ------------------------------------------------------------------ shapes
-def voxel_quads(occupied) -> np.ndarray:
-    """Outward quads (q, 4, 3) of the boundary of a union of unit voxels (integer corners)."""
-    occ = set(map(tuple, occupied))
-    quads = []
-    for (i, j, k) in sorted(occ):
-        for a in range(3):
-            b, c = (a + 1) % 3, (a + 2) % 3
-            for s in (1, -1):
-                nb = [i, j, k]
-                nb[a] += s
-                if tuple(nb) in occ:
-                    continue
-                base = np.array([i, j, k], float)
-                if s > 0:
-                    base[a] += 1
-                eb, ec = np.eye(3)[b], np.eye(3)[c]
-                q = [base, base + eb, base + eb + ec, base + ec]   # counter-clockwise seen from outside
-                quads.append(q if s > 0 else q[::-1])
-    return np.array(quads)
-
-
-def mesh_from_quads(quads, id="shape") -> BuildingMesh:
-    """Two triangles per quad, coincident corners merged."""
-    pts = np.round(np.asarray(quads, float).reshape(-1, 3), 9)
-    uniq, inv = np.unique(pts, axis=0, return_inverse=True)
-    q = inv.reshape(-1, 4)
-    return BuildingMesh(id, uniq, np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]))
-
-
-def voxels(occupied, id="voxels") -> BuildingMesh:
-    return mesh_from_quads(voxel_quads(occupied), id)
-
-
-def block(nx, ny, nz, minus=()):
-    return [(i, j, k) for i in range(nx) for j in range(ny) for k in range(nz) if (i, j, k) not in minus]
-
-
 def bar_quads(x0, x1, center, rings=9, half=0.5, bulge=0.5) -> np.ndarray:
     """A square tube along x whose half-width swells from ``half`` at the ends to
     ``half + bulge`` in the middle (planar trapezoid sides, convex along its length)."""
@@ -152,17 +117,6 @@ def test_bad_params(params):
 
 
 # ----------------------------------------------------------- 1-2. convex edges, ACPs
-def test_edge_table_matches_features(human):
-    e1, c1 = edge_face_incidence(human.faces)
-    e2, c2 = edge_table(human.faces, human.n_vertices)
-    np.testing.assert_array_equal(e1, e2)
-    np.testing.assert_array_equal(c1, c2)
-    p1, s1 = face_adjacency(human.faces)
-    p2, s2 = face_pairs(e2, c2)
-    np.testing.assert_array_equal(p1, p2)
-    np.testing.assert_array_equal(s1, s2)
-
-
 def test_convex_edges_and_tolerance():
     # an L-shaped block: 1 concave crease (its 2 triangle pairs per unit length), rest convex or flat
     m = voxels(block(2, 2, 1, minus={(1, 1, 0)}), "L")
@@ -263,7 +217,7 @@ def test_flat_patch_2d_hull():
     # every vertex is on the patch's open boundary, so none carries hull / lid tags ...
     np.testing.assert_array_equal(marks, np.where(np.isin(np.arange(8), ext), E | B, B))
     # ... but the hull helper itself finds the lid
-    ex, oh, lid = sv._hull_2d(v, f, sv._corner_angles(v, f), np.eye(3)[:, :2])
+    ex, oh, lid = sharp_marks._hull_2d(v, f, sharp_marks._corner_angles(v, f), np.eye(3)[:, :2])
     np.testing.assert_array_equal(np.flatnonzero(ex), [0, 1, 2, 4, 5])
     np.testing.assert_array_equal(np.flatnonzero(lid), [2, 3, 4])
 
@@ -271,55 +225,6 @@ def test_flat_patch_2d_hull():
 def test_priorities_table2():
     mk = np.array([E | LID, E | H, E | H | LID, E | B, E | H | B, H, LID, P, 0, E | P | LID], np.uint8)
     np.testing.assert_array_equal(sharp_priorities(mk), [1, 2, 3, 0, 0, 0, 0, 0, 0, 1])
-
-
-# ------------------------------------------------------------------ 5. geodesics
-def grid(nx, ny, h=0.5):
-    """Flat (nx+1)×(ny+1) grid, spacing h, each cell cut by its (i, j)-(i+1, j+1) diagonal."""
-    ij = np.array([(i, j) for i in range(nx + 1) for j in range(ny + 1)])
-    v = np.c_[ij * h, np.zeros(len(ij))]
-    idx = lambda i, j: i * (ny + 1) + j  # noqa: E731
-    f = []
-    for i in range(nx):
-        for j in range(ny):
-            a, b, c, d = idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)
-            f += [[a, b, c], [a, c, d]]
-    return v, np.array(f), ij
-
-
-def test_geodesic_distances_flat_grid():
-    v, f, ij = grid(7, 5, h=0.5)
-    g = vertex_graph(v, f)
-    src = np.array([0, 17, len(v) - 1])
-    D = geodesic_distances(g, src)
-    for r, s in enumerate(src):
-        di = ij[:, 0] - ij[s, 0]
-        dj = ij[:, 1] - ij[s, 1]
-        same = np.sign(di) * np.sign(dj) >= 0
-        # along the diagonals where both steps have the same sign, else only axis steps
-        exact = 0.5 * np.where(same, np.sqrt(2) * np.minimum(abs(di), abs(dj)) + abs(abs(di) - abs(dj)),
-                               abs(di) + abs(dj))
-        np.testing.assert_allclose(D[r], exact, rtol=1e-12, atol=1e-12)
-    # targets subset, symmetric, small chunks give the same
-    tg = np.array([3, 0, 40])
-    sub = geodesic_distances(g, src, tg)
-    np.testing.assert_allclose(sub, D[:, tg])
-    old = sv._CHUNK_ELEMENTS
-    try:
-        sv._CHUNK_ELEMENTS = 1
-        np.testing.assert_allclose(geodesic_distances(g, src), D)
-    finally:
-        sv._CHUNK_ELEMENTS = old
-
-
-def test_geodesic_other_component_is_euclidean():
-    v, f, _ = grid(2, 2, h=1.0)
-    v2 = np.r_[v, v + [10, 0, 3]]
-    f2 = np.r_[f, f + len(v)]
-    g = vertex_graph(v2, f2)
-    d = geodesic_distances(g, [0], None, v2)
-    np.testing.assert_allclose(d[0, len(v)], np.hypot(10, 3))
-    assert np.isinf(geodesic_distances(g, [0])[0, len(v)])
 
 
 # ----------------------------------------------------------------- 8. eq. 4
@@ -335,14 +240,14 @@ def test_nearest_member_distances_brute_force():
     D = geodesic_distances(g, members)                              # (12, n)
     brute = np.stack([(0.4 * D[labels == c] + 0.6 * abs(C[None] - C[members[labels == c], None])).min(0)
                       for c in range(4)])
-    old = sv._CHUNK_ELEMENTS
+    old = features.DIJKSTRA_CHUNK_ELEMENTS
     try:
         for chunk in (old, 3 * len(v), 1):                          # one block, several, one row each
-            sv._CHUNK_ELEMENTS = chunk
+            features.DIJKSTRA_CHUNK_ELEMENTS = chunk
             got = nearest_member_distances(g, members, labels, 4, C, 0.4, 0.6)
             np.testing.assert_allclose(got, brute, rtol=1e-12, atol=1e-12)
     finally:
-        sv._CHUNK_ELEMENTS = old
+        features.DIJKSTRA_CHUNK_ELEMENTS = old
     # a second shell without members: Euclidean distances stand in
     v2 = np.r_[v, v + [20, 0, 0]]
     f2 = np.r_[f, f + len(v)]

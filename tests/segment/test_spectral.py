@@ -1,7 +1,6 @@
 """Spectral segmentation from negative curvature and dihedral angles (Arhid et al.), step by step."""
 from __future__ import annotations
 
-import itertools
 import tracemalloc
 
 import numpy as np
@@ -14,7 +13,7 @@ from citymesh_seg.evaluate import psb_rand_index, rand_index_error
 from citymesh_seg.segment import Cancelled, get_segmenter
 from citymesh_seg.segment.spectral import (SpectralNCC, affinity_matrix, fiedler_vector, ncc_sweep,
                                            normalized_cheeger_cut)
-from tests.test_curvature import box, cylinder, dumbbell, l_block, voxel_mesh
+from tests.test_curvature import box, cylinder, dumbbell, l_block
 
 
 def mesh(vf, id="test"):
