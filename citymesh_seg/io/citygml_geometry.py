@@ -87,11 +87,25 @@ def _numbers(st, text, el):
     return a
 
 
+def _dimension(st: _File, value, el) -> int:
+    """srsDimension as 2 or 3; GeometryError naming the element otherwise."""
+    if value is None:
+        return 3
+    try:
+        d = int(str(value).strip())
+    except ValueError:
+        d = None
+    if d not in (2, 3):
+        raise GeometryError(st.path, f"srsDimension={value!r} is not 2 or 3", where=_where(el),
+                            fix="coordinates are 2D or 3D: fix srsDimension")
+    return d
+
+
 def _ring_points(st: _File, ring, dim: int):
     """(k, dim) float64 of a LinearRing (posList | pos* | coordinates | coord*)."""
     pl = next(ring.iterchildren("{*}posList"), None)
     if pl is not None:
-        d = int(pl.get("srsDimension") or pl.get("dimension") or dim)
+        d = _dimension(st, pl.get("srsDimension") or pl.get("dimension") or dim, pl)
         a = _numbers(st, pl.text, pl)
         if len(a) % d:
             raise GeometryError(st.path, f"posList has {len(a)} numbers, not a multiple of srsDimension={d}",
@@ -106,7 +120,7 @@ def _ring_points(st: _File, ring, dim: int):
                 if p is None:
                     raise GeometryError(st.path, "point without gml:pos", where=_where(ring))
             a = _numbers(st, p.text, p)
-            d = int(p.get("srsDimension") or dim)
+            d = _dimension(st, p.get("srsDimension") or dim, p)
             if len(a) != d:
                 raise GeometryError(st.path, f"gml:pos has {len(a)} numbers, expected {d}", where=_where(p))
             rows.append(a)
@@ -167,7 +181,7 @@ def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
     srs_names = {}
     for poly in polys:
         name, dim, src = _srs_context(st, poly, owner)
-        d = int(dim) if dim else 3
+        d = _dimension(st, dim, poly)
         rings = _polygon_rings(st, poly, d)
         rings = [r if r.shape[1] == 3 else np.c_[r[:, :2], np.zeros(len(r))] for r in rings]
         for r in rings:

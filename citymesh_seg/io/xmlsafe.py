@@ -39,6 +39,7 @@ import gzip
 import io
 import os
 import re
+import zlib
 
 from lxml import etree
 
@@ -161,7 +162,7 @@ def open_xml(path, max_gzip_ratio: float | None = None):
         f = _Closing(gzip.GzipFile(fileobj=raw), raw, p, limit, ratio)
         check_prolog(f.peek_head(_PROLOG_BYTES), p)
         return f
-    except (OSError, EOFError) as exc:
+    except (OSError, EOFError, zlib.error) as exc:
         raw.close()
         raise InputError(p, f"cannot decompress ({exc})", fix="check that the .gz file is complete") from None
     except InputError:
@@ -197,7 +198,7 @@ class _Closing(io.RawIOBase):
     def read(self, n=-1):
         try:
             data = self._gz.read(n)
-        except (OSError, EOFError) as exc:
+        except (OSError, EOFError, zlib.error) as exc:
             raise InputError(self._path, f"cannot decompress ({exc})",
                              fix="check that the .gz file is complete") from None
         self._count(len(data))

@@ -64,9 +64,7 @@ def test_the_minimal_inputs_read(fuzz_worker, tmp_path):
 # citymesh_seg/io/citygml_geometry.py (was citygml.py), _mesh: ``d = int(dim) if dim else 3``;
 # 0 then divides by zero in _ring_points, negative values reach numpy's reshape there, 1 a
 # broadcast of (n, 1) against (3,) in _mesh.
-@pytest.mark.xfail(strict=True, reason="CityGML srsDimension is used as int() unchecked: ValueError / "
-                                       "ZeroDivisionError instead of the package's error "
-                                       "(citygml_geometry.py _mesh / _ring_points)")
+# fixed: citygml_geometry._dimension refuses anything but 2 or 3, naming srsDimension
 @pytest.mark.parametrize("where", ["CityModel", "posList"])
 @pytest.mark.parametrize("value", ["x", "0.5", "0", "-3", "1"])
 def test_citygml_srs_dimension_not_a_positive_integer(fuzz_worker, tmp_path, where, value):
@@ -82,8 +80,7 @@ def test_citygml_srs_dimension_not_a_positive_integer(fuzz_worker, tmp_path, whe
 # citymesh_seg/io/xmlsafe.py peek_head (and the streaming read below it, the same ``except``)
 # catch OSError / EOFError (truncated files, bad CRC) but not zlib.error, which a damaged
 # compressed block raises.
-@pytest.mark.xfail(strict=True, reason="a corrupt deflate block in a .gml.gz raises zlib.error, not the "
-                                       "package's 'cannot decompress' InputError (xmlsafe.py peek_head)")
+# fixed: xmlsafe turns zlib.error into its 'cannot decompress' InputError
 def test_gzip_corrupt_deflate_block(fuzz_worker, tmp_path):
     gz = bytearray(gzip.compress(gml(), compresslevel=6, mtime=0))
     gz[12] ^= 0xFF                     # the first bytes of the deflate stream (the header is 10 bytes)
@@ -131,9 +128,7 @@ CRASHES = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="Open3D segfaults on OFF / PLY faces of 0 corners and on polygons "
-                                       "with far out-of-range indices; meshfile.py must refuse them "
-                                       "before calling Open3D")
+# fixed: meshfile._check_faces refuses such faces before Open3D reads the file
 @pytest.mark.parametrize("case", sorted(CRASHES))
 def test_mesh_face_that_crashes_open3d(fuzz_worker, tmp_path, case):
     name, data = CRASHES[case]

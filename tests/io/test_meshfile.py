@@ -121,7 +121,7 @@ def test_bad_empty_and_junk(tmp_path):
 def test_bad_face_index(tmp_path):
     p = tmp_path / "idx.off"
     p.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n")
-    with pytest.raises(InputError, match="idx.off.*vertex 7"):
+    with pytest.raises(InputError, match="idx.off.*vertex index 7"):
         list(read(p))
     q = tmp_path / "idx.obj"
     q.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
