@@ -45,6 +45,7 @@ demo: venv
 	@echo "  neighbourhood_from_collada.gml  CityGML 2.0 with Roof/Wall/Ground surfaces from the Collada triangle soup"
 
 test: venv qgis-venv
+	$(PY) -m ruff check citymesh_seg tests benchmarks qgis_plugin
 	CITYMESH_SHARED=$(SHARED) $(PY) -m pytest -q tests --ignore=tests/qgis; rc=$$?; [ $$rc -eq 5 ] && rc=0; \
 	$(MAKE) --no-print-directory test-qgis; rq=$$?; \
 	[ $$rc -ne 0 ] && exit $$rc; exit $$rq

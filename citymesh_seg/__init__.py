@@ -12,7 +12,7 @@ Public API::
 The segmentation entry points are loaded on first use, so ``import citymesh_seg``
 stays light for readers and ``citymesh-seg info``.
 """
-from . import georef
+from . import georef  # noqa: F401  (public: cms.georef)
 from .errors import CityMeshError, CRSError, GeometryError, InputError, UnknownFormatError
 from .io import open_stream, read, readable_suffixes, save
 from .mesh import SURFACE_CLASSES, BuildingMesh

@@ -61,7 +61,7 @@ def consistent_flips(faces: np.ndarray, active: np.ndarray | None = None):
     count = np.bincount(e, minlength=len(edges))
     man = count[e] == 2
     order = np.argsort(e[man], kind="stable")
-    ee, ff, fw = e[man][order], fid[man][order], forward[man][order]
+    ff, fw = fid[man][order], forward[man][order]
     i, j = ff[0::2], ff[1::2]
     differ = fw[0::2] == fw[1::2]  # same direction on the shared edge: windings disagree
     n = len(f)

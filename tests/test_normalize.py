@@ -28,6 +28,5 @@ def test_centroid_is_area_weighted_not_vertex_mean():
     v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0], [100, 0, 0], [100.1, 0, 0], [100, 0.1, 0]], float)
     f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6]])
     g = area_weighted_centroid(BuildingMesh("t", v, f))
-    s = np.array([100, 0.005])
     expected = (np.array([5, 5, 0]) * 100 + np.array([100.0333, 0.0333, 0]) * 0.005) / 100.005
     assert np.allclose(g, expected, atol=1e-3)

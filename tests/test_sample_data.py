@@ -10,7 +10,6 @@ import citymesh_seg as cms
 import pyproj
 import pytest
 
-import citymesh_seg.io as cio
 from citymesh_seg import sample_data
 from citymesh_seg.polygons import newell
 from citymesh_seg.sample_data import neighbourhood

@@ -13,7 +13,6 @@ import pytest
 import citymesh_seg as cms
 from citymesh_seg.classify import classify
 from citymesh_seg.cli import main
-from citymesh_seg.errors import InputError
 from citymesh_seg.io.atomic import atomic_output, remove_stale, temp_path
 
 

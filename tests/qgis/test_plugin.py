@@ -135,7 +135,7 @@ def test_missing_core_package_blocks_the_algorithm(plugin, monkeypatch):
 def test_plugin_starts_without_citymesh_seg_or_dependencies(qgis_app, tmp_path):
     """A fresh QGIS where citymesh_seg, open3d, pycollada and geopandas cannot be imported:
     the plugin loads, registers its algorithms, warns, and the run names the package."""
-    code = f"BLOCKED = ['citymesh_seg', 'open3d', 'collada', 'geopandas']\n" + BLOCKER + textwrap.dedent(f"""
+    code = "BLOCKED = ['citymesh_seg', 'open3d', 'collada', 'geopandas']\n" + BLOCKER + textwrap.dedent(f"""
         import sys
         sys.path.insert(0, {str(PLUGIN_DIR)!r}); sys.path.append('/usr/share/qgis/python/plugins')
         from qgis.core import QgsApplication, QgsProcessingException

@@ -174,7 +174,7 @@ def test_a_bad_file_is_reported_and_the_others_go_on(plugin, tmp_path, feedback,
 
 def test_runs_in_a_background_task(plugin, tmp_path):
     """What the dialog does: the algorithm runs in a QgsProcessingAlgRunnerTask (not on the GUI thread)."""
-    from qgis.core import QgsProcessingAlgRunnerTask, QgsProcessingContext, QgsProcessingFeedback, QgsTaskManager
+    from qgis.core import QgsProcessingAlgRunnerTask, QgsProcessingContext, QgsProcessingFeedback
     alg = QgsApplication.processingRegistry().algorithmById("citymesh_seg:segment")
     assert not (alg.flags() & alg.FlagNoThreading)
     out = tmp_path / "task.gpkg"
