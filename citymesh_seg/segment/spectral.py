@@ -159,7 +159,7 @@ def fiedler_vector(W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng
     if solver == "eigsh":
         from scipy.sparse.linalg import eigsh
         L = (sp.diags(d) - W).tocsc()
-        v0 = None if x0 is None else np.asarray(x0, np.float64)
+        v0 = _random_start(n, rng) if x0 is None else np.asarray(x0, np.float64)   # ARPACK's own is unseeded
         lam, V = eigsh(L, k=2, M=sp.diags(d).tocsc(), sigma=-1e-3, which="LM", v0=v0)
         i = int(np.argsort(lam)[1])
         v = V[:, i]
@@ -253,7 +253,7 @@ class SpectralNCC(Segmenter):
                                     (False: a random vector; benchmarks/spectral_speed.py
                                     compares both)
     curvature_rings : int, 1        neighbourhood of the curvature tensor (curvature.py)
-    random_state : None | int | Generator   seeds LOBPCG's random start vectors
+    random_state : None | int | Generator   seeds the solvers' random start vectors
 
     Attributes after ``fit``
     ------------------------

@@ -206,6 +206,18 @@ def test_fiedler_solvers_agree_and_the_sweep_finds_the_neck():
     assert lam2 == pytest.approx(lam, rel=1e-4)
 
 
+def test_eigsh_is_reproducible_under_random_state(monkeypatch):
+    """solver="eigsh" starts ARPACK from a vector of random_state (ARPACK's own start is not
+    seeded: two fits with the same seed used to give different cuts on PSB mesh 1)."""
+    v, f = box(6, 6, 6, 1.0)
+    m = cms.BuildingMesh("box", v, f)
+    monkeypatch.setattr(spectral, "DENSE_MAX", 8)                  # the sparse solver on every cut
+    a = SpectralNCC(n_segments=6, solver="eigsh", random_state=3).fit(m)
+    b = SpectralNCC(n_segments=6, solver="eigsh", random_state=3).fit(m)
+    np.testing.assert_array_equal(a.labels_, b.labels_)
+    assert a.cut_ncc_ == b.cut_ncc_
+
+
 def test_dumbbell_is_cut_at_the_neck():
     v, f, xmid = dumbbell(n=4, neck=1, neck_len=4)
     m = cms.BuildingMesh("dumbbell", v, f)
