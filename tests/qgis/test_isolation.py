@@ -103,7 +103,8 @@ def test_obj_reads_without_open3d_and_ply_off_stl_name_it(tmp_path):
         assert "open3d" not in sys.modules
     """)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "open3d" in r.stdout and "pip install open3d" in r.stdout, r.stdout
+    # the package's MissingDependencyError (an ImportError too) names the extra to install
+    assert "open3d" in r.stdout and "pip install 'citymesh_seg[pointcloud]'" in r.stdout, r.stdout
 
 
 # ------------------------------------------------------------- the plugin side
