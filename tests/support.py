@@ -46,7 +46,10 @@ except CityMeshError as e:
     out["result"], out["type"], out["message"] = "package error", type(e).__name__, str(e)
 except MemoryError as e:
     out["result"], out["message"] = "MemoryError", str(e)
-out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# the peak of this process's own memory: VmHWM belongs to the address space, which exec
+# made new (ru_maxrss is carried over from the parent across fork + exec, so it would
+# report the test runner's size)
+out["maxrss_mb"] = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")][0] / 1024
 print(json.dumps(out))
 """
 
