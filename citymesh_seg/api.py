@@ -102,7 +102,7 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
     found = expand_paths_found(paths)
     files = [p for p, _ in found]
     meshes, failures = [], []
-    skipped = 0
+    skipped = unread = 0
     opts = _reader_options(lod, crs, **options)
     check_reader_options(opts)        # a typo in an option fails before anything is read
     for i, (path, in_folder) in enumerate(found):
@@ -125,7 +125,8 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
                 skipped += 1
             else:
                 failures.append((path, str(exc)))
-    report(progress, share, f"read {len(meshes)} buildings from {len(files) - len(failures) - skipped} files")
+                unread += 1
+    report(progress, share, f"read {len(meshes)} buildings from {len(files) - unread - skipped} files")
     return meshes, failures
 
 
