@@ -3,7 +3,7 @@
 Every ``<Model>`` (in a ``<Placemark>``, also inside ``<MultiGeometry>``) is one
 building: its ``<Link><href>`` .dae (relative to the KML file, or a member of the
 KMZ archive; see ``kml_files``) is read whole with the COLLADA reader's
-internals (``collada_model.load_model``: node transforms, ``<unit meter>`` and
+internals (``collada.model.load_model``: node transforms, ``<unit meter>`` and
 ``<up_axis>`` applied, giving metres, Z up), then
 
 1. ``<Scale>`` x, y, z multiplies the model's axes;
@@ -62,8 +62,8 @@ from pyproj.crs import CompoundCRS
 from .. import georef
 from ..errors import InputError
 from . import register_reader
-from .collada_model import load_model
-from .collada_reader import _unique_ids, build_mesh
+from .collada.model import load_model
+from .collada.reader import _unique_ids, build_mesh
 from .kml_files import (KMZ_MAX_EXPANSION_RATIO, KMZ_MAX_MEMBER_MB, KMZ_RATIO_FREE_MB, _MB,  # noqa: F401
                         _Files, _Loc, _root_kml)
 from .xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error

@@ -61,10 +61,10 @@ def test_the_minimal_inputs_read(fuzz_worker, tmp_path):
 # -- CityGML: srsDimension that is not a positive integer ------------------------------------------
 # found as: citygml1 ... xml: <core:CityModel> attribute srsDimension= '#UUID_...'  -> ValueError
 #           citygml2 ... number: '3' (srsDimension) -> '0.5'                      -> ValueError
-# citymesh_seg/io/citygml_geometry.py (was citygml.py), _mesh: ``d = int(dim) if dim else 3``;
+# citymesh_seg/io/citygml/geometry.py (was io/citygml.py), _mesh: ``d = int(dim) if dim else 3``;
 # 0 then divides by zero in _ring_points, negative values reach numpy's reshape there, 1 a
 # broadcast of (n, 1) against (3,) in _mesh.
-# fixed: citygml_geometry._dimension refuses anything but 2 or 3, naming srsDimension
+# fixed: io/citygml/geometry._dimension refuses anything but 2 or 3, naming srsDimension
 @pytest.mark.parametrize("where", ["CityModel", "posList"])
 @pytest.mark.parametrize("value", ["x", "0.5", "0", "-3", "1"])
 def test_citygml_srs_dimension_not_a_positive_integer(fuzz_worker, tmp_path, where, value):

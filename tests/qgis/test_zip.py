@@ -13,7 +13,9 @@ from .conftest import PLUGIN_NAME, ROOT, SAMPLE_GML, pythonpath_for_qgis
 REQUIRED_FILES = ["__init__.py", "metadata.txt", "icon.png", "README.md", "LICENSE", "plugin.py", "provider.py", "deps.py", "style.py",
                   "algorithms/__init__.py", "algorithms/base.py", "algorithms/segment.py",
                   "algorithms/export.py", "vendor/citymesh_seg/__init__.py", "vendor/citymesh_seg/api.py",
-                  "vendor/citymesh_seg/io/citygml.py", "vendor/citymesh_seg/segment/__init__.py"]
+                  "vendor/citymesh_seg/io/citygml/__init__.py", "vendor/citymesh_seg/io/citygml/reader.py",
+                  "vendor/citymesh_seg/io/collada/writer.py", "vendor/citymesh_seg/io/cityjson/read.py",
+                  "vendor/citymesh_seg/segment/__init__.py"]
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import re
 
-from .citygml_elements import _File, _local, _ns, _where
+from .elements import _File, _local, _ns, _where
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")

@@ -4,22 +4,22 @@ Importing this module registers both with ``citymesh_seg.io`` and keeps the
 names of the format in one place (``from citymesh_seg.io.citygml import
 read_citygml, write_citygml, srs_name_of``). The code is in topic modules:
 
-- ``citygml_reader``: the file (streaming, XML errors), its Buildings and
+- ``reader``: the file (streaming, XML errors), its Buildings and
   BuildingParts, their geometry properties and the LoD read;
-- ``citygml_geometry``: rings and coordinates, the one-geometry-per-LoD rule,
+- ``geometry``: rings and coordinates, the one-geometry-per-LoD rule,
   the CRS, and the BuildingMesh of one object;
-- ``citygml_attributes``: the attributes read (names, building properties,
+- ``attributes``: the attributes read (names, building properties,
   generic attributes, address);
-- ``citygml_elements``: element names and helpers the reader parts share;
-- ``citygml_writer``: ``write_citygml`` (LoD, solids, BuildingParts, ids);
-- ``citygml_attribute_xml``: the attributes written.
+- ``elements``: element names and helpers the reader parts share;
+- ``writer``: ``write_citygml`` (LoD, solids, BuildingParts, ids);
+- ``attribute_xml``: the attributes written.
 
 Each module's docstring describes its part of the format. All of them log to
 the logger ``citymesh_seg.io.citygml``.
 """
 from __future__ import annotations
 
-from .citygml_reader import read_citygml
-from .citygml_writer import srs_name_of, write_citygml
+from .reader import read_citygml
+from .writer import srs_name_of, write_citygml
 
 __all__ = ["read_citygml", "write_citygml", "srs_name_of"]

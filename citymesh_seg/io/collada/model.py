@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from lxml import etree
 
-from ..errors import InputError
-from .collada_document import NS_141, UP_AXIS_ROTATION, GeoLocation, _asset_info, _Doc, _floats, _local, parse_xml
+from ...errors import InputError
+from .document import NS_141, UP_AXIS_ROTATION, GeoLocation, _asset_info, _Doc, _floats, _local, parse_xml
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.collada")

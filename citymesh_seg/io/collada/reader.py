@@ -1,7 +1,7 @@
 """COLLADA (.dae) reader: the buildings of a document, placed by its geographic location.
 
-The document is read into polygons by ``collada_model.load_model`` (safety and
-the scene graph are described there, units and axes in ``collada_document``).
+The document is read into polygons by ``model.load_model`` (safety and
+the scene graph are described there, units and axes in ``document``).
 
 Georeference: COLLADA 1.5 ``<asset><coverage><geographic_location>``
 (longitude, latitude, altitude in WGS84; pycollada does not parse it, it is read
@@ -29,12 +29,12 @@ import logging
 import numpy as np
 import pyproj
 
-from .. import georef
-from ..errors import InputError
-from ..mesh import SURFACE_CLASSES, BuildingMesh
-from ..polygons import SourcePolygon
-from . import register_reader
-from .collada_model import ColladaModel, ModelPart, _stem, load_model
+from ... import georef
+from ...errors import InputError
+from ...mesh import SURFACE_CLASSES, BuildingMesh
+from ...polygons import SourcePolygon
+from .. import register_reader
+from .model import ColladaModel, ModelPart, _stem, load_model
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.collada")

@@ -38,7 +38,7 @@ schemas (building, generics and the xAL address schema):
   digits, ``_ - .`` become ``_``, ``id_`` is put before an id that does not start
   with a letter, and a repeated id gets a suffix ``_2``, ``_3``, ...).
 
-The attributes are turned into XML in ``citygml_attribute_xml``.
+The attributes are turned into XML in ``attribute_xml``.
 """
 from __future__ import annotations
 
@@ -50,12 +50,12 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 import pyproj
 
-from .. import georef
-from ..errors import CRSError, InputError
-from . import register_writer
-from .atomic import atomic_output, check_output_path, input_paths
-from .citygml_attribute_xml import _attribute_xml
-from .results import as_meshes
+from ... import georef
+from ...errors import CRSError, InputError
+from .. import register_writer
+from ..atomic import atomic_output, check_output_path, input_paths
+from .attribute_xml import _attribute_xml
+from ..results import as_meshes
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import georef
-from ..errors import CRSError
+from ... import georef
+from ...errors import CRSError
 
 XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
 GML_IDS = ("{http://www.opengis.net/gml}id", "{http://www.opengis.net/gml/3.2}id")

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from lxml import etree
 
-from ..errors import InputError
-from .xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error
+from ...errors import InputError
+from ..xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.collada")

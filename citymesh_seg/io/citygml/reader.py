@@ -31,8 +31,8 @@ outer shell.
 LoD: per building, the highest LoD that has surfaces, or ``lod=N``.
 
 How a mesh is built from the chosen geometries (coordinates, the one-geometry
-rule, CRS) is in ``citygml_geometry``; the attributes read are listed in
-``citygml_attributes``.
+rule, CRS) is in ``geometry``; the attributes read are listed in
+``attributes``.
 """
 from __future__ import annotations
 
@@ -43,13 +43,13 @@ import re
 import numpy as np
 from lxml import etree
 
-from ..errors import GeometryError, InputError, NotACityModelError
-from . import register_reader
-from .citygml_attributes import _object_attributes
-from .citygml_elements import (INTERIOR, OWNERS, SOLIDS, SURFACES, THEMATIC, XLINK_HREF, _File, _gml_id,
+from ...errors import GeometryError, InputError, NotACityModelError
+from .. import register_reader
+from .attributes import _object_attributes
+from .elements import (INTERIOR, OWNERS, SOLIDS, SURFACES, THEMATIC, XLINK_HREF, _File, _gml_id,
                                _local, _ns, _srs, _where)
-from .citygml_geometry import _mesh
-from .xmlsafe import (RECOVER_OPTIONS, XMLErrors, check_doctype, doctype_error, is_entity_error, not_well_formed,
+from .geometry import _mesh
+from ..xmlsafe import (RECOVER_OPTIONS, XMLErrors, check_doctype, doctype_error, is_entity_error, not_well_formed,
                       open_xml)
 
 #: one logger for the format (reader and writer), named as before the split

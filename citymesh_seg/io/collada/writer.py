@@ -16,11 +16,11 @@ import numpy as np
 from lxml import etree
 from lxml.builder import ElementMaker
 
-from .. import georef
-from ..mesh import BuildingMesh
-from . import register_writer
-from .atomic import atomic_output, check_output_path, input_paths
-from .collada_document import NS_141, UP_AXIS_ROTATION
+from ... import georef
+from ...mesh import BuildingMesh
+from .. import register_writer
+from ..atomic import atomic_output, check_output_path, input_paths
+from .document import NS_141, UP_AXIS_ROTATION
 
 _PALETTE = {
     "RoofSurface": (0.8, 0.2, 0.15), "WallSurface": (0.85, 0.85, 0.8), "GroundSurface": (0.4, 0.35, 0.3),

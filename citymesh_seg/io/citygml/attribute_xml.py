@@ -1,6 +1,6 @@
 """CityGML writer: an object's attributes as XML (names, building properties, generic attributes, address).
 
-What is written is described in ``citygml_writer`` ("Attributes").
+What is written is described in ``writer`` ("Attributes").
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from .citygml_attributes import _REPEATED
+from .attributes import _REPEATED
 
 #: simple properties in the schema's order (2.0 bldg:_AbstractBuilding; 3.0 con:AbstractConstruction
 #: then bldg:AbstractBuilding)

@@ -32,11 +32,11 @@ import re
 import numpy as np
 import pyproj
 
-from .. import georef
-from ..errors import CRSError, GeometryError
-from ..mesh import BuildingMesh
-from ..polygons import SourcePolygon, open_ring
-from .citygml_elements import OWNERS, THEMATIC, _File, _gml_id, _local, _srs, _where
+from ... import georef
+from ...errors import CRSError, GeometryError
+from ...mesh import BuildingMesh
+from ...polygons import SourcePolygon, open_ring
+from .elements import OWNERS, THEMATIC, _File, _gml_id, _local, _srs, _where
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")
