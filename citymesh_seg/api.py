@@ -21,6 +21,7 @@ import os
 from typing import Iterable
 
 from .errors import CityMeshError, CRSError, NotACityModelError
+from .georef import as_crs
 from .io import check_reader_options, open_stream, readable_suffixes, save
 from .io.vector import COLUMNS, LEVELS, to_geodataframe
 from .pipeline import segment_mesh
@@ -195,15 +196,12 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
 def output_crs(results, to_crs=None):
     """The CRS a layer of ``results`` is written in: ``to_crs`` (pyproj.CRS), else
     the input CRS of the first building (``source_crs``, else ``crs``), or None."""
-    import pyproj
-
-    if to_crs is not None:
-        return to_crs if isinstance(to_crs, pyproj.CRS) else pyproj.CRS.from_user_input(to_crs)
-    for seg in results:
-        crs = seg.mesh.source_crs or seg.mesh.crs
-        if crs is not None:
-            return crs
-    return None
+    results = list(results)
+    crs = common_crs(results, to_crs)
+    if crs is not None:
+        return crs
+    return next((c for c in (getattr(it, "mesh", it).source_crs or getattr(it, "mesh", it).crs
+                             for it in results) if c is not None), None)
 
 
 def common_crs(items, to_crs=None):
@@ -216,14 +214,12 @@ def common_crs(items, to_crs=None):
     Georeferenced buildings mixed with buildings without CRS are refused
     (CRSError): the output could only place one of the two.
     """
-    import pyproj
-
     if to_crs is not None:
-        return to_crs if isinstance(to_crs, pyproj.CRS) else pyproj.CRS.from_user_input(to_crs)
+        return as_crs(to_crs, name="to_crs")
     by_file: dict = {}
     for it in items:
         mesh = getattr(it, "mesh", it)
-        src = mesh.attributes.get("source_path") or mesh.attributes.get("source_file") or mesh.id
+        src = mesh.attributes.get("source_path") or mesh.id
         by_file.setdefault(src, mesh.source_crs or mesh.crs)
     crss = list(by_file.values())
     known = [c for c in crss if c is not None]
@@ -251,9 +247,7 @@ def crs_string(crs) -> str | None:
     its horizontal part (GIS layers carry heights as Z); else its WKT; None for None."""
     if crs is None:
         return None
-    import pyproj
-
-    crs = crs if isinstance(crs, pyproj.CRS) else pyproj.CRS.from_user_input(crs)
+    crs = as_crs(crs)
     candidates = [crs]
     if crs.is_compound and crs.sub_crs_list:
         candidates.append(crs.sub_crs_list[0])

@@ -103,7 +103,7 @@ def _method_params(items) -> dict:
 def cmd_segment(args) -> int:
     from . import io as cio
     from .api import common_crs, expand_paths, segment_files
-    from .georef import parse_srs
+    from .georef import as_crs
     from .io.atomic import check_output_path
 
     out = args.output
@@ -128,7 +128,7 @@ def cmd_segment(args) -> int:
     try:
         check_output_path(out, inputs)
         if args.to_crs:
-            parse_srs(args.to_crs)
+            as_crs(args.to_crs, name="--to-crs")
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -124,6 +124,25 @@ def parse_srs(name: str) -> Srs:
                        fix="give the CRS explicitly, e.g. crs='EPSG:25832'") from None
 
 
+
+def as_crs(value, path=None, name: str = "crs"):
+    """The one coercion of a CRS given by a user or a file: None -> None, a
+    ``pyproj.CRS`` as it is, anything else (``"EPSG:25832"``, an srsName, a URN,
+    WKT, ``"25832+7837"`` strings pyproj reads) through :func:`parse_srs`, with one
+    warning per name for a compound part that had to be dropped.
+
+    Raises CRSError naming ``path`` and the parameter ``name``.
+    """
+    if value is None or isinstance(value, pyproj.CRS):
+        return value
+    try:
+        srs = parse_srs(str(value))
+    except CRSError as exc:
+        raise CRSError(path, f"{name}={value!r}: {exc.what}", fix=exc.fix) from None
+    warn_dropped(path, str(value), srs)
+    return srs.crs
+
+
 _WARNED: set = set()
 
 
@@ -329,7 +348,7 @@ def to_metric(points: np.ndarray, crs, target_crs=None):
     if crs is None:
         return np.asarray(points, dtype=np.float64), None
     if target_crs is not None:
-        dst = target_crs if isinstance(target_crs, pyproj.CRS) else pyproj.CRS.from_user_input(target_crs)
+        dst = as_crs(target_crs, name="target_crs")
         if horizontal(dst).is_geographic:
             raise CRSError(None, f"target_crs {dst.name} is geographic",
                            fix="segmentation needs a metric CRS; give a projected one, e.g. a UTM zone")

@@ -14,7 +14,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pyproj
 
-from . import features
+from . import features, georef
+from .errors import CRSError
 from .polygons import SourcePolygon, triangulate
 
 #: Classes a thematic surface of CityGML / CityJSON can give a face.
@@ -102,9 +103,9 @@ class BuildingMesh:
             val = getattr(self, name)
             if val is not None and not isinstance(val, pyproj.CRS):
                 try:
-                    set_(self, name, pyproj.CRS.from_user_input(val))
-                except pyproj.exceptions.CRSError as exc:
-                    raise ValueError(f"{name}={val!r} of building {self.id} is not a CRS ({exc})") from None
+                    set_(self, name, georef.as_crs(val, name=name))
+                except CRSError as exc:
+                    raise ValueError(f"{name}={val!r} of building {self.id} is not a CRS ({exc.what})") from None
         if self.source_crs is None and self.crs is not None:
             set_(self, "source_crs", self.crs)
 

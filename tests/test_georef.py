@@ -184,3 +184,17 @@ def test_dhdn_to_etrs89_matches_the_system_proj(tmp_path):
         "+proj=pipeline +step +inv +proj=tmerc +lat_0=0 +lon_0=9 +k=1 +x_0=3500000 +y_0=0 +ellps=bessel "
         "+step +proj=utm +zone=32 +ellps=GRS80").transform(pts[:, 0], pts[:, 1])
     assert np.hypot(got[:, 0] - ballpark[0], got[:, 1] - ballpark[1]).min() > 0.3   # the grid matters
+
+
+def test_as_crs_is_the_one_coercion():
+    """Every spelling a user or file gives goes through one function (parse_srs), a
+    pyproj.CRS passes as it is, and a bad value names the parameter and the file."""
+    c = pyproj.CRS("EPSG:25832")
+    assert georef.as_crs(c) is c and georef.as_crs(None) is None
+    for spelling in ("EPSG:25832", "urn:ogc:def:crs:EPSG::25832", "http://www.opengis.net/def/crs/EPSG/0/25832"):
+        assert georef.as_crs(spelling) == c
+    comp = georef.as_crs("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::7837")
+    assert comp.is_compound and georef.horizontal(comp) == c
+    with pytest.raises(CRSError, match=r"to_crs='EPSG:99999999'") as exc:
+        georef.as_crs("EPSG:99999999", "a.gml", "to_crs")
+    assert exc.value.path == "a.gml"

@@ -17,7 +17,6 @@ import os
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
-import pyproj
 
 from .. import georef
 from ..errors import CRSError, InputError, UnknownFormatError
@@ -146,8 +145,7 @@ class MeshStream:
     def _checked(self, it, crs):
         """The reader's meshes; ``crs=`` given to a format that has no CRS of its own
         (OBJ / PLY / a Collada model without geolocation) is applied here."""
-        if crs is not None and not isinstance(crs, pyproj.CRS):
-            crs = georef.parse_srs(str(crs)).crs
+        crs = georef.as_crs(crs, self.path)
         warned = False
         for mesh in it:
             if mesh.crs is None and crs is not None:

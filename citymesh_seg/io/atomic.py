@@ -138,12 +138,12 @@ def atomic_output(path, inputs=(), keep_existing: bool = False):
 
 
 def input_paths(items) -> list[str]:
-    """The source files of meshes / segmentations (``source_path`` / ``source_file``)."""
+    """The source files of meshes / segmentations (``attributes["source_path"]``, which
+    every reader sets to the absolute path of the file it read)."""
     out = []
     for it in items:
         mesh = getattr(it, "mesh", it)
         attrs = getattr(mesh, "attributes", {}) or {}
-        for key in ("source_path", "source_file"):
-            if attrs.get(key):
-                out.append(attrs[key])
+        if attrs.get("source_path"):
+            out.append(attrs["source_path"])
     return out

@@ -339,7 +339,7 @@ def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: 
                 continue
             enu = model_to_enu(part.points, p.scale, p.heading, p.tilt, p.roll)
             pts, _ = georef.enu_to_crs(enu, p.lon, p.lat, p.alt, dst=place_crs)
-            attrs = {"format": "KML", "version": meta["version"], "source_file": path, "kml": p.kml,
+            attrs = {"format": "KML", "version": meta["version"], "source_path": os.path.abspath(path), "kml": p.kml,
                      "href": p.href, "dae": p.loc.label, "collada_version": model.version,
                      "unit_meter": model.unit_meter, "up_axis": model.up_axis, "georef": "kml_location",
                      "location": (p.lon, p.lat, p.alt), "altitude_mode": p.altitude_mode,

@@ -477,7 +477,7 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None, **opt
     stem = os.path.splitext(os.path.basename(path))[0]
     yield BuildingMesh(id=stem, vertices=local, faces=f, origin=origin, crs=None,
                        face_polygon=np.arange(len(f)), polygons=triangle_polygons(local, f),
-                       attributes={"format": "Mesh", "subformat": suffix[1:].upper(), "source_file": path,
+                       attributes={"format": "Mesh", "subformat": suffix[1:].upper(), "source_path": os.path.abspath(path),
                                    "georef": "none"})
 
 
@@ -495,5 +495,5 @@ def _obj_mesh(path: str) -> BuildingMesh:
         polys = tuple(SourcePolygon(None, (r,)) for r in np.split(pts, np.cumsum(counts)[:-1]))
     stem = os.path.splitext(os.path.basename(path))[0]
     return BuildingMesh(id=stem, vertices=local, faces=f, origin=origin, crs=None, face_polygon=tri_face,
-                        polygons=polys, attributes={"format": "Mesh", "subformat": "OBJ", "source_file": path,
+                        polygons=polys, attributes={"format": "Mesh", "subformat": "OBJ", "source_path": os.path.abspath(path),
                                                     "georef": "none"})

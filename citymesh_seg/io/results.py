@@ -35,7 +35,7 @@ def unique_ids(items):
     claims: dict = {}         # (source, original id) -> [new id of the 1st, 2nd, ... occurrence]
 
     def source(m):
-        return m.attributes.get("source_path") or m.attributes.get("source_file")
+        return m.attributes.get("source_path")
 
     def claim(key):
         new, k = key[1], 1

@@ -108,7 +108,7 @@ RESERVED = tuple(COLUMNS) + ("geometry", "geom", "fid", "ogc_fid")
 
 def _target_crs(mesh, to_crs):
     if to_crs is not None:
-        return to_crs if isinstance(to_crs, pyproj.CRS) else pyproj.CRS.from_user_input(to_crs)
+        return georef.as_crs(to_crs, name="to_crs")
     return mesh.source_crs or mesh.crs
 
 

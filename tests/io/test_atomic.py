@@ -125,3 +125,29 @@ def test_sigterm_during_a_write_leaves_no_temporary_file(sample_dir, tmp_path):
     assert p.wait(timeout=60) == 128 + signal.SIGTERM
     left = [f for f in os.listdir(tmp_path) if not f.endswith(".started")]
     assert left == []
+
+
+@pytest.mark.parametrize("name", ["neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"])
+def test_every_reader_records_its_file_so_no_writer_overwrites_it(sample_dir, tmp_path, name):
+    """One provenance key (``source_path``, absolute) from every reader: a model writer
+    asked to write onto the file the buildings came from refuses, the input unchanged."""
+    src = tmp_path / name
+    src.write_bytes((sample_dir / name).read_bytes())
+    before = src.read_bytes()
+    meshes = list(cms.read(str(src)))
+    assert {m.attributes["source_path"] for m in meshes} == {str(src.resolve())}
+    with pytest.raises(cms.CityMeshError, match="input"):
+        cms.save(meshes, str(src))
+    assert src.read_bytes() == before
+
+
+def test_mesh_file_reader_records_its_file(tmp_path):
+    obj = tmp_path / "house.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 3 1 4\n")
+    (mesh,) = cms.read(str(obj))
+    assert mesh.attributes["source_path"] == str(obj.resolve())
+    from citymesh_seg.io.atomic import check_output_path, input_paths
+
+    assert input_paths([mesh]) == [str(obj.resolve())]
+    with pytest.raises(cms.CityMeshError, match="input"):   # the guard every writer runs
+        check_output_path(str(obj), input_paths([mesh]))

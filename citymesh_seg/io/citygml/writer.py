@@ -48,7 +48,6 @@ import re
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
-import pyproj
 
 from ... import georef
 from ...errors import CRSError, InputError
@@ -235,8 +234,7 @@ class _Writer:
         which precedes boundedBy) and ``late`` (2.0: LoD 3/4 geometry, after boundedBy)."""
         dia, v3 = self.dia, self.version == "3.0"
         dst = self.to_crs if self.to_crs is not None else (mesh.source_crs or mesh.crs)
-        if dst is not None and not isinstance(dst, pyproj.CRS):
-            dst = pyproj.CRS.from_user_input(dst)
+        dst = georef.as_crs(dst, name="to_crs")
         name = srs_name_of(dst) if dst is not None else None
         self.srs = self.srs or name
         lat_first = dst is not None and georef.is_geographic(dst)

@@ -43,7 +43,6 @@ import sys
 from typing import Callable, NamedTuple
 
 import numpy as np
-import pyproj
 
 from ... import georef
 from ...errors import CRSError, GeometryError, InputError, NotACityModelError
@@ -354,15 +353,6 @@ def _check_range(v: np.ndarray, path, limit: float, where: str, what: str, raw=N
                      fix=f"{fix}, or raise the reader option max_coordinate")
 
 
-def _to_crs(value, path, name="crs"):
-    if value is None or isinstance(value, pyproj.CRS):
-        return value
-    try:
-        srs = georef.parse_srs(str(value))
-    except CRSError as exc:
-        raise CRSError(path, f"{name}={value!r}: {exc.what}", fix=exc.fix) from None
-    georef.warn_dropped(path, str(value), srs)
-    return srs.crs
 
 
 def _file_crs(doc: dict, path, override, where_prefix=""):
@@ -375,7 +365,7 @@ def _file_crs(doc: dict, path, override, where_prefix=""):
             rs = f"EPSG:{md['crs']['epsg']}"  # CityJSON 0.x
             log.info("%s: CRS from the CityJSON 0.x member metadata.crs.epsg (%s)", path, rs)
     if override is not None:
-        crs = _to_crs(override, path)
+        crs = georef.as_crs(override, path)
         if rs is not None:
             log.info("%s: crs=%s used instead of the file's referenceSystem %r", path, crs.name, rs)
         return crs
@@ -415,7 +405,7 @@ class _Georef:
     def __init__(self, path, file_crs, target_crs, meta):
         self.path = path
         self.src = file_crs
-        self.dst = _to_crs(target_crs, path, "target_crs")
+        self.dst = georef.as_crs(target_crs, path, "target_crs")
         if self.dst is not None and self.src is None:
             raise CRSError(path, "target_crs needs the file's CRS, and the file has no metadata.referenceSystem",
                            fix="pass crs='EPSG:…' to say which CRS the coordinates are in")

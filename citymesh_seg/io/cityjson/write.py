@@ -47,7 +47,7 @@ from ...mesh import SURFACE_CLASSES
 from ..atomic import input_paths
 from ..results import as_meshes
 from .. import register_writer
-from .decode import _LOD_RE, _norm_lod, _to_crs
+from .decode import _LOD_RE, _norm_lod
 from .encode import _atomic_json, _jsonable, epsg_url
 
 log = logging.getLogger(__package__)  # one logger for the format: citymesh_seg.io.cityjson
@@ -211,7 +211,7 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
         raise InputError(path, "the output folder does not exist", fix="create it first")
 
     # output CRS
-    dst = _to_crs(to_crs, path, "to_crs")
+    dst = georef.as_crs(to_crs, path, "to_crs")
     if dst is None:
         crss = [m.source_crs or m.crs for m in meshes]
         known = [c for c in crss if c is not None]

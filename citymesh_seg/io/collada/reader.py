@@ -25,6 +25,7 @@ bound material's name.
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import pyproj
@@ -175,7 +176,7 @@ def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: 
                 georef=kind)
     base = {"format": "Collada", "version": model.version, "unit_meter": model.unit_meter,
             "unit_name": model.unit_name, "up_axis": model.up_axis, "georef": kind,
-            "source_file": path, "authoring_tool": model.authoring_tool}
+            "source_path": os.path.abspath(path), "authoring_tool": model.authoring_tool}
     if geo is not None:
         base.update(geographic_location=(geo.longitude, geo.latitude, geo.altitude),
                     altitude_mode=geo.altitude_mode)
