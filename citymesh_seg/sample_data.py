@@ -10,14 +10,11 @@ between about 500 and 503 m.
 
 Every building is a closed, watertight solid whose polygons are planar and
 counter-clockwise seen from outside (holes clockwise); walls are exactly
-vertical. Each polygon corner that another polygon touches is a corner of that
-polygon too (no T-junctions), so the triangle mesh shares every edge between
-exactly two triangles.
-
-Geometry is built in local metres (x east, y north, z up, base at z = 0) by small
-builders that return ``Face`` lists, then rotated about z, placed on its lot and
-shifted to the real origin. ``python -m citymesh_seg.sample_data OUTDIR`` writes
-the neighbourhood as CityGML, CityJSON and Collada through ``citymesh_seg.io.save``.
+vertical. The house builders (``sample_houses``, on the primitives of
+``sample_faces``) work in local metres; this module holds the table of
+buildings, rotates each about z, places it on its lot and shifts it to the real
+origin. ``python -m citymesh_seg.sample_data OUTDIR`` writes the neighbourhood
+as CityGML, CityJSON and Collada through ``citymesh_seg.io.save``.
 """
 from __future__ import annotations
 
@@ -36,306 +33,28 @@ from . import io as cio
 from .georef import transform
 from .mesh import BuildingMesh
 from .polygons import SourcePolygon, newell
+from .sample_faces import CEILING, CLOSURE, DOWN, GROUND, ROOF, UP, WALL, Face, rect
+from .sample_houses import (cantilever, flat, footprint_prism, gable, hip, l_gable, mansard, passage, pyramid,
+                            shed, terrace)
+
+__all__ = [
+    "ROOF", "WALL", "GROUND", "CEILING", "CLOSURE", "UP", "DOWN", "LOT", "STREET", "PITCH", "TERRAIN_SLOPE",
+    "Face", "Building", "BUILDINGS",
+    "flat", "footprint_prism", "gable", "hip", "pyramid", "shed", "mansard", "l_gable", "cantilever", "passage",
+    "terrace",
+    "building", "neighbourhood", "flip_masks", "flipped", "centre_wgs84", "write", "main",
+]
 
 log = logging.getLogger(__name__)
 
-ROOF, WALL, GROUND, CEILING, CLOSURE = (
-    "RoofSurface", "WallSurface", "GroundSurface", "OuterCeilingSurface", "ClosureSurface")
 #: short name of each class in polygon ids ("bldg_03_roof_1")
 _SHORT = {ROOF: "roof", WALL: "wall", GROUND: "ground", CEILING: "ceiling", CLOSURE: "closure"}
-UP, DOWN = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
 
 #: street grid: lot size and street width, metres
 LOT, STREET = 36.0, 12.0
 PITCH = LOT + STREET
 #: terrain: base height above the origin's z, metres per metre east / north
 TERRAIN_SLOPE = (0.010, 0.006)
-
-
-@dataclass(frozen=True)
-class Face:
-    """One polygon of a building in local metres, before placement.
-
-    truth : str                   semantic class (RoofSurface, WallSurface, ...)
-    rings : tuple of (k, 3) float64  exterior first, then holes; open rings, metres
-    outward : (3,) float          a rough outward direction; rings are oriented
-                                  counter-clockwise around it (holes clockwise)
-    """
-
-    truth: str
-    rings: tuple
-    outward: tuple
-
-
-# --------------------------------------------------------------- primitives
-def _pts(*points) -> np.ndarray:
-    """(k, 3) float64 array of 3D points, metres."""
-    return np.array(points, dtype=np.float64).reshape(-1, 3)
-
-
-def _at(ring2, z) -> np.ndarray:
-    """A 2D ring (k, 2) lifted to height ``z`` (metres), (k, 3) float64."""
-    r = np.asarray(ring2, dtype=np.float64)
-    return np.column_stack([r, np.full(len(r), float(z))])
-
-
-def _rect(x0, y0, x1, y1) -> np.ndarray:
-    """Counter-clockwise (seen from above) rectangle [x0, x1] x [y0, y1], (4, 2) metres."""
-    return np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], dtype=np.float64)
-
-
-def _signed_area(ring2) -> float:
-    """Shoelace area of a 2D ring, square metres; > 0 when counter-clockwise."""
-    x, y = np.asarray(ring2, dtype=np.float64).T
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-
-
-def _ccw(ring2, ccw=True) -> np.ndarray:
-    """The 2D ring in counter-clockwise (or clockwise) order seen from above."""
-    r = np.asarray(ring2, dtype=np.float64)
-    return r if (_signed_area(r) > 0) == ccw else r[::-1].copy()
-
-
-def _horizontal(truth, ring2, z, holes=(), outward=UP) -> Face:
-    """A horizontal polygon at height ``z`` metres (roof, ground or ceiling)."""
-    return Face(truth, (_at(ring2, z), *(_at(h, z) for h in holes)), outward)
-
-
-def _wall(p, q, top, z0=0.0) -> Face:
-    """Vertical wall over the footprint edge p -> q (metres).
-
-    The footprint runs counter-clockwise seen from above (clockwise for a hole), so
-    the wall faces to the right of p -> q. ``top`` lists the wall's upper outline
-    from above ``q`` back to above ``p`` as 3D points; the bottom is at ``z0``.
-    """
-    ring = _pts((p[0], p[1], z0), (q[0], q[1], z0), *top)
-    return Face(WALL, (ring,), (q[1] - p[1], p[0] - q[0], 0.0))
-
-
-def _walls(footprint, heights, extra=None) -> list[Face]:
-    """Walls around a footprint ring (k, 2) metres from z = 0 up to ``heights``.
-
-    heights : float or (k,) metres, the top of the wall at each footprint corner
-    extra : {edge index: [3D points]} further top points of edge i (from above its
-            end corner back to above its start corner), e.g. a gable apex
-    """
-    fp = np.asarray(footprint, dtype=np.float64)
-    h = np.broadcast_to(np.asarray(heights, dtype=np.float64), (len(fp),))
-    extra = extra or {}
-    out = []
-    for i in range(len(fp)):
-        j = (i + 1) % len(fp)
-        p, q = fp[i], fp[j]
-        out.append(_wall(p, q, [(q[0], q[1], h[j]), *extra.get(i, ()), (p[0], p[1], h[i])]))
-    return out
-
-
-def _prism(footprint, h, holes=()) -> list[Face]:
-    """Flat-roofed prism: ground, walls and roof of a footprint (k, 2) metres with
-    optional holes (courtyards), eave height ``h`` metres."""
-    outer = _ccw(footprint)
-    inner = [_ccw(r, ccw=False) for r in holes]
-    faces = [_horizontal(GROUND, outer, 0.0, inner, DOWN), _horizontal(ROOF, outer, h, inner, UP)]
-    for ring in (outer, *inner):
-        faces += _walls(ring, h)
-    return faces
-
-
-def _hip_roof(x0, y0, x1, y1, z, pitch) -> list[Face]:
-    """Hip roof (pyramid when square) over [x0, x1] x [y0, y1] from height ``z``.
-
-    Metres; ``pitch`` degrees, the same on all four sides; requires x1 - x0 >= y1 - y0
-    (ridge along x at the middle of y).
-    """
-    w, d = x1 - x0, y1 - y0
-    if w < d - 1e-9:
-        raise ValueError(f"hip roof needs width {w} >= depth {d}; rotate the building instead")
-    r = d / 2.0
-    cy, top = y0 + r, z + r * math.tan(math.radians(pitch))
-    c00, c10, c11, c01 = (x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)
-    if w - d < 1e-9:  # pyramid
-        apex = (x0 + r, cy, top)
-        rings = [(c00, c10, apex), (c10, c11, apex), (c11, c01, apex), (c01, c00, apex)]
-    else:
-        a, b = (x0 + r, cy, top), (x1 - r, cy, top)
-        rings = [(c00, c10, b, a), (c10, c11, b), (c11, c01, a, b), (c01, c00, a)]
-    return [Face(ROOF, (_pts(*ring),), UP) for ring in rings]
-
-
-# ----------------------------------------------------------------- builders
-def flat(w, d, h) -> list[Face]:
-    """Flat-roofed box, w x d metres, eave height h metres."""
-    return _prism(_rect(0, 0, w, d), h)
-
-
-def footprint_prism(footprint, h, holes=()) -> list[Face]:
-    """Flat-roofed building on any footprint ((k, 2) metres, e.g. an L) with holes."""
-    return _prism(footprint, h, holes)
-
-
-def gable(w, d, h, pitch, overhang=0.0, dormers=()) -> list[Face]:
-    """Gable roof over the rectangle [0, w] x [0, d] metres, ridge along x.
-
-    h : metres, eave height (walls and, with ``overhang``, the horizontal soffits)
-    pitch : degrees
-    overhang : metres the roof reaches beyond the long walls; its underside is a
-               horizontal OuterCeilingSurface at height h
-    dormers : (x0, x1, y_front, front_height, pitch) per shed dormer on the south
-              roof plane, metres / degrees; the roof plane gets a hole for each
-    """
-    t, o = math.tan(math.radians(pitch)), float(overhang)
-    top = h + t * (d / 2.0 + o)
-    # gable ends: apex, and with an overhang the end faces of the eaves
-    east = [(w, d + o, h), (w, d / 2.0, top), (w, -o, h)] if o > 0 else [(w, d / 2.0, top)]
-    west = [(0, -o, h), (0, d / 2.0, top), (0, d + o, h)] if o > 0 else [(0, d / 2.0, top)]
-    faces = [_horizontal(GROUND, _rect(0, 0, w, d), 0.0, outward=DOWN)]
-    faces += _walls(_rect(0, 0, w, d), h, {1: east, 3: west})
-    holes, south_plane = [], (lambda y: h + t * (y + o))
-    for x0, x1, yf, fh, dpitch in dormers:
-        dormer_faces, hole = _shed_dormer(x0, x1, yf, fh, dpitch, south_plane, t, d / 2.0)
-        faces += dormer_faces
-        holes.append(hole)
-    faces.append(Face(ROOF, (_pts((0, -o, h), (w, -o, h), (w, d / 2, top), (0, d / 2, top)), *holes), UP))
-    faces.append(Face(ROOF, (_pts((w, d + o, h), (0, d + o, h), (0, d / 2, top), (w, d / 2, top)),), UP))
-    if o > 0:
-        faces.append(_horizontal(CEILING, _rect(0, -o, w, 0), h, outward=DOWN))
-        faces.append(_horizontal(CEILING, _rect(0, d, w, d + o), h, outward=DOWN))
-    return faces
-
-
-def _shed_dormer(x0, x1, yf, front_height, pitch, plane, plane_slope, ridge_y):
-    """A shed dormer on a roof plane facing -y whose height is ``plane(y)`` metres.
-
-    Front wall at y = ``yf`` from x0 to x1, ``front_height`` metres tall; the dormer
-    roof rises with ``pitch`` degrees (less than the main roof's slope
-    ``plane_slope``, as a tangent) back until it meets the main roof plane.
-    Returns the dormer's faces and the hole (4, 3) it cuts into the main roof.
-    """
-    s = math.tan(math.radians(pitch))
-    zb = plane(yf)
-    zt = zb + front_height
-    yb = yf + front_height / (plane_slope - s)  # where the dormer roof meets the main roof
-    if not yf < yb < ridge_y:
-        raise ValueError(f"dormer reaches y={yb:.2f} m, beyond the ridge at {ridge_y} m; lower it")
-    zbb = plane(yb)
-    hole = _pts((x0, yf, zb), (x1, yf, zb), (x1, yb, zbb), (x0, yb, zbb))
-    faces = [
-        Face(WALL, (_pts((x0, yf, zb), (x1, yf, zb), (x1, yf, zt), (x0, yf, zt)),), (0, -1, 0)),
-        Face(WALL, (_pts((x0, yf, zb), (x0, yb, zbb), (x0, yf, zt)),), (-1, 0, 0)),
-        Face(WALL, (_pts((x1, yf, zb), (x1, yb, zbb), (x1, yf, zt)),), (1, 0, 0)),
-        Face(ROOF, (_pts((x0, yf, zt), (x1, yf, zt), (x1, yb, zbb), (x0, yb, zbb)),), UP),
-    ]
-    return faces, hole
-
-
-def hip(w, d, h, pitch) -> list[Face]:
-    """Hip roof house, w x d metres (w >= d), eave height h metres, pitch degrees."""
-    fp = _rect(0, 0, w, d)
-    return [_horizontal(GROUND, fp, 0.0, outward=DOWN), *_walls(fp, h), *_hip_roof(0, 0, w, d, h, pitch)]
-
-
-def pyramid(w, h, pitch) -> list[Face]:
-    """Square tower, w x w metres, eave height h metres, pyramid roof of ``pitch`` degrees."""
-    return hip(w, w, h, pitch)
-
-
-def shed(w, d, h, pitch) -> list[Face]:
-    """Mono-pitch roof rising from the front (y = 0, eave h metres) to the back."""
-    hb = h + d * math.tan(math.radians(pitch))
-    fp = _rect(0, 0, w, d)
-    return [_horizontal(GROUND, fp, 0.0, outward=DOWN), *_walls(fp, [h, h, hb, hb]),
-            Face(ROOF, (_pts((0, 0, h), (w, 0, h), (w, d, hb), (0, d, hb)),), UP)]
-
-
-def mansard(w, d, h, lower_pitch, lower_rise, upper_pitch) -> list[Face]:
-    """Mansard roof: steep lower slopes (``lower_pitch`` degrees, ``lower_rise``
-    metres high) on all four sides, a shallow hip (``upper_pitch``) above them."""
-    a = lower_rise / math.tan(math.radians(lower_pitch))
-    z1 = h + lower_rise
-    fp, inner = _rect(0, 0, w, d), _rect(a, a, w - a, d - a)
-    faces = [_horizontal(GROUND, fp, 0.0, outward=DOWN), *_walls(fp, h)]
-    for i in range(4):
-        j = (i + 1) % 4
-        faces.append(Face(ROOF, (np.vstack([_at(fp[[i, j]], h), _at(inner[[j, i]], z1)]),), UP))
-    return faces + _hip_roof(a, a, w - a, d - a, z1, upper_pitch)
-
-
-def l_gable(a, b, w, h, pitch) -> list[Face]:
-    """L-shaped cross gable: a wing along x ([0, a] x [0, w]) and one along y
-    ([a - w, a] x [0, b]), both w metres wide with the same eave h (metres) and
-    pitch (degrees), meeting in a hip at the outer and a valley at the inner corner."""
-    top = h + w / 2.0 * math.tan(math.radians(pitch))
-    fp = np.array([(0, 0), (a, 0), (a, b), (a - w, b), (a - w, w), (0, w)], dtype=np.float64)
-    faces = [_horizontal(GROUND, fp, 0.0, outward=DOWN)]
-    faces += _walls(fp, h, {2: [(a - w / 2, b, top)], 5: [(0, w / 2, top)]})
-    c = (a - w / 2, w / 2, top)  # where the two ridges meet
-    for ring in [((0, 0, h), (a, 0, h), c, (0, w / 2, top)),           # x wing, south
-                 ((a, 0, h), (a, b, h), (a - w / 2, b, top), c),        # y wing, east
-                 ((0, w / 2, top), c, (a - w, w, h), (0, w, h)),        # x wing, north
-                 ((a - w, w, h), c, (a - w / 2, b, top), (a - w, b, h))]:  # y wing, west
-        faces.append(Face(ROOF, (_pts(*ring),), UP))
-    return faces
-
-
-def cantilever(w, d, h1, h2, c) -> list[Face]:
-    """Flat-roofed building whose upper storeys reach ``c`` metres beyond the front
-    (y < 0) from height h1 to h2 metres; the overhang's underside is an
-    OuterCeilingSurface facing down."""
-    fp = _rect(0, 0, w, d)
-    faces = [_horizontal(GROUND, fp, 0.0, outward=DOWN)]
-    faces += _walls(fp, [h1, h1, h2, h2], {1: [(w, -c, h2), (w, -c, h1)], 3: [(0, -c, h1), (0, -c, h2)]})
-    faces.append(_wall((0, -c), (w, -c), [(w, -c, h2), (0, -c, h2)], z0=h1))
-    faces.append(_horizontal(CEILING, _rect(0, -c, w, 0), h1, outward=DOWN))
-    faces.append(_horizontal(ROOF, _rect(0, -c, w, d), h2))
-    return faces
-
-
-def passage(w, d, h, x0, x1, hp) -> list[Face]:
-    """Flat-roofed block w x d x h metres with a passage through the ground floor
-    from y = 0 to y = d, between x0 and x1, hp metres high (its ceiling is an
-    OuterCeilingSurface)."""
-    def facade(y, outward):  # the wall with the passage's opening at its foot
-        ring = _pts((0, y, 0), (x0, y, 0), (x0, y, hp), (x1, y, hp), (x1, y, 0), (w, y, 0), (w, y, h), (0, y, h))
-        return Face(WALL, (ring,), outward)
-
-    return [
-        _horizontal(GROUND, _rect(0, 0, x0, d), 0.0, outward=DOWN),
-        _horizontal(GROUND, _rect(x1, 0, w, d), 0.0, outward=DOWN),
-        facade(0.0, (0, -1, 0)), facade(d, (0, 1, 0)),
-        _wall((w, 0), (w, d), [(w, d, h), (w, 0, h)]), _wall((0, d), (0, 0), [(0, 0, h), (0, d, h)]),
-        _wall((x0, 0), (x0, d), [(x0, d, hp), (x0, 0, hp)]), _wall((x1, d), (x1, 0), [(x1, 0, hp), (x1, d, hp)]),
-        _horizontal(CEILING, _rect(x0, 0, x1, d), hp, outward=DOWN),
-        _horizontal(ROOF, _rect(0, 0, w, d), h),
-    ]
-
-
-def terrace(widths, d, eaves, pitch) -> list[Face]:
-    """A row of gabled houses along x, ``widths`` metres each, d metres deep, ridge
-    along x; neighbouring ``eaves`` (metres) must differ, the steps between the
-    roofs are chevron-shaped walls. Same pitch (degrees) for every house."""
-    X = np.r_[0.0, np.cumsum(widths)]
-    h = np.asarray(eaves, dtype=np.float64)
-    if np.any(h[1:] == h[:-1]):
-        raise ValueError(f"neighbouring terrace houses need different eave heights, got {list(eaves)}")
-    top = h + d / 2.0 * math.tan(math.radians(pitch))
-    n, r = len(h), d / 2.0
-    front = [(X[n], 0, 0)] + [p for i in range(n - 1, -1, -1) for p in ((X[i + 1], 0, h[i]), (X[i], 0, h[i]))]
-    back = [(X[0], d, 0)] + [p for i in range(n) for p in ((X[i], d, h[i]), (X[i + 1], d, h[i]))]
-    faces = [_horizontal(GROUND, _rect(0, 0, X[n], d), 0.0, outward=DOWN),
-             Face(WALL, (_pts((X[0], 0, 0), *front),), (0, -1, 0)),
-             Face(WALL, (_pts((X[n], d, 0), *back),), (0, 1, 0)),
-             _wall((0, d), (0, 0), [(0, 0, h[0]), (0, r, top[0]), (0, d, h[0])]),
-             _wall((X[n], 0), (X[n], d), [(X[n], d, h[-1]), (X[n], r, top[-1]), (X[n], 0, h[-1])])]
-    for i in range(1, n):  # step walls, facing the lower neighbour
-        lo, hi = sorted((i - 1, i), key=lambda k: h[k])
-        x = X[i]
-        ring = _pts((x, 0, h[lo]), (x, 0, h[hi]), (x, r, top[hi]), (x, d, h[hi]), (x, d, h[lo]), (x, r, top[lo]))
-        faces.append(Face(WALL, (ring,), (1 if hi == i - 1 else -1, 0, 0)))
-    for i in range(n):
-        xa, xb = X[i], X[i + 1]
-        faces.append(Face(ROOF, (_pts((xa, 0, h[i]), (xb, 0, h[i]), (xb, r, top[i]), (xa, r, top[i])),), UP))
-        faces.append(Face(ROOF, (_pts((xb, d, h[i]), (xa, d, h[i]), (xa, r, top[i]), (xb, r, top[i])),), UP))
-    return faces
 
 
 # --------------------------------------------------------------- the table
@@ -375,7 +94,7 @@ BUILDINGS = (
     Building("bldg_09", "Office with overhang", "flat", cantilever, dict(w=16.0, d=12.0, h1=3.2, h2=10.4, c=2.0),
              (3, 1)),
     Building("bldg_10", "Courtyard block", "flat", footprint_prism,
-             dict(footprint=_rect(0, 0, 30.0, 26.0), h=10.5, holes=(_rect(8.0, 7.0, 22.0, 19.0),)), (0, 2)),
+             dict(footprint=rect(0, 0, 30.0, 26.0), h=10.5, holes=(rect(8.0, 7.0, 22.0, 19.0),)), (0, 2)),
     Building("bldg_11", "Tower", "pyramid", pyramid, dict(w=7.0, h=15.0, pitch=45.0), (1, 2), rotation=15.0),
     Building("bldg_12", "Terrace row", "gable", terrace,
              dict(widths=(6.5, 6.5, 6.5, 6.5), d=10.0, eaves=(6.0, 6.6, 6.2, 6.9), pitch=35.0), (2, 2)),
