@@ -100,6 +100,29 @@ def _method_params(items) -> dict:
     return out
 
 
+#: the writer option each output flag sets (a flag whose writer option the output's
+#: writer does not take is refused before anything is read)
+_OUTPUT_FLAGS = {"level": "--level", "version": "--citygml-version", "attributes": "--attributes",
+                 "to_crs": "--to-crs"}
+
+
+def _output_options(args, writer):
+    """The writer options the flags give, and the message for a flag the output's
+    format does not take (or None)."""
+    from . import io as cio
+
+    given = {"level": args.level, "version": args.citygml_version,
+             "attributes": True if args.attributes else None, "to_crs": args.to_crs}
+    given = {k: v for k, v in given.items() if v is not None}
+    for name in given:
+        if name not in writer.options:
+            takes = sorted({w.format for w in cio.writers() if name in w.options})
+            return None, (f"{_OUTPUT_FLAGS[name]} does not apply to {writer.format} output ({args.output}); "
+                          f"it applies to: {', '.join(takes)}")
+    given.pop("to_crs", None)        # chosen with the inputs' CRSs after reading (common_crs)
+    return given, None
+
+
 def cmd_segment(args) -> int:
     from . import io as cio
     from .api import common_crs, expand_paths, segment_files
@@ -116,9 +139,9 @@ def cmd_segment(args) -> int:
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.citygml_version and writer.format != "CityGML":
-        print(f"error: --citygml-version applies to CityGML output; {out} is written as {writer.format}",
-              file=sys.stderr)
+    opts, wrong = _output_options(args, writer)
+    if wrong:
+        print(f"error: {wrong}", file=sys.stderr)
         return 2
     inputs = expand_paths(args.inputs)
     if os.path.abspath(out) in inputs:
@@ -147,15 +170,11 @@ def cmd_segment(args) -> int:
         bar.close()
     # nothing segmented: OUT is still written, valid and empty, so that an earlier
     # run's file never stands in for this run's result (and the exit status is 1)
-    opts = {"level": args.level}
-    if args.citygml_version:
-        opts["version"] = args.citygml_version
-    if args.attributes:
-        opts["attributes"] = True
     try:
-        to_crs = common_crs(results, args.to_crs)
-        if to_crs is not None:
-            opts["to_crs"] = to_crs
+        if "to_crs" in writer.options:
+            to_crs = common_crs(results, args.to_crs)
+            if to_crs is not None:
+                opts["to_crs"] = to_crs
         cio.save(results, out, **opts)
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -215,8 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="output file: .gpkg .geojson .fgb .gml .city.json .seg")
     sg.add_argument("--method", default="kmeans++", choices=available_methods())
     sg.add_argument("--k", type=int, help="number of segments (default: the method's)")
-    sg.add_argument("--level", default="segment", choices=["segment", "polygon", "face"],
-                    help="GIS layers: one feature per segment, source polygon piece or face")
+    sg.add_argument("--level", choices=["segment", "polygon", "face"],
+                    help="GIS layers: one feature per segment (default), source polygon piece or face")
     sg.add_argument("--per", default="face", choices=["face", "segment"],
                     help="class per face, or area-weighted vote per segment")
     sg.add_argument("--to-crs", help="CRS of the output (default: the input's; inputs in several CRSs "

@@ -42,12 +42,14 @@ class Writer:
     format: str
     suffixes: tuple
     func: Callable
+    options: tuple = ()   # the keyword options the writer takes
 
 
-def _keyword_names(func) -> tuple:
-    sig = inspect.signature(func)
-    return tuple(n for n, p in sig.parameters.items()
-                 if n not in ("path", "meta") and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+def _keyword_names(func, skip: int = 2) -> tuple:
+    """The named keyword parameters of ``func`` after its first ``skip`` (``path, meta``
+    of a reader, ``items, path`` of a writer); ``**kwargs`` is not an option."""
+    params = list(inspect.signature(func).parameters.values())[skip:]
+    return tuple(p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
 
 
 def register_reader(format: str, *suffixes: str, options: tuple | None = None):
@@ -66,9 +68,13 @@ def register_reader(format: str, *suffixes: str, options: tuple | None = None):
 
 
 def register_writer(format: str, *suffixes: str):
-    """Decorator: register ``func(meshes_or_results, path, **options)`` for these suffixes."""
+    """Decorator: register ``func(meshes_or_results, path, **options)`` for these suffixes.
+
+    The writer's options are its named keyword parameters; ``save`` refuses any
+    other (a typo, or an option of another format) before anything is written.
+    """
     def deco(func):
-        w = Writer(format, tuple(s.lower() for s in suffixes), func)
+        w = Writer(format, tuple(s.lower() for s in suffixes), func, _keyword_names(func))
         for s in w.suffixes:
             _WRITERS[s] = w
         return func
@@ -115,6 +121,12 @@ def check_reader_options(options: dict, path=None) -> None:
     if unknown:
         raise ValueError(f"unknown reader option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
                          f"{f' for {path}' if path else ''}; the readers take: {', '.join(sorted(reader_options()))}")
+
+
+def writers() -> tuple[Writer, ...]:
+    """Every registered writer, once each."""
+    _load_modules()
+    return tuple({w.format: w for w in _WRITERS.values()}.values())
 
 
 def readable_suffixes() -> tuple[str, ...]:
@@ -180,6 +192,20 @@ def read(path, **options) -> Iterator:
     yield from open_stream(path, **options)
 
 
+def check_writer_options(path, options) -> Writer:
+    """The writer for ``path``; ValueError naming each option it does not take (a
+    typo, or another format's option such as ``level`` for CityGML) and the ones it
+    does. Options whose value is None are "not given" and always pass."""
+    writer = writer_for(path)
+    unknown = sorted(k for k, v in dict(options).items() if v is not None and k not in writer.options)
+    if unknown:
+        raise ValueError(f"the {writer.format} writer ({path}) takes no option "
+                         f"{', '.join(unknown)}; its options: {', '.join(writer.options) or 'none'}")
+    return writer
+
+
 def save(obj, path, **options):
-    """Write with the writer registered for the suffix of ``path``."""
-    return writer_for(path).func(obj, path, **options)
+    """Write with the writer registered for the suffix of ``path`` (its options
+    checked first: see :func:`check_writer_options`)."""
+    writer = check_writer_options(path, options)
+    return writer.func(obj, path, **{k: v for k, v in options.items() if v is not None or k in writer.options})

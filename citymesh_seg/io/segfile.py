@@ -27,7 +27,7 @@ def read_seg(path) -> np.ndarray:
 
 
 @register_writer("seg", ".seg")
-def write_seg(results, path, **_ignored):
+def write_seg(results, path):
     """Write labels of Segmentation results, one per line."""
     path = os.fspath(path)
     results = [results] if isinstance(results, Segmentation) else list(results)

@@ -147,7 +147,34 @@ def test_cli_citygml_version(sample_dir, tmp_path, schemas, capsys):
     # the switch is refused for other formats, and nothing is written
     bad = tmp_path / "x.gpkg"
     assert main(["segment", src, "-o", str(bad), "--citygml-version", "3.0"]) == 2
-    assert "applies to CityGML output" in capsys.readouterr().err and not bad.exists()
+    assert "--citygml-version does not apply to GeoPackage output" in capsys.readouterr().err and not bad.exists()
+
+
+@pytest.mark.parametrize("flags, out, words", [
+    (["--level", "face"], "x.gml", "--level does not apply to CityGML output"),
+    (["--level", "face"], "x.city.json", "--level does not apply to CityJSON output"),
+    (["--to-crs", "EPSG:4326"], "x.dae", "--to-crs does not apply to Collada output"),
+    (["--attributes"], "x.seg", "--attributes does not apply to seg output"),
+])
+def test_output_flags_of_another_format_are_refused_before_reading(sample_dir, tmp_path, capsys, flags, out, words):
+    """Each writer takes only its own options: a flag meant for another format is an
+    error naming the formats it applies to, given before anything is segmented."""
+    from citymesh_seg.cli import main
+
+    src = str(sample_dir / "neighbourhood.gml")
+    assert main(["segment", src, "-o", str(tmp_path / out), *flags]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "it applies to:" in err and "segmented" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_save_refuses_an_option_the_writer_does_not_take(sample_dir, tmp_path):
+    meshes = list(cms.read(str(sample_dir / "neighbourhood.gml")))[:1]
+    for out, option in (("a.gml", {"level": "face"}), ("a.city.json", {"levle": "x"}),
+                        ("a.gpkg", {"version": "3.0"}), ("a.seg", {"to_crs": "EPSG:25832"})):
+        with pytest.raises(ValueError, match=f"takes no option {next(iter(option))}; its options"):
+            cms.save(meshes, str(tmp_path / out), **option)
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("suffix", [".gml", ".city.json"])
