@@ -32,6 +32,16 @@ def sample_dir() -> Path:
     return ROOT / "sample_data"
 
 
+@pytest.fixture
+def in_and_out(tmp_path) -> tuple[Path, Path]:
+    """Two empty folders for link confinement tests: tmp/in (the input's folder) and
+    tmp/out (beside it, where no link may reach)."""
+    inside, outside = tmp_path / "in", tmp_path / "out"
+    inside.mkdir()
+    outside.mkdir()
+    return inside, outside
+
+
 @pytest.fixture(scope="session")
 def citygml_schemas(data_dir, tmp_path_factory):
     """The official CityGML 2.0 / 3.0 building + generics schemas: ``{"2.0": XMLSchema, ...}``."""

@@ -21,6 +21,8 @@ from citymesh_seg.api import crs_string, expand_paths, segment_files
 from citymesh_seg.io import open_stream, read, save
 from citymesh_seg.polygons import newell
 
+from .support import class_areas
+
 #: relative tolerance of the area test: a warped (non-planar) ring triangulates to a
 #: little more area than its Newell (projected) area; 1e-4 is a 13 cm warp of a 6 m wall
 AREA_RTOL = 1e-4
@@ -114,14 +116,6 @@ def gml_schema(citygml_schemas):
     return citygml_schemas["2.0"]
 
 
-def _class_areas(results) -> dict:
-    out: dict = {}
-    for r in results:
-        for c, a in r.class_areas().items():
-            out[c] = out.get(c, 0.0) + a
-    return out
-
-
 @pytest.mark.parametrize("suffix", WRITERS)
 @pytest.mark.parametrize("reader", sorted(READERS))
 def test_reader_writer_pair(reader, suffix, segmented, tmp_path, gml_schema):
@@ -142,7 +136,7 @@ def test_reader_writer_pair(reader, suffix, segmented, tmp_path, gml_schema):
         assert g["area"].sum() == pytest.approx(area, rel=1e-6)
         # the layer's class areas are the classification's (default level and per)
         got = g.groupby("class")["area"].sum().to_dict()
-        want = {c: a for c, a in _class_areas(results).items() if a > 0}
+        want = {c: a for c, a in class_areas(results).items() if a > 0}
         assert set(got) >= set(want) and all(got[c] == pytest.approx(a, rel=1e-4) for c, a in want.items())
     elif suffix == ".seg":
         assert len(out.read_text().split()) == faces

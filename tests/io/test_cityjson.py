@@ -22,6 +22,8 @@ from citymesh_seg.io import reader_for, writer_for
 from citymesh_seg.io.cityjson import write_cityjson
 from citymesh_seg.polygons import newell
 
+from ..support import polygon_classes
+
 ZURICH = "zurich/zurich_subset_lod2.json"
 ROTTERDAM = "rotterdam/rotterdam_subset.json"
 MULTILOD = "multilod/multi_lod.json"
@@ -62,14 +64,6 @@ def _cj(data):
 
 def _all_cityjson(data):
     return sorted(p for p in _cj(data).rglob("*") if p.is_file() and p.name.endswith((".json", ".jsonl")))
-
-
-def _classes(meshes) -> dict:
-    out: dict = {}
-    for m in meshes:
-        for k, v in m.truth_polygon_counts().items():
-            out[k] = out.get(k, 0) + v
-    return out
 
 
 def _n_polys(meshes) -> int:
@@ -157,7 +151,7 @@ def test_polygon_and_class_counts(data_dir, name):
     meshes = list(cms.read(_cj(data_dir) / name))
     n, classes = COUNTS[name]
     assert _n_polys(meshes) == n
-    assert _classes(meshes) == classes
+    assert polygon_classes(meshes) == classes
     assert all(p.truth for m in meshes for p in m.polygons)  # every polygon of these files has semantics
 
 
@@ -284,7 +278,7 @@ def test_multi_lod_selection(data_dir):
     for lod in (None, 1, "1.2", "1.3", 1.3, 2, "2", "2.2"):
         meshes = list(cms.read(path, lod=lod))
         assert len(meshes) == 10
-        got[lod] = ({m.attributes["lod"] for m in meshes}, _n_polys(meshes), _classes(meshes))
+        got[lod] = ({m.attributes["lod"] for m in meshes}, _n_polys(meshes), polygon_classes(meshes))
         for m in meshes:
             assert m.attributes["lods"] == ["1.2", "1.3", "2.2"]
     assert got[None] == got[2] == got["2"] == got["2.2"]
@@ -532,7 +526,7 @@ def test_writer_round_trip_zurich(zurich, tmp_path):
         assert k in parents[o["parents"][0]]["children"]
     # read back: same polygons, classes, areas, CRS, coordinates within 1 mm
     back = list(cms.read(out))
-    assert _n_polys(back) == 2039 and _classes(back) == _classes(zurich)
+    assert _n_polys(back) == 2039 and polygon_classes(back) == polygon_classes(zurich)
     a0 = sum(p.area for m in zurich for p in m.polygons)
     assert sum(p.area for m in back for p in m.polygons) == pytest.approx(a0, rel=1e-6)
     assert sum(m.face_areas.sum() for m in back) == pytest.approx(sum(m.face_areas.sum() for m in zurich), rel=1e-6)
@@ -560,7 +554,7 @@ def test_writer_solid_classes_and_flatten(rotterdam, data_dir, tmp_path):
         assert len(g["semantics"]["values"]) == 1 and len(g["semantics"]["values"][0]) == len(g["boundaries"][0])
     back = list(cms.read(out))
     assert _poly_summary(back).keys() == _poly_summary(c4j).keys()
-    assert _classes(back) == _classes(c4j)
+    assert polygon_classes(back) == polygon_classes(c4j)
     assert "referenceSystem" in doc["metadata"] and doc["metadata"]["referenceSystem"].endswith("/3068")
     # classes from a callable (what the segmentation export passes): every polygon a "roof"
     out2 = tmp_path / "classes.city.json"
@@ -568,7 +562,7 @@ def test_writer_solid_classes_and_flatten(rotterdam, data_dir, tmp_path):
     doc2 = json.loads(out2.read_text())
     for o in doc2["CityObjects"].values():
         assert o["geometry"][0]["semantics"]["surfaces"] == [{"type": "RoofSurface"}]
-    assert _classes(cms.read(out2)) == {"RoofSurface": 236}
+    assert polygon_classes(cms.read(out2)) == {"RoofSurface": 236}
     # a single mesh with one class per polygon, None = no semantics
     m = rotterdam[0]
     cls = ["WallSurface"] * (len(m.polygons) - 1) + [None]

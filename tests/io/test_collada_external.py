@@ -8,11 +8,7 @@ audit hook that fails on any open() of the folder the hrefs point at.
 """
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 import zipfile
-from pathlib import Path
 
 import pytest
 
@@ -20,47 +16,7 @@ from citymesh_seg.errors import InputError
 from citymesh_seg.io import read
 from tests.io.test_collada import NS15, dae, house
 
-ROOT = Path(__file__).resolve().parents[2]
-
-AUDIT = r"""
-import json, os, sys
-import citymesh_seg as cms
-from citymesh_seg.errors import CityMeshError
-marker, path, under = sys.argv[1], sys.argv[2], sys.argv[3]
-log = {"opened": [], "under": [], "network": []}
-
-class Opened(BaseException):
-    pass
-
-def hook(event, args):
-    if event == "open" and args and isinstance(args[0], (str, bytes)):
-        p = os.fsdecode(args[0])
-        if p.startswith(under):
-            log["under"].append(p)
-        if marker in p:
-            log["opened"].append(p)
-            raise Opened(p)   # not an Exception: nothing in the reader may swallow it
-    elif event.startswith("socket."):
-        log["network"].append(event)
-        raise Opened(event)
-
-sys.addaudithook(hook)
-try:
-    log["result"] = f"read {sum(m.n_faces for m in cms.read(path))} faces"
-except CityMeshError as e:
-    log["result"] = "package error: " + str(e)
-except Opened as e:
-    log["result"] = "opened " + str(e)
-print(json.dumps(log))
-"""
-
-
-def audited(marker: Path, path: Path, under: Path) -> dict:
-    r = subprocess.run([sys.executable, "-c", AUDIT, str(marker), str(path), str(under)], capture_output=True,
-                       text=True, cwd=ROOT, timeout=120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return json.loads(r.stdout.strip().splitlines()[-1])
-
+from ..support import audited_read
 
 def image_libs(*hrefs, ns15=False) -> str:
     """``<library_images>`` and an effect that use each href as a texture."""
@@ -77,10 +33,9 @@ def image_libs(*hrefs, ns15=False) -> str:
 
 
 @pytest.fixture
-def tree(tmp_path):
-    inside, outside = tmp_path / "in", tmp_path / "out"
-    inside.mkdir()
-    outside.mkdir()
+def tree(in_and_out):
+    """tmp/in (the input's folder) and tmp/out (outside it, with secret.jpg)."""
+    inside, outside = in_and_out
     (outside / "secret.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     return inside, outside
 
@@ -98,9 +53,9 @@ def test_image_init_from_is_never_opened(tree, ns15):
     (m,) = list(read(path))  # in process: reads, the textures do not matter
     n_faces = m.n_faces
     assert n_faces > 0
-    log = audited(outside, path, inside.parent)
+    log = audited_read(path, outside, under=inside.parent)
     assert log["opened"] == [] and log["network"] == [], log
-    assert log["result"] == f"read {n_faces} faces"
+    assert log["result"] == "read" and log["faces"] == n_faces, log
     assert log["under"] == [str(path)]  # the .dae and nothing else of the tree
 
 
@@ -115,9 +70,9 @@ def test_kmz_member_textures_are_never_opened(tree):
                               "<Link><href>models/m.dae</href></Link></Model></Placemark></kml>")
         z.writestr("models/m.dae", dae(p, polys, extra_libs=image_libs("../../out/secret.jpg",
                                                                        str(outside / "secret.jpg"))))
-    log = audited(outside, kmz, inside.parent)
+    log = audited_read(kmz, outside, under=inside.parent)
     assert log["opened"] == [] and set(log["under"]) == {str(kmz)}, log  # (its magic, then the archive)
-    assert log["result"].startswith("read ") and log["result"] != "read 0 faces"
+    assert log["result"] == "read" and log["faces"] > 0, log
 
 
 @pytest.mark.parametrize("what, old, new", [
@@ -142,7 +97,7 @@ def test_scene_urls_to_other_files_are_refused_unread(tree, what, old, new):
         msg = str(exc.value)
         assert f"{what} url" in msg and "is not a local '#id' reference" in msg, msg
         texts.add(msg.replace(ref, "REF"))
-        log = audited(outside, path, inside.parent)
+        log = audited_read(path, outside, under=inside.parent)
         assert log["opened"] == [] and log["network"] == [] and log["result"].startswith("package error"), log
     assert len(texts) == 1, texts
 

@@ -7,23 +7,20 @@ member was read whole), and a ``<Link><href>`` was resolved to any local file
 from __future__ import annotations
 
 import bz2
-import json
 import os
 import struct
-import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
 import pytest
 
-from ..support import read_limited
+from ..support import audited_read, read_limited
 
 from citymesh_seg.errors import InputError
 from citymesh_seg.io import open_stream, read
 from citymesh_seg.io import kml as kml_mod
 
-ROOT = Path(__file__).resolve().parents[2]
 KML_NS = "http://www.opengis.net/kml/2.2"
 
 
@@ -44,11 +41,9 @@ def box_dae(data_dir) -> bytes:
 
 
 @pytest.fixture
-def tree(tmp_path, box_dae):
+def tree(in_and_out, box_dae):
     """tmp/in (the input's folder, with in.dae) and tmp/out (outside it, with secret.dae and other.kml)."""
-    inside, outside = tmp_path / "in", tmp_path / "out"
-    inside.mkdir()
-    outside.mkdir()
+    inside, outside = in_and_out
     (inside / "in.dae").write_bytes(box_dae)
     (outside / "secret.dae").write_bytes(box_dae)
     (outside / "other.kml").write_text(model_kml("secret.dae"))
@@ -198,38 +193,6 @@ def test_kmz_links_stay_in_the_archive_or_its_folder(tree, box_dae):
     assert len(texts) == 1
 
 
-AUDIT = r"""
-import json, os, sys
-import citymesh_seg as cms
-from citymesh_seg.errors import CityMeshError
-marker, path = sys.argv[1], sys.argv[2]
-log = {"opened": [], "network": []}
-
-class Opened(BaseException):
-    pass
-
-def hook(event, args):
-    if event == "open" and args and isinstance(args[0], (str, bytes)):
-        p = os.fsdecode(args[0])
-        if marker in p:
-            log["opened"].append(p)
-            raise Opened(p)   # not an Exception: nothing in the reader may swallow it
-    elif event.startswith("socket.") or event.startswith("urllib."):
-        log["network"].append(event)
-        raise Opened(event)
-
-sys.addaudithook(hook)
-try:
-    n = len(list(cms.read(path, missing="skip")))
-    log["result"] = f"read {n}"
-except CityMeshError as e:
-    log["result"] = "package error: " + str(e)
-except Opened as e:
-    log["result"] = "opened " + str(e)
-print(json.dumps(log))
-"""
-
-
 def test_refused_targets_are_never_opened(tree):
     """In a child process an audit hook fails on any open() of tmp/out and on any socket."""
     inside, outside = tree
@@ -242,18 +205,13 @@ def test_refused_targets_are_never_opened(tree):
     for i, text in enumerate(cases):
         p = inside / f"a{i}.kml"
         p.write_text(text)
-        r = subprocess.run([sys.executable, "-c", AUDIT, str(outside), str(p)], capture_output=True, text=True,
-                           cwd=ROOT, timeout=120)
-        assert r.returncode == 0, r.stderr
-        log = json.loads(r.stdout.strip().splitlines()[-1])
+        log = audited_read(p, outside, missing="skip")
         assert log["opened"] == [] and log["network"] == [], log
         assert log["result"].startswith("package error: ") and ("outside the folder" in log["result"]
                                                              or "nothing is fetched" in log["result"]), log
     # control: the hook does see a read of tmp/out when the folder allows it
     (outside / "ok.kml").write_text(model_kml("secret.dae"))
-    r = subprocess.run([sys.executable, "-c", AUDIT, str(outside / "secret"), str(outside / "ok.kml")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    log = json.loads(r.stdout.strip().splitlines()[-1])
+    log = audited_read(outside / "ok.kml", outside / "secret", missing="skip")
     assert log["opened"] == [str(outside / "secret.dae")] and log["result"].startswith("opened")
 
 

@@ -14,6 +14,8 @@ from citymesh_seg.pipeline import segment_mesh
 from citymesh_seg.polygons import _ring_newell_vectors
 from citymesh_seg.sample_data import neighbourhood
 
+from ..support import class_areas
+
 import shapely
 
 #: at most this many labeled buildings per file (spread over the file) keep the test fast
@@ -47,14 +49,6 @@ def _area_3d(geoms) -> np.ndarray:
     return np.add.reduceat(poly_area, feat_off[:-1])
 
 
-def _class_areas(segs) -> dict:
-    out: dict = {}
-    for s in segs:
-        for c, a in s.class_areas().items():
-            out[c] = out.get(c, 0.0) + a
-    return out
-
-
 @pytest.fixture(scope="module")
 def labeled_files(data_dir):
     files = [(p, _labeled(p)) for p in _model_files(data_dir)]
@@ -67,7 +61,7 @@ def labeled_files(data_dir):
 def test_layer_class_areas_equal_face_class_areas_on_every_labeled_file(labeled_files, tmp_path):
     for path, meshes in labeled_files:
         segs = [segment_mesh(m, "kmeans++", random_state=0) for m in meshes]
-        want = _class_areas(segs)
+        want = class_areas(segs)
         # a geographic input (PLATEAU) is written in its metric CRS so that areas can be measured
         to_crs = meshes[0].crs if georef.is_geographic(meshes[0].source_crs) else None
         for level in ("segment", "polygon"):
@@ -95,7 +89,7 @@ def test_neighbourhood_demo_class_areas(tmp_path):
     """The issue's figures: the segment layer said roofs 1836.8 m², walls 9884.6 m² and no
     outer ceiling; the faces say 3155.3 / 7623.0 / 97.6."""
     segs = [segment_mesh(m, "kmeans++") for m in neighbourhood()]
-    want = _class_areas(segs)
+    want = class_areas(segs)
     assert want["RoofSurface"] == pytest.approx(3155.3, abs=0.1)
     assert want["WallSurface"] == pytest.approx(7623.0, abs=0.1)
     assert want["OuterCeilingSurface"] == pytest.approx(97.6, abs=0.1)
