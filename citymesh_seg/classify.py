@@ -29,12 +29,15 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from .classes import SurfaceClass
 from .figures import vote
 from .mesh import BuildingMesh
 from .result import Segmentation
 
-ROOF, WALL, GROUND, CEILING = "RoofSurface", "WallSurface", "GroundSurface", "OuterCeilingSurface"
-CLASSES = (ROOF, WALL, GROUND, CEILING, "OuterFloorSurface", "ClosureSurface")
+ROOF, WALL, GROUND = SurfaceClass.ROOF, SurfaceClass.WALL, SurfaceClass.GROUND
+CEILING = SurfaceClass.OUTER_CEILING     # overhangs, eaves, passage ceilings (not a room's CeilingSurface)
+#: the classes a segmentation gives a face (the last two only by a segment vote of a labeled model)
+CLASSES = (ROOF, WALL, GROUND, CEILING, SurfaceClass.OUTER_FLOOR, SurfaceClass.CLOSURE)
 
 
 def _rays_hit_below(vertices, faces, normals, queries, eps):

@@ -15,23 +15,12 @@ import numpy as np
 import pyproj
 
 from . import features, georef
+from .classes import NAMES
 from .errors import CRSError
 from .polygons import SourcePolygon, triangulate
 
-#: Classes a thematic surface of CityGML / CityJSON can give a face.
-SURFACE_CLASSES = (
-    "RoofSurface",
-    "WallSurface",
-    "GroundSurface",
-    "ClosureSurface",
-    "OuterCeilingSurface",
-    "OuterFloorSurface",
-    "Window",
-    "Door",
-    "InteriorWallSurface",
-    "CeilingSurface",
-    "FloorSurface",
-)
+#: Classes a thematic surface of CityGML / CityJSON can give a face (names, table order of ``classes.py``).
+SURFACE_CLASSES = NAMES
 
 
 def _frozen(a, dtype=None):

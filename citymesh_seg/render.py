@@ -3,16 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
-#: class colours, shared with the QGIS style: roofs red, walls light grey, ground dark grey
-CLASS_COLORS = {
-    "RoofSurface": "#d7301f",
-    "WallSurface": "#d9d9d9",
-    "GroundSurface": "#525252",
-    "OuterCeilingSurface": "#fd8d3c",
-    "OuterFloorSurface": "#fdd0a2",
-    "ClosureSurface": "#9ecae1",
-}
-OTHER_COLOR = "#756bb1"
+from .classes import OTHER_COLOR, class_colors
+from .classify import CLASSES
+
+#: class colours of the classes a segmentation gives (``classify.CLASSES``, in that
+#: order), from the class table (``classes.py``), shared with the QGIS style: roofs
+#: red, walls light grey, ground dark grey
+CLASS_COLORS = class_colors(CLASSES)
 
 
 def render_classes(results, path, *, title=None, elev=35.0, azim=-60.0, size=(10, 8), dpi=120):

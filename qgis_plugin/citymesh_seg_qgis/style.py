@@ -1,8 +1,10 @@
 """The class style of segment layers: 2D categorized renderer, 3D rule-based renderer.
 
-Colours come from ``citymesh_seg.api.CLASS_COLORS`` (the same as the package's
-PNG rendering): roofs red, walls light grey, ground dark grey, outer ceilings
-orange, other classes their own colour, anything else ``OTHER_COLOR``.
+Colours come from ``citymesh_seg.api.CLASS_COLORS`` / ``OTHER_COLOR`` (the
+package's class table, ``citymesh_seg/classes.py``, for the classes a
+segmentation gives, as the PNG rendering uses them): roofs red, walls light
+grey, ground dark grey, outer ceilings orange, other classes their own colour,
+anything else ``OTHER_COLOR``.
 
 2D (footprint view): walls are vertical and nearly vanish seen from above, so
 features are drawn in order of ``z_max`` (lowest first): roofs end up on top of

@@ -9,15 +9,15 @@ from __future__ import annotations
 import numpy as np
 
 from ... import georef
+from ...classes import NAMES
 from ...errors import CRSError
 
 XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
 GML_IDS = ("{http://www.opengis.net/gml}id", "{http://www.opengis.net/gml/3.2}id")
 
 OWNERS = {"Building", "BuildingPart"}
-THEMATIC = {"RoofSurface", "WallSurface", "GroundSurface", "ClosureSurface", "OuterCeilingSurface",
-            "OuterFloorSurface", "Window", "Door", "InteriorWallSurface", "CeilingSurface",
-            "FloorSurface"}
+#: local names of the thematic surfaces read as a face's class: every class of ``classes.py``
+THEMATIC = frozenset(NAMES)
 INTERIOR = {"interiorRoom", "Room", "interiorFurniture", "BuildingFurniture", "IntBuildingInstallation",
             "interiorBuildingInstallation", "roomInstallation", "buildingRoom", "buildingFurniture",
             "BuildingRoom", "buildingSubdivision", "Storey", "BuildingUnit"}

@@ -50,6 +50,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ... import georef
+from ...classes import BOUNDARY_2, SurfaceClass
 from ...errors import CRSError, InputError
 from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
@@ -86,12 +87,12 @@ _DIALECTS = {
         "gen_schema": "http://www.opengis.net/citygml/generics/3.0 "
                       "http://schemas.opengis.net/citygml/generics/3.0/generics.xsd",
         "boundary": "core:boundary", "lod": "core",
-        "surface": lambda c: f"core:{c}" if c == "ClosureSurface" else f"con:{c}",
+        "surface": lambda c: f"core:{c}" if c == SurfaceClass.CLOSURE else f"con:{c}",
         "shell": "gml:Shell", "part": "bldg:buildingPart",
     },
 }
-_CLASSES_2 = ("RoofSurface", "WallSurface", "GroundSurface", "ClosureSurface",
-              "OuterCeilingSurface", "OuterFloorSurface")
+#: the classes written as thematic surfaces (what CityGML 2.0 has as building boundary surfaces)
+_CLASSES_2 = BOUNDARY_2
 
 
 def srs_name_of(crs) -> str:

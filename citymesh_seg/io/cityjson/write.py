@@ -42,6 +42,7 @@ import os
 import numpy as np
 
 from ... import georef
+from ...classes import ALIASES
 from ...errors import InputError
 from ...mesh import SURFACE_CLASSES
 from ..atomic import input_paths
@@ -52,11 +53,8 @@ from .encode import _atomic_json, _jsonable, epsg_url
 
 log = logging.getLogger(__package__)  # one logger for the format: citymesh_seg.io.cityjson
 
-_CLASS_ALIASES = {
-    "roof": "RoofSurface", "wall": "WallSurface", "ground": "GroundSurface", "closure": "ClosureSurface",
-    "outer_ceiling": "OuterCeilingSurface", "outerceiling": "OuterCeilingSurface",
-    "outer_floor": "OuterFloorSurface", "outerfloor": "OuterFloorSurface", "window": "Window", "door": "Door",
-}
+#: short class name (lower case) -> class name, from the class table (``classes.py``)
+_CLASS_ALIASES = {a: c.value for a, c in ALIASES.items()}
 _WRITE_GEOMETRIES = ("MultiSurface", "CompositeSurface", "Solid")
 
 

@@ -31,8 +31,9 @@ import numpy as np
 import pyproj
 
 from ... import georef
+from ...classes import NAMES
 from ...errors import InputError
-from ...mesh import SURFACE_CLASSES, BuildingMesh
+from ...mesh import BuildingMesh
 from ...polygons import SourcePolygon
 from .. import register_reader
 from .model import ColladaModel, ModelPart, _stem, load_model
@@ -97,7 +98,7 @@ def build_mesh(part: ModelPart, points: np.ndarray, *, crs=None, attributes=None
     rings = np.split(points, np.cumsum(sizes)[:-1]) if len(sizes) else []
     mats = part.materials
     attr_of = {m: {"material": m} for m in set(mats.tolist())}
-    truth_of = {m: (m if truth_from_material and m in SURFACE_CLASSES else None) for m in attr_of}
+    truth_of = {m: (m if truth_from_material and m in NAMES else None) for m in attr_of}
     polys = [SourcePolygon(None, (rings[i],), truth=truth_of[mats[i]], attributes=attr_of[mats[i]])
              for i in np.flatnonzero(ok)]
     return BuildingMesh.from_polygons(part.id, polys, crs=crs, attributes=attributes or {}, skipped=skipped)

@@ -2,7 +2,8 @@
 
 ``write_collada`` writes BuildingMesh objects (or a Segmentation's classes) as
 COLLADA 1.4.1: one node with one geometry of ``<triangles>`` per mesh (one
-primitive and one material per class when the mesh has classes), with
+primitive and one material per class when the mesh has classes, coloured as in
+the class table ``classes.py``), with
 ``up_axis``, ``unit_meter`` and ``geographic_location`` options (see its
 docstring). Triangles are written with the winding the mesh has.
 """
@@ -16,17 +17,13 @@ import numpy as np
 from lxml import etree
 from lxml.builder import ElementMaker
 
+from ... import classes as surface_classes
 from ... import georef
 from ...mesh import BuildingMesh
 from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
 from .document import NS_141, UP_AXIS_ROTATION
 
-_PALETTE = {
-    "RoofSurface": (0.8, 0.2, 0.15), "WallSurface": (0.85, 0.85, 0.8), "GroundSurface": (0.4, 0.35, 0.3),
-    "ClosureSurface": (0.6, 0.6, 0.9), "OuterCeilingSurface": (0.9, 0.7, 0.3),
-    "OuterFloorSurface": (0.5, 0.7, 0.4), "Window": (0.5, 0.7, 0.95), "Door": (0.55, 0.35, 0.2),
-}
 _UNIT_NAMES = {1.0: "meter", 0.01: "centimeter", 0.001: "millimeter", 0.0254: "inch", 0.3048: "foot"}
 
 
@@ -150,7 +147,7 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
                 if cls not in classes_written:
                     mid = _ncname(f"mat-{cls}", used_ids)
                     eid = _ncname(f"eff-{cls}", used_ids)
-                    col = " ".join(map(str, _PALETTE.get(cls, (0.7, 0.7, 0.7)) + (1.0,)))
+                    col = " ".join(repr(round(x, 4)) for x in surface_classes.rgb(cls) + (1.0,))
                     lib_eff.append(E.effect(E.profile_COMMON(E.technique(
                         E.lambert(E.diffuse(E.color(col))), sid="common")), id=eid))
                     lib_mat.append(E.material(E.instance_effect(url=f"#{eid}"), id=mid, name=cls))
