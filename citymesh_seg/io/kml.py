@@ -66,7 +66,7 @@ from .collada.model import load_model
 from .collada.reader import _unique_ids, build_mesh
 from .kml_files import (KMZ_MAX_EXPANSION_RATIO, KMZ_MAX_MEMBER_MB, KMZ_RATIO_FREE_MB, _MB,  # noqa: F401
                         _Files, _Loc, _root_kml)
-from .xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error
+from .xmlsafe import PARSER_OPTIONS, _local, _ns, check_doctype, check_prolog, doctype_error, is_entity_error
 
 log = logging.getLogger(__name__)
 
@@ -81,10 +81,6 @@ _KML_VERSIONS = {
 
 
 # ----------------------------------------------------------------- parsing
-def _local(tag) -> str:
-    return tag.rsplit("}", 1)[-1] if isinstance(tag, str) else ""
-
-
 def _parse_kml(data: bytes, label):
     if not data or data.isspace():
         raise InputError(label, "the file is empty")
@@ -162,7 +158,7 @@ def _collect(files: _Files, start: _Loc, follow: bool) -> tuple:
     out: list = []
     visited = {start}
     root = _parse_kml(files.read(start), start.label)
-    ns = root.tag[1:].split("}")[0] if root.tag.startswith("{") else ""
+    ns = _ns(root)
     version = _KML_VERSIONS.get(ns, "2.2" if not ns else None)
     stack = [(start, root.iter(etree.Element))]
     while stack:

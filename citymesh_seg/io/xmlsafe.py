@@ -1,4 +1,4 @@
-"""Safe XML input: no DTDs, no entities, no network, bounded decompression.
+"""Safe XML input: no DTDs, no entities, no network, bounded decompression; element names.
 
 Every XML reader of the package opens files through ``open_xml`` and parses with
 ``PARSER_OPTIONS``: DTDs are not loaded, entities are not resolved, the network is
@@ -15,6 +15,9 @@ A gzip-compressed file is decompressed as a stream, and refused once it expands
 beyond ``GZIP_MAX_RATIO`` times its compressed size (and at least
 ``GZIP_MIN_LIMIT`` bytes): real city models compress 5-30 fold, a gzip of
 repeated elements a thousand fold.
+
+``_local(tag)`` and ``_ns(element)`` (an element's local name and namespace URI)
+are the one copy the CityGML, COLLADA and KML readers use.
 
 Namespace errors only
 ---------------------
@@ -56,6 +59,17 @@ GZIP_MIN_LIMIT = 1 << 20
 RECOVER_OPTIONS = dict(PARSER_OPTIONS, recover=True)
 
 _PREFIX = re.compile(r"Namespace prefix (\S+)")
+
+
+def _local(tag) -> str:
+    """Local name of an lxml tag (``"{ns}Polygon"`` -> ``"Polygon"``); '' for a comment's or PI's tag."""
+    return tag.rpartition("}")[2] if isinstance(tag, str) else ""
+
+
+def _ns(el) -> str:
+    """Namespace URI of an element ('' when it has none, e.g. an undeclared prefix)."""
+    tag = el.tag
+    return tag[1:tag.index("}")] if isinstance(tag, str) and tag.startswith("{") else ""
 
 
 def not_well_formed(path, message: str, line) -> InputError:

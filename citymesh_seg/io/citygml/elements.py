@@ -11,6 +11,7 @@ import numpy as np
 from ... import georef
 from ...classes import NAMES
 from ...errors import CRSError
+from ..xmlsafe import _local, _ns  # noqa: F401  (the reader's modules import them from here)
 
 XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
 GML_IDS = ("{http://www.opengis.net/gml}id", "{http://www.opengis.net/gml/3.2}id")
@@ -23,16 +24,6 @@ INTERIOR = {"interiorRoom", "Room", "interiorFurniture", "BuildingFurniture", "I
             "BuildingRoom", "buildingSubdivision", "Storey", "BuildingUnit"}
 SURFACES = {"Polygon", "PolygonPatch", "Triangle", "Rectangle"}
 SOLIDS = {"Solid", "CompositeSolid", "MultiSolid"}
-
-
-def _local(tag) -> str:
-    return tag.rpartition("}")[2] if isinstance(tag, str) else ""
-
-
-def _ns(el) -> str:
-    """Namespace URI of an element ('' when it has none, e.g. an undeclared prefix)."""
-    tag = el.tag
-    return tag[1:tag.index("}")] if isinstance(tag, str) and tag.startswith("{") else ""
 
 
 def _gml_id(el):

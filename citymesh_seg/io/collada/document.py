@@ -23,7 +23,7 @@ import numpy as np
 from lxml import etree
 
 from ...errors import InputError
-from ..xmlsafe import PARSER_OPTIONS, check_doctype, check_prolog, doctype_error, is_entity_error
+from ..xmlsafe import PARSER_OPTIONS, _local, _ns, check_doctype, check_prolog, doctype_error, is_entity_error
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.collada")
@@ -47,10 +47,6 @@ class GeoLocation:
     latitude: float
     altitude: float
     altitude_mode: str = "relativeToGround"
-
-
-def _local(tag) -> str:
-    return tag.rsplit("}", 1)[-1] if isinstance(tag, str) else ""
 
 
 def parse_xml(data: bytes, label) -> etree._ElementTree:
@@ -84,7 +80,7 @@ def parse_xml(data: bytes, label) -> etree._ElementTree:
     if _local(root.tag) != "COLLADA":
         raise InputError(label, f"the root element is <{_local(root.tag)}>, not <COLLADA>",
                          where=f"line {root.sourceline}", fix="this is not a COLLADA document")
-    ns = root.tag[1:].split("}")[0] if root.tag.startswith("{") else ""
+    ns = _ns(root)
     if ns not in (NS_141, NS_150, ""):
         log.warning("%s: unknown COLLADA namespace %r, read as 1.4.1", label, ns)
     if any(True for _ in root.iter(etree.Entity)):
@@ -99,8 +95,7 @@ class _Doc:
         self.tree = tree
         self.root = tree.getroot()
         self.label = label
-        tag = self.root.tag
-        self.ns = tag[1:].split("}")[0] if tag.startswith("{") else ""
+        self.ns = _ns(self.root)
         self._ids = None
 
     def t(self, name: str) -> str:
