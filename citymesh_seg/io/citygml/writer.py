@@ -34,9 +34,11 @@ schemas (building, generics and the xAL address schema):
   any order); this holds no more in memory than the writer does anyway, since
   the document's envelope precedes its members. The Building is placed where
   its parent or first part came.
-- Every gml:id written is a valid, unique xs:ID (characters outside letters,
-  digits, ``_ - .`` become ``_``, ``id_`` is put before an id that does not start
-  with a letter, and a repeated id gets a suffix ``_2``, ``_3``, ...).
+- Every gml:id written is a valid, unique xs:ID (``io/xmlids.py``: characters
+  outside letters, digits, ``_ - .`` become ``_``, ``id_`` is put before an id
+  that does not start with a letter, and an id already used in the document,
+  also one that became equal to another by that rule, gets a suffix ``_2``,
+  ``_3``, ...).
 
 The attributes are turned into XML in ``attribute_xml``.
 """
@@ -44,7 +46,6 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -56,6 +57,7 @@ from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
 from .attribute_xml import _attribute_xml
 from ..results import as_meshes
+from ..xmlids import XmlIds
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")
@@ -196,22 +198,6 @@ class _Group:
         self.parts.append((gid, w.body(mesh, gid, classes, surface_ids), mesh.attributes.get("attributes")))
 
 
-class _Ids:
-    """Unique xs:IDs for one document (a repeated one gets a suffix ``_2``, ``_3``, ...)."""
-
-    def __init__(self):
-        self.used: set = set()
-
-    def take(self, s) -> str:
-        base = _xml_id(s)
-        t, n = base, 1
-        while t in self.used:
-            n += 1
-            t = f"{base}_{n}"
-        self.used.add(t)
-        return t
-
-
 class _Writer:
     """State of one write_citygml call: the members so far, their envelope and ids."""
 
@@ -219,7 +205,7 @@ class _Writer:
         self.version, self.dia = version, _DIALECTS[version]
         self.path, self.to_crs, self.lod, self.decimals = path, to_crs, lod, decimals
         self.attributes = attributes
-        self.ids = _Ids()
+        self.ids = XmlIds()
         self.members: list = []
         self.prefixes: set = set()  # optional namespace prefixes used so far
         self.lo = np.full(3, np.inf)
@@ -379,12 +365,6 @@ def _per_polygon(spec, mesh, default):
     if len(vals) != len(mesh.polygons):
         raise ValueError(f"{len(vals)} values for the {len(mesh.polygons)} polygons of building {mesh.id}")
     return vals
-
-
-def _xml_id(s) -> str:
-    """A valid xs:ID from any string (letters, digits, _ - .; not starting with a digit)."""
-    t = re.sub(r"[^A-Za-z0-9_.\-]", "_", str(s))
-    return t if re.match(r"[A-Za-z_]", t) else "id_" + t
 
 
 def _polygon_xml(gid, rings, decimals):

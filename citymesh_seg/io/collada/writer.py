@@ -3,14 +3,13 @@
 ``write_collada`` writes BuildingMesh objects (or a Segmentation's classes) as
 COLLADA 1.4.1: one node with one geometry of ``<triangles>`` per mesh (one
 primitive and one material per class when the mesh has classes, coloured as in
-the class table ``classes.py``), with
+the class table ``classes.py``; ids valid and unique, ``io/xmlids.py``), with
 ``up_axis``, ``unit_meter`` and ``geographic_location`` options (see its
 docstring). Triangles are written with the winding the mesh has.
 """
 from __future__ import annotations
 
 import os
-import re
 from datetime import datetime, timezone
 
 import numpy as np
@@ -22,21 +21,10 @@ from ... import georef
 from ...mesh import BuildingMesh
 from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
+from ..xmlids import XmlIds
 from .document import NS_141, UP_AXIS_ROTATION
 
 _UNIT_NAMES = {1.0: "meter", 0.01: "centimeter", 0.001: "millimeter", 0.0254: "inch", 0.3048: "foot"}
-
-
-def _ncname(s: str, used: set) -> str:
-    base = re.sub(r"[^A-Za-z0-9_.-]", "_", str(s)) or "node"
-    if not re.match(r"[A-Za-z_]", base):
-        base = "_" + base
-    name, k = base, 1
-    while name in used:
-        k += 1
-        name = f"{base}_{k}"
-    used.add(name)
-    return name
 
 
 def _fmt(a) -> str:
@@ -111,7 +99,9 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
                   E.up_axis(up_axis)])
     lib_geom, lib_mat, lib_eff = E.library_geometries(), E.library_materials(), E.library_effects()
     scene = E.visual_scene(id="Scene", name="Scene")
-    used_ids: set = {"Scene"}
+    # the geometries' own ids first: a node, material or effect id taken later avoids them
+    ids = XmlIds(["Scene"] + [f"geom{i}{s}" for i in range(len(meshes))
+                              for s in ("", "-positions", "-positions-array", "-vertices")])
     classes_written: dict = {}
     for i, (mesh, fclass) in enumerate(zip(meshes, face_classes)):
         faces = mesh.faces
@@ -124,7 +114,6 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
             verts = mesh.vertices @ to_file.T
             translate = to_file @ mesh.origin
         gid = f"geom{i}"
-        used_ids.add(gid)
         src = E.source(
             E.float_array(_fmt(verts), id=f"{gid}-positions-array", count=str(verts.size)),
             E.technique_common(E.accessor(E.param(name="X", type="float"), E.param(name="Y", type="float"),
@@ -145,8 +134,8 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
             if cls is not None:
                 tri.set("material", cls)
                 if cls not in classes_written:
-                    mid = _ncname(f"mat-{cls}", used_ids)
-                    eid = _ncname(f"eff-{cls}", used_ids)
+                    mid = ids.take(f"mat-{cls}")
+                    eid = ids.take(f"eff-{cls}")
                     col = " ".join(repr(round(x, 4)) for x in surface_classes.rgb(cls) + (1.0,))
                     lib_eff.append(E.effect(E.profile_COMMON(E.technique(
                         E.lambert(E.diffuse(E.color(col))), sid="common")), id=eid))
@@ -158,7 +147,7 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
         inst = E.instance_geometry(url=f"#{gid}")
         if binds:
             inst.append(E.bind_material(E.technique_common(*binds)))
-        node = E.node(id=_ncname(mesh.id, used_ids), name=str(mesh.id))
+        node = E.node(id=ids.take(mesh.id), name=str(mesh.id))
         if translate is not None and np.any(translate):
             node.append(E.translate(_fmt(translate)))
         node.append(inst)
