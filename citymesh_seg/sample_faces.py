@@ -15,8 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ROOF, WALL, GROUND, CEILING, CLOSURE = (
-    "RoofSurface", "WallSurface", "GroundSurface", "OuterCeilingSurface", "ClosureSurface")
+from .classes import SurfaceClass
+
+#: the classes of the sample buildings, as plain str names (``classes.SurfaceClass`` values)
+ROOF, WALL, GROUND, CEILING, CLOSURE = (c.value for c in (
+    SurfaceClass.ROOF, SurfaceClass.WALL, SurfaceClass.GROUND, SurfaceClass.OUTER_CEILING, SurfaceClass.CLOSURE))
 UP, DOWN = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
 
 
