@@ -86,6 +86,13 @@ class ProgressBar:
             self.stream.write("\n")
 
 
+def _jobs(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be >= 1, got {n}")
+    return n
+
+
 def _method_params(items) -> dict:
     """``KEY=VALUE`` strings to parameters (VALUE read as JSON when it parses: 5, 0.5, true)."""
     out = {}
@@ -125,7 +132,8 @@ def _output_options(args, writer):
 
 def cmd_segment(args) -> int:
     from . import io as cio
-    from .api import common_crs, expand_paths, segment_files
+    from . import batch
+    from .api import common_crs, expand_paths
     from .georef import as_crs
     from .io.atomic import check_output_path
 
@@ -157,13 +165,20 @@ def cmd_segment(args) -> int:
         return 2
     t0 = time.perf_counter()
     bar = ProgressBar()
+    reader_options = {k: v for k, v in (("lod", args.lod), ("crs", args.crs)) if v is not None}
+    if args.skip_missing:
+        reader_options["missing"] = "skip"
+    job = batch.Job(method=args.method, k=args.k, per=args.per, random_state=args.seed,
+                    params=_method_params(args.param), reader_options=reader_options)
+    results, failures = [], []
     try:
-        results, failures = segment_files(
-            args.inputs, args.method, k=args.k, per=args.per, lod=args.lod, crs=args.crs,
-            random_state=args.seed, progress=bar,
-            reader_options={"missing": "skip"} if args.skip_missing else None,
-            **_method_params(args.param))
-    except ValueError as exc:  # unknown method parameter: nothing was read
+        job.check()
+        for item in batch.iter_buildings(batch.run(args.inputs, job, jobs=args.jobs, progress=bar)):
+            if isinstance(item, batch.Failure):
+                failures.append(item.as_pair())
+            else:
+                results.append(item)
+    except ValueError as exc:  # unknown method parameter or reader option: nothing was read
         print(f"error: {exc}", file=sys.stderr)
         return 2
     finally:
@@ -250,6 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     sg.add_argument("--skip-missing", action="store_true",
                     help="KML/KMZ: segment the models that exist when some linked .dae files are missing")
     sg.add_argument("--seed", type=int, default=0, help="random seed (default 0: reproducible)")
+    sg.add_argument("-j", "--jobs", type=_jobs, default=None, metavar="N",
+                    help="worker processes (default: the number of cores; 1: in this process). "
+                         "Large CityGML files are cut into ranges of buildings; the output is "
+                         "the same for every N")
     sg.add_argument("--png", help="also write a picture of the buildings coloured by class")
     sg.add_argument("--param", action="append", metavar="KEY=VALUE",
                     help="a parameter of the method, e.g. --param preset=building --param angle_tol=3 (repeatable)")

@@ -6,7 +6,7 @@ A mesh is immutable: its arrays are read-only and derived quantities are cached.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
@@ -21,6 +21,10 @@ from .polygons import SourcePolygon, triangulate
 
 #: Classes a thematic surface of CityGML / CityJSON can give a face (names, table order of ``classes.py``).
 SURFACE_CLASSES = NAMES
+
+
+#: the array fields of BuildingMesh (read-only after construction and after unpickling)
+_ARRAY_FIELDS = ("vertices", "faces", "origin", "face_polygon", "truth", "truth_surface")
 
 
 def _frozen(a, dtype=None):
@@ -97,6 +101,29 @@ class BuildingMesh:
                     raise ValueError(f"{name}={val!r} of building {self.id} is not a CRS ({exc.what})") from None
         if self.source_crs is None and self.crs is not None:
             set_(self, "source_crs", self.crs)
+
+    # -- pickling (process pools, Dask): the fields, not the derived arrays -----------
+    def __getstate__(self) -> dict:
+        """The fields only (cached derived arrays are recomputed where needed, which
+        keeps what crosses a process boundary small); the attributes as a dict."""
+        state = {f.name: getattr(self, f.name) for f in fields(self)}
+        state["attributes"] = dict(self.attributes)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore the fields as ``__post_init__`` left them: arrays read-only (an
+        unpickled array is writeable), the attributes a read-only mapping."""
+        state = dict(state)
+        for name in _ARRAY_FIELDS:
+            if state.get(name) is not None:
+                state[name].setflags(write=False)
+        for poly in state["polygons"]:
+            for ring in poly.rings:
+                if isinstance(ring, np.ndarray):
+                    ring.setflags(write=False)
+        state["attributes"] = MappingProxyType(state["attributes"])
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
 
     # ------------------------------------------------------------------ build
     @classmethod

@@ -152,7 +152,9 @@ class MeshStream:
         self.reader = reader_for(self.path)
         check_reader_options(options, self.path)
         self.meta: dict = {"format": self.reader.format, "version": None, "crs": None}
-        self._it = self._checked(self.reader.func(self.path, self.meta, **options), options.get("crs"))
+        # one run passes the same options to every file: each reader gets the ones it takes
+        own = {k: v for k, v in options.items() if k in self.reader.options}
+        self._it = self._checked(self.reader.func(self.path, self.meta, **own), options.get("crs"))
 
     def _checked(self, it, crs):
         """The reader's meshes; ``crs=`` given to a format that has no CRS of its own

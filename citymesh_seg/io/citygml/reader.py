@@ -49,6 +49,7 @@ from .attributes import _object_attributes
 from .elements import (INTERIOR, OWNERS, SOLIDS, SURFACES, THEMATIC, XLINK_HREF, _File, _gml_id,
                                _local, _ns, _srs, _where)
 from .geometry import _mesh
+from .members import open_member_range
 from ..xmlsafe import (RECOVER_OPTIONS, XMLErrors, check_doctype, doctype_error, is_entity_error, not_well_formed,
                       open_xml)
 
@@ -60,7 +61,7 @@ _LOD_PROP = re.compile(r"^lod([0-4])(Solid|MultiSolid|MultiSurface|Geometry|Foot
 
 
 @register_reader("CityGML", ".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz")
-def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip_ratio=None, **_ignored):
+def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip_ratio=None, byte_range=None):
     """Yield one BuildingMesh per Building / BuildingPart of a CityGML file.
 
     Parameters
@@ -72,6 +73,8 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     target_crs : metric CRS to convert coordinates to (default: the file's CRS,
         or the local UTM zone for a geographic CRS)
     max_gzip_ratio : a ``.gz`` file may expand this many times (``xmlsafe.GZIP_MAX_RATIO``)
+    byte_range : (start, stop) from ``members.member_ranges``: read only the members
+        in these bytes of the file (a chunk of a parallel run); None = the whole file
 
     A building whose content cannot be read (a dangling xlink, coordinates that are
     not numbers, a CRS that does not resolve) is reported (a warning, and
@@ -81,7 +84,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     st = _File(path, {"lod": lod, "crs": crs, "target_crs": target_crs})
     if lod is not None and not (isinstance(lod, (int, np.integer)) and 0 <= int(lod) <= 4):
         raise InputError(path, f"lod={lod!r} is not a CityGML LoD", fix="use 0, 1, 2, 3 or 4")
-    f = open_xml(path, max_gzip_ratio)
+    f = open_xml(path, max_gzip_ratio) if byte_range is None else open_member_range(path, *byte_range)
     meta.setdefault("failed_buildings", [])
     first_error, n_read = None, 0
     try:

@@ -1,0 +1,306 @@
+"""Runs over many files: buildings streamed chunk by chunk, in-process or in a process pool.
+
+A run is cut into **chunks**: a file, or for a large uncompressed CityGML file
+a byte range of its members (``io.citygml.members``), about ``chunk_bytes``
+each. Every chunk is read, segmented and classified by one call of
+:func:`run_chunk`, which returns a :class:`ChunkResult` (the Segmentations and
+the recorded :class:`Failure` of its buildings). Nothing needs the whole run in
+memory: :func:`run` yields the chunks' results in input order, and a caller
+writes them as they come.
+
+``jobs=1`` runs every chunk in this process. ``jobs=N`` runs them in a pool of N
+worker processes (``multiprocessing``, started with *forkserver* so that a
+threaded parent, QGIS or Dask, is never forked). What every chunk does (the
+:class:`Job`: method, parameters, reader options) is sent once per worker by
+the pool's initializer, never per task, and each worker limits BLAS / OpenMP
+threads to one (``threadpoolctl``), so N workers use N cores. At most
+``2 * jobs`` chunks are in flight; results come back in input order, so the
+output of ``jobs=N`` equals that of ``jobs=1``.
+
+Progress is measured in bytes of input (a chunk's share of the run's bytes);
+``progress(fraction, message)`` returning False cancels: the pool's workers are
+terminated and :class:`Cancelled` is raised.
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Iterator
+
+from .errors import CityMeshError
+from .segment import Cancelled, Progress, report
+
+log = logging.getLogger(__name__)
+
+#: default chunk size: a file larger than twice this is cut into member ranges
+CHUNK_BYTES = 16 << 20
+#: smallest chunk when a run is cut finer to keep every worker busy
+MIN_CHUNK_BYTES = 2 << 20
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One task: a file, or the members in ``byte_range`` of a file.
+
+    path : absolute path; byte_range : (start, stop) or None (the whole file)
+    nbytes : input bytes the chunk covers (progress weight)
+    in_folder : the file came from a folder (a non-city-model is skipped, not failed)
+    index : position of the chunk in the run (results are yielded in this order)
+    """
+
+    path: str
+    byte_range: tuple[int, int] | None
+    nbytes: int
+    in_folder: bool = False
+    index: int = 0
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A building or a file that could not be processed.
+
+    file : input path; building_id : None when the whole file failed
+    stage : "read" | "segment"; message : the package's message (names the fix)
+    """
+
+    file: str
+    building_id: str | None
+    stage: str
+    message: str
+
+    def as_pair(self) -> tuple[str, str]:
+        """``(what, message)`` as ``api.segment_files`` reports failures."""
+        if self.building_id is None:
+            return self.file, self.message
+        if self.stage == "read":
+            return f"{self.file}: {self.building_id}", self.message
+        return self.building_id, self.message
+
+
+@dataclass(frozen=True)
+class Job:
+    """What every chunk of a run does: read with ``reader_options``, segment with
+    ``method`` (``k``, ``random_state``, ``params``), classify ``per`` face or segment."""
+
+    method: str = "kmeans++"
+    k: int | None = None
+    per: str = "face"
+    random_state: int | None = 0
+    params: dict = field(default_factory=dict)
+    reader_options: dict = field(default_factory=dict)
+
+    def check(self) -> None:
+        """ValueError for an unknown method / parameter / reader option, before reading."""
+        from .io import check_reader_options
+        from .pipeline import make_segmenter
+
+        make_segmenter(self.method, k=self.k, random_state=self.random_state, **self.params)
+        check_reader_options(self.reader_options)
+
+
+@dataclass
+class ChunkResult:
+    """What one chunk gave: Segmentations in file order, failures, skip notices
+    (folder files that are not city models), the reader's ``meta`` and the time."""
+
+    chunk: Chunk
+    results: list = field(default_factory=list)
+    failures: list = field(default_factory=list)
+    notices: list = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def plan_chunks(paths, jobs: int = 1, chunk_bytes: int | None = None) -> list[Chunk]:
+    """The chunks of a run over ``paths`` (files or folders, see ``api.expand_paths_found``).
+
+    ``chunk_bytes`` (default: the run's bytes / (4 * jobs), between
+    ``MIN_CHUNK_BYTES`` and ``CHUNK_BYTES``): a CityGML file larger than twice
+    this is cut into member ranges of about this size; every other file is one chunk.
+    """
+    from .api import expand_paths_found
+    from .io.citygml.members import member_ranges
+
+    found = expand_paths_found(paths)
+    sizes = [os.path.getsize(p) if os.path.isfile(p) else 0 for p, _ in found]
+    if chunk_bytes is None:
+        chunk_bytes = min(max(sum(sizes) // (4 * max(jobs, 1)), MIN_CHUNK_BYTES), CHUNK_BYTES)
+    chunks: list[Chunk] = []
+    for (path, in_folder), size in zip(found, sizes):
+        ranges = member_ranges(path, chunk_bytes) if size and _is_citygml(path) else None
+        if ranges is None:
+            chunks.append(Chunk(path, None, size, in_folder, len(chunks)))
+            continue
+        for a, b in ranges:
+            chunks.append(Chunk(path, (a, b), b - a, in_folder, len(chunks)))
+    return chunks
+
+
+def _is_citygml(path) -> bool:
+    from .io import reader_for
+
+    try:
+        return reader_for(path).format == "CityGML"
+    except CityMeshError:
+        return False
+
+
+def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> ChunkResult:
+    """Read, segment and classify the buildings of one chunk.
+
+    A file that cannot be read is one Failure (stage "read", no building id); a
+    building the reader skipped or that cannot be segmented is a Failure of its
+    own and the others go on. ``progress`` (fractions in [0, 1] of this chunk,
+    by building) may cancel (Cancelled).
+    """
+    from .api import PART_FAILURE_KEYS, skip_notice
+    from .io import open_stream
+    from .pipeline import segment_mesh
+
+    t0 = time.perf_counter()
+    out = ChunkResult(chunk)
+    opts = dict(job.reader_options)
+    if chunk.byte_range is not None:
+        opts["byte_range"] = chunk.byte_range
+    name = os.path.basename(chunk.path)
+    try:
+        stream = open_stream(chunk.path, **opts)
+        for i, mesh in enumerate(stream):
+            report(progress, 0.0, f"{name}: building {i + 1}: {mesh.id}")
+            try:
+                out.results.append(segment_mesh(mesh, job.method, k=job.k, per=job.per,
+                                                random_state=job.random_state, progress=_sub(progress, mesh.id),
+                                                **job.params))
+            except Cancelled:
+                raise
+            except (CityMeshError, ValueError) as exc:
+                out.failures.append(Failure(chunk.path, mesh.id, "segment", str(exc)))
+        out.meta = {k: v for k, v in stream.meta.items() if k in ("format", "version", "crs")}
+        out.failures.extend(Failure(chunk.path, str(what), "read", str(why))
+                            for key in PART_FAILURE_KEYS for what, why in stream.meta.get(key) or ())
+    except Cancelled:
+        raise
+    except CityMeshError as exc:
+        notice = skip_notice(chunk.path, exc) if chunk.in_folder else None
+        if notice:
+            out.notices.append(notice)
+        else:
+            out.failures.append(Failure(chunk.path, None, "read", str(exc)))
+        out.results = []           # a file that fails as a whole gives no building
+    out.seconds = time.perf_counter() - t0
+    return out
+
+
+def _sub(progress, building_id):
+    if progress is None:
+        return None
+
+    def sub(fraction, message):
+        return progress(0.0, f"{building_id}: {message}")
+    return sub
+
+
+# -- the pool ---------------------------------------------------------------------------
+
+_WORKER_JOB: Job | None = None
+
+
+def _init_worker(job: Job, log_level: int) -> None:
+    """Pool initializer: the run's Job once per worker, one BLAS thread, the log level."""
+    global _WORKER_JOB
+    _WORKER_JOB = job
+    logging.basicConfig(level=log_level, format="%(levelname)s %(name)s: %(message)s")
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+
+
+def _worker_chunk(chunk: Chunk) -> ChunkResult:
+    return run_chunk(chunk, _WORKER_JOB)
+
+
+def default_jobs() -> int:
+    """Cores this process may use (``os.sched_getaffinity``), at least 1."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:      # pragma: no cover - not Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+def run(paths, job: Job, *, jobs: int | None = 1, progress: Progress | None = None,
+        chunk_bytes: int | None = None) -> Iterator[ChunkResult]:
+    """Yield the ChunkResult of every chunk of ``paths``, in input order.
+
+    jobs : worker processes (None: :func:`default_jobs`); 1 runs in this process
+    progress : ``progress(fraction, message) -> bool`` over the run's input bytes
+
+    Raises ValueError for a bad Job (before anything is read) and Cancelled
+    when ``progress`` returns False (the workers are terminated first).
+    """
+    job.check()
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    chunks = plan_chunks(paths, jobs, chunk_bytes)
+    total = float(sum(c.nbytes for c in chunks)) or 1.0
+    done = 0
+    if jobs == 1 or len(chunks) <= 1:
+        for c in chunks:
+            lo, span = done / total, c.nbytes / total
+
+            def sub(fraction, message, _lo=lo, _span=span):
+                return progress is None or progress(min(_lo + _span * float(fraction), 1.0), message)
+
+            report(progress, lo, f"reading {os.path.basename(c.path)}")
+            res = run_chunk(c, job, sub if progress is not None else None)
+            done += c.nbytes
+            yield res
+        return
+    ctx = multiprocessing.get_context("forkserver")
+    pool = ctx.Pool(min(jobs, len(chunks)), initializer=_init_worker,
+                    initargs=(job, logging.getLogger("citymesh_seg").getEffectiveLevel()))
+    try:
+        report(progress, 0.0, f"{len(chunks)} chunks on {min(jobs, len(chunks))} workers")
+        for res in _ordered(pool, chunks, 2 * jobs):
+            done += res.chunk.nbytes
+            report(progress, done / total,
+                   f"{os.path.basename(res.chunk.path)}: {len(res.results)} buildings")
+            yield res
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+
+
+def _ordered(pool, chunks, ahead: int) -> Iterator[ChunkResult]:
+    """Results of ``chunks`` in order, with at most ``ahead`` of them submitted and
+    not yet yielded (bounded memory however slow the consumer)."""
+    pending = []
+    it = iter(chunks)
+    for c in it:
+        pending.append(pool.apply_async(_worker_chunk, (c,)))
+        if len(pending) >= ahead:
+            break
+    while pending:
+        res = pending.pop(0).get()
+        nxt = next(it, None)
+        if nxt is not None:
+            pending.append(pool.apply_async(_worker_chunk, (nxt,)))
+        yield res
+
+
+def iter_buildings(results: Iterator[ChunkResult]):
+    """Flatten chunk results: yield each Segmentation or Failure in input order
+    (a chunk's failures after its buildings), and log skip notices."""
+    for res in results:
+        for n in res.notices:
+            log.warning("%s", n)
+        yield from res.results
+        yield from res.failures

@@ -1,0 +1,140 @@
+"""Batch runs: pickling across processes, member ranges of large CityGML files, a
+process pool whose output equals the in-process run, failures recorded per building."""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+
+import numpy as np
+import pyogrio
+import pytest
+
+import citymesh_seg as cms
+from citymesh_seg import batch
+from citymesh_seg.cli import main
+from citymesh_seg.io.citygml.members import member_ranges
+from citymesh_seg.segment import Cancelled
+
+NRW = "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+
+
+def _same_mesh(a, b) -> None:
+    assert a.id == b.id and a.crs == b.crs and a.source_crs == b.source_crs
+    for name in ("vertices", "faces", "origin", "face_polygon", "truth", "truth_surface"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert np.array_equal(x, y) and x.dtype == y.dtype, name
+    assert dict(a.attributes) == dict(b.attributes) and a.skipped == b.skipped
+    assert len(a.polygons) == len(b.polygons)
+    for p, q in zip(a.polygons, b.polygons):
+        assert (p.id, p.truth, p.truth_surface) == (q.id, q.truth, q.truth_surface)
+        assert all(np.array_equal(r, s) for r, s in zip(p.rings, q.rings))
+
+
+@pytest.mark.parametrize("name", ["neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"])
+def test_meshes_pickle_to_equal_read_only_objects(sample_dir, name):
+    for mesh in list(cms.read(str(sample_dir / name)))[:4]:
+        _ = mesh.face_flip, mesh.face_adjacency          # caches are not shipped
+        back = pickle.loads(pickle.dumps(mesh))
+        _same_mesh(mesh, back)
+        assert "face_flip" not in back.__dict__ and np.array_equal(back.face_flip, mesh.face_flip)
+        for arr in (back.vertices, back.faces, back.origin, back.face_polygon, back.polygons[0].rings[0]):
+            assert not arr.flags.writeable
+        with pytest.raises(TypeError):
+            back.attributes["x"] = 1
+
+
+def test_member_ranges_read_the_same_buildings_as_the_whole_file(data_dir):
+    for rel in (NRW, "citygml/potsdam/Potsdam_LoD1.gml"):
+        path = str(data_dir / rel)
+        whole = list(cms.read(path))
+        ranges = member_ranges(path, 100_000)
+        assert ranges is not None and len(ranges) >= 5
+        assert all(a < b for a, b in ranges) and all(b == c for (_, b), (c, _) in zip(ranges, ranges[1:]))
+        parts = [m for a, b in ranges for m in cms.read(path, byte_range=(a, b))]
+        assert [m.id for m in parts] == [m.id for m in whole]
+        for x, y in zip(whole, parts):
+            _same_mesh(x, y)
+
+
+def test_small_and_compressed_files_are_one_chunk(sample_dir, tmp_path):
+    import gzip
+
+    gml = sample_dir / "neighbourhood.gml"
+    assert member_ranges(gml, 1 << 20) is None             # smaller than two chunks
+    gz = tmp_path / "n.gml.gz"
+    gz.write_bytes(gzip.compress(gml.read_bytes()))
+    assert member_ranges(gz, 100) is None
+    chunks = batch.plan_chunks([str(gml), str(gz)], jobs=2, chunk_bytes=2_000)
+    assert [c.byte_range is None for c in chunks].count(True) == 1     # the .gz only
+    assert sum(c.nbytes for c in chunks if c.path == str(gml)) < gml.stat().st_size
+
+
+def test_pool_gives_the_in_process_result(data_dir):
+    """jobs=2 over member ranges: the same buildings, labels and classes in the same order."""
+    job = batch.Job(method="kmeans++")
+    path = str(data_dir / NRW)
+    one = [r for c in batch.run([path], job, jobs=1, chunk_bytes=150_000) for r in c.results]
+    chunks = list(batch.run([path], job, jobs=2, chunk_bytes=150_000))
+    two = [r for c in chunks for r in c.results]
+    assert len(chunks) >= 5 and [c.chunk.index for c in chunks] == list(range(len(chunks)))
+    assert [r.building_id for r in two] == [r.building_id for r in one] and len(one) == 113
+    for a, b in zip(one, two):
+        assert np.array_equal(a.labels, b.labels) and np.array_equal(a.classes, b.classes)
+        np.testing.assert_array_equal(a.confidence, b.confidence)
+    assert not multiprocessing.active_children()
+
+
+def test_cli_jobs_output_equals_jobs_1(data_dir, tmp_path):
+    """Several files through the pool: equal attribute tables and geometries."""
+    inputs = [str(data_dir / NRW), str(data_dir / "citygml/potsdam/Potsdam_LoD1.gml")]
+    out = {}
+    for jobs in ("1", "2"):
+        out[jobs] = tmp_path / f"j{jobs}.gpkg"
+        assert main(["segment", *inputs, "-o", str(out[jobs]), "--jobs", jobs]) == 0
+    a, b = (pyogrio.read_dataframe(out[j]) for j in ("1", "2"))
+    assert len(a) > 200 and list(a.columns) == list(b.columns)
+    assert a.drop(columns="geometry").equals(b.drop(columns="geometry"))
+    assert all(g.equals_exact(h, 1e-9) for g, h in zip(a.geometry, b.geometry))
+
+
+def test_failures_are_recorded_per_file_and_building(sample_dir, tmp_path):
+    bad = tmp_path / "broken.gml"
+    bad.write_text("<core:CityModel xmlns:core='http://www.opengis.net/citygml/2.0'><oops></core:CityModel>")
+    job = batch.Job(method="kmeans++", k=40)          # more segments than a small building's faces
+    items = list(batch.iter_buildings(batch.run([str(bad), str(sample_dir / "neighbourhood.gml")], job)))
+    fails = [i for i in items if isinstance(i, batch.Failure)]
+    done = [i for i in items if not isinstance(i, batch.Failure)]
+    assert fails[0].file == str(bad) and fails[0].building_id is None and fails[0].stage == "read"
+    assert "not well-formed" in fails[0].message
+    seg_fails = [f for f in fails if f.stage == "segment"]
+    assert seg_fails and all("n_segments=40" in f.message for f in seg_fails)
+    assert len(done) + len(seg_fails) == 15            # every building: a result or a failure
+    assert all(r.mesh.n_faces >= 40 for r in done)
+
+
+def test_bad_job_fails_before_reading(tmp_path):
+    missing = str(tmp_path / "nope.gml")
+    for job in (batch.Job(method="nope"), batch.Job(params={"w1": None}, method="sharp-vertex"),
+                batch.Job(reader_options={"lodd": 2})):
+        with pytest.raises(ValueError):
+            next(batch.run([missing], job))
+
+
+def test_cancel_terminates_the_workers(sample_dir):
+    src = str(sample_dir / "neighbourhood.gml")
+    calls = []
+
+    def progress(fraction, message):
+        calls.append(fraction)
+        return len(calls) < 2
+
+    with pytest.raises(Cancelled):
+        list(batch.run([src] * 6, batch.Job(), jobs=2, progress=progress))
+    assert not multiprocessing.active_children()
+
+
+def test_default_jobs_is_the_usable_cores():
+    assert batch.default_jobs() == len(os.sched_getaffinity(0))
