@@ -126,14 +126,14 @@ def _output_options(args, writer):
             takes = sorted({w.format for w in cio.writers() if name in w.options})
             return None, (f"{_OUTPUT_FLAGS[name]} does not apply to {writer.format} output ({args.output}); "
                           f"it applies to: {', '.join(takes)}")
-    given.pop("to_crs", None)        # chosen with the inputs' CRSs after reading (common_crs)
     return given, None
 
 
 def cmd_segment(args) -> int:
     from . import io as cio
     from . import batch
-    from .api import common_crs, expand_paths
+    from .api import expand_paths
+    from .batch import write_errors
     from .georef import as_crs
     from .io.atomic import check_output_path
 
@@ -170,49 +170,53 @@ def cmd_segment(args) -> int:
         reader_options["missing"] = "skip"
     job = batch.Job(method=args.method, k=args.k, per=args.per, random_state=args.seed,
                     params=_method_params(args.param), reader_options=reader_options)
-    results, failures = [], []
     try:
         job.check()
-        for item in batch.iter_buildings(batch.run(args.inputs, job, jobs=args.jobs, progress=bar)):
-            if isinstance(item, batch.Failure):
-                failures.append(item.as_pair())
-            else:
-                results.append(item)
     except ValueError as exc:  # unknown method parameter or reader option: nothing was read
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    finally:
-        bar.close()
-    # nothing segmented: OUT is still written, valid and empty, so that an earlier
-    # run's file never stands in for this run's result (and the exit status is 1)
+    # buildings are written as they come; nothing segmented: OUT is still written,
+    # valid and empty, so that an earlier run's file never stands in for this run's
+    # result (and the exit status is 1)
+    failures: list = []
+    keep = [] if args.png else None         # the picture needs every building
+    n_done = faces = 0
+    areas: dict = {}
     try:
-        if "to_crs" in writer.options:
-            to_crs = common_crs(results, args.to_crs)
-            if to_crs is not None:
-                opts["to_crs"] = to_crs
-        cio.save(results, out, **opts)
+        with cio.open_writer(out, **opts) as sink:
+            for item in batch.iter_buildings(batch.run(args.inputs, job, jobs=args.jobs, progress=bar)):
+                if isinstance(item, batch.Failure):
+                    failures.append(item)
+                    continue
+                sink.write([item])
+                n_done += 1
+                faces += item.mesh.n_faces
+                for c, a in item.class_areas().items():
+                    areas[c] = areas.get(c, 0.0) + a
+                if keep is not None:
+                    keep.append(item)
+        errors_csv = write_errors(out, failures)
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    if results:
-        if args.png:
-            from .render import render_classes
-            render_classes(results, args.png, title=f"{args.method}: classes")
-    faces = sum(r.mesh.n_faces for r in results)
-    areas: dict = {}
-    for r in results:
-        for c, a in r.class_areas().items():
-            areas[c] = areas.get(c, 0.0) + a
+    finally:
+        bar.close()
+    if keep:
+        from .render import render_classes
+        render_classes(keep, args.png, title=f"{args.method}: classes")
     total_area = sum(areas.values()) or 1.0
-    print(f"{len(results)} buildings segmented ({args.method}), {faces} faces, "
-          f"{time.perf_counter() - t0:.1f} s -> {out}" + (f" and {args.png}" if args.png and results else ""))
+    print(f"{n_done} buildings segmented ({args.method}), {faces} faces, "
+          f"{time.perf_counter() - t0:.1f} s -> {out}" + (f" and {args.png}" if keep else ""))
     for c, a in sorted(areas.items(), key=lambda kv: -kv[1]):
         print(f"  {c:<20} {a:12.1f} m2  {100 * a / total_area:5.1f} %")
+    failures = [f.as_pair() for f in failures]
+    if errors_csv:
+        print(f"{len(failures)} failed: listed in {errors_csv}", file=sys.stderr)
     for what, why in failures:
         # the package's messages start with the file already
         print(f"failed: {why}" if why.startswith(str(what).split(": ")[0]) else f"failed: {what}: {why}",
               file=sys.stderr)
-    if not results:
+    if not n_done:
         print(f"error: no building was segmented; {out} was written empty", file=sys.stderr)
         return 1
     return 1 if failures else 0

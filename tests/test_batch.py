@@ -138,3 +138,22 @@ def test_cancel_terminates_the_workers(sample_dir):
 
 def test_default_jobs_is_the_usable_cores():
     assert batch.default_jobs() == len(os.sched_getaffinity(0))
+
+
+def test_cli_lists_failures_in_an_errors_csv(sample_dir, tmp_path, capsys):
+    import csv
+
+    bad = tmp_path / "broken.gml"
+    bad.write_text("<core:CityModel xmlns:core='http://www.opengis.net/citygml/2.0'><oops></core:CityModel>")
+    good = str(sample_dir / "neighbourhood.gml")
+    out = tmp_path / "o.gpkg"
+    assert main(["segment", str(bad), good, "-o", str(out), "--k", "40"]) == 1
+    rows = list(csv.DictReader(open(f"{out}.errors.csv", encoding="utf-8")))
+    assert rows[0]["file"] == str(bad) and rows[0]["stage"] == "read" and rows[0]["building_id"] == ""
+    seg = [r for r in rows if r["stage"] == "segment"]
+    assert seg and all(r["file"] == good and "n_segments=40" in r["message"] for r in seg)
+    n_written = pyogrio.read_dataframe(out)["building_id"].nunique()
+    assert n_written + len(seg) == 15
+    assert f"{len(rows)} failed: listed in {out}.errors.csv" in capsys.readouterr().err
+    assert main(["segment", good, "-o", str(out)]) == 0            # a clean run: no stale list
+    assert not os.path.exists(f"{out}.errors.csv")

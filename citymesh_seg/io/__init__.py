@@ -43,6 +43,53 @@ class Writer:
     suffixes: tuple
     func: Callable
     options: tuple = ()   # the keyword options the writer takes
+    stream: Callable | None = None   # ``stream(path, **options)`` -> a StreamWriter, or None
+
+
+class StreamWriter:
+    """Protocol of an output written building by building (``open_writer``).
+
+    ``write(items)`` takes an iterable of Segmentation / BuildingMesh and may be
+    called any number of times (zero: the output is written valid and empty);
+    ``close()`` finishes the file and moves it into place (atomic, as every
+    writer: see ``atomic``) and returns the path; ``abort()`` removes what was
+    written so far (the output path is untouched). Used as a context manager,
+    an exception aborts and a normal exit closes.
+
+    This base class is the fallback for formats without a streaming writer of
+    their own: it keeps the items and calls the format's ``save`` function on
+    ``close`` (memory grows with the run).
+    """
+
+    def __init__(self, path, writer: "Writer | None" = None, **options):
+        self.path, self._writer, self._options, self._items = str(path), writer, options, []
+
+    def write(self, items) -> None:
+        self._items.extend(items)
+
+    def close(self):
+        items, self._items = self._items, []
+        opts = dict(self._options)
+        if "to_crs" in self._writer.options and opts.get("to_crs") is None:
+            from ..api import common_crs      # inputs in several CRSs: the first file's, a warning
+
+            crs = common_crs(items)
+            if crs is not None:
+                opts["to_crs"] = crs
+        return self._writer.func(items, self.path, **opts)
+
+    def abort(self) -> None:
+        self._items = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
 
 
 def _keyword_names(func, skip: int = 2) -> tuple:
@@ -65,6 +112,15 @@ def register_reader(format: str, *suffixes: str, options: tuple | None = None):
             _READERS[s] = r
         return func
     return deco
+
+
+def register_stream_writer(format: str, cls) -> None:
+    """Give the writers registered for ``format`` a streaming class
+    ``cls(path, **options)`` following the :class:`StreamWriter` protocol (its
+    options are the function writer's)."""
+    for suffix, w in list(_WRITERS.items()):
+        if w.format == format:
+            _WRITERS[suffix] = Writer(w.format, w.suffixes, w.func, w.options, cls)
 
 
 def register_writer(format: str, *suffixes: str):
@@ -204,6 +260,16 @@ def check_writer_options(path, options) -> Writer:
         raise ValueError(f"the {writer.format} writer ({path}) takes no option "
                          f"{', '.join(unknown)}; its options: {', '.join(writer.options) or 'none'}")
     return writer
+
+
+def open_writer(path, **options) -> StreamWriter:
+    """A :class:`StreamWriter` for ``path`` (its format's streaming writer, else one
+    that buffers and calls the format's writer on close); options checked first."""
+    writer = check_writer_options(path, options)
+    options = {k: v for k, v in options.items() if v is not None or k in writer.options}
+    if writer.stream is not None:
+        return writer.stream(path, **options)
+    return StreamWriter(path, writer, **options)
 
 
 def save(obj, path, **options):
