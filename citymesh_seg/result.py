@@ -6,7 +6,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .figures import slope_azimuth, vote
+from .figures import group_faces, group_figures, vote
 from .mesh import BuildingMesh
 
 
@@ -47,6 +47,45 @@ class Segmentation:
     def n_segments(self) -> int:
         return int(self.labels.max()) + 1 if len(self.labels) else 0
 
+    def figures_of(self, groups: np.ndarray, n: int) -> dict:
+        """Figures of ``n`` groups of faces that each lie in one segment and one class.
+
+        groups : (m,) int64, group of each face (0..n-1, every group non-empty)
+
+        Returns ``figures.group_figures`` (area, mean normal, slope, azimuth in grid
+        north of ``mesh.crs``, confidence, centre in local coordinates, ``z_min`` /
+        ``z_max`` real heights, ...) and ``segment``, ``class`` of each group.
+        """
+        mesh = self.mesh
+        z = mesh.vertices[mesh.faces][:, :, 2] + mesh.origin[2]
+        out = group_figures(groups, n, mesh.face_areas, self.normals, self.confidence, mesh.face_centroids,
+                            z.min(axis=1), z.max(axis=1))
+        face = np.zeros(n, np.int64)              # the first face of each group
+        face[groups[::-1]] = np.arange(len(groups))[::-1]
+        out["segment"] = self.labels[face]
+        out["class"] = self.classes[face]
+        return out
+
+    @cached_property
+    def parts(self) -> dict:
+        """Per (segment, class) part (k,) arrays, in order of segment, then class name.
+
+        ``figures_of`` of the parts: ``segment``, ``class``, ``area``, ``mean_normal (k, 3)``,
+        ``slope``, ``azimuth``, ``confidence``, ``center (k, 3)``, ``z_min``, ``z_max``,
+        ``normal_sum``, ``confidence_sum``, ``n_faces``; and the faces of each part:
+        ``part (m,)`` the part of each face, ``faces (m,)`` the faces sorted by part
+        (by face index within one) and ``starts (k,)`` where each part begins in
+        ``faces``. A classification ``per="segment"`` has one part per segment.
+        Read-only arrays, computed once (the GIS layers read them).
+        """
+        _, ci = np.unique(self.classes, return_inverse=True)
+        part, order, starts = group_faces(self.labels, ci.astype(np.int64).reshape(-1))
+        out = self.figures_of(part, len(starts))
+        out.update(part=part, faces=order, starts=starts)
+        for a in out.values():
+            a.setflags(write=False)
+        return out
+
     @cached_property
     def segments(self) -> dict:
         """Per segment (s,) arrays: ``segment, area`` (holes subtracted: triangles),
@@ -54,25 +93,18 @@ class Segmentation:
         ``mesh.crs``), ``z_min, z_max`` (real heights), ``class`` (area-weighted
         majority of its faces), ``confidence`` (area-weighted mean)."""
         s = self.n_segments
-        a = self.mesh.face_areas
-        lab = self.labels
-        area = np.bincount(lab, a, s)
-        wn = np.zeros((s, 3))
-        np.add.at(wn, lab, self.normals * a[:, None])
-        ln = np.linalg.norm(wn, axis=1, keepdims=True)
-        mean_n = np.divide(wn, ln, out=np.zeros_like(wn), where=ln > 0)
-        slope, az = slope_azimuth(mean_n)
-        z = self.mesh.vertices[self.mesh.faces][:, :, 2] + self.mesh.origin[2]
-        zmin = np.full(s, np.inf)
-        zmax = np.full(s, -np.inf)
-        np.minimum.at(zmin, lab, z.min(axis=1))
-        np.maximum.at(zmax, lab, z.max(axis=1))
-        seg_cls, _ = vote(lab, self.classes, a)
-        _, first = np.unique(lab, return_index=True)  # a face of each segment
-        conf = np.divide(np.bincount(lab, self.confidence * a, s), area, out=np.ones(s), where=area > 0)
-        return {"segment": np.arange(s), "area": area, "mean_normal": mean_n, "slope": slope,
-                "azimuth": az, "z_min": zmin, "z_max": zmax, "class": seg_cls[first],
-                "confidence": conf}
+        f = self.figures_of(self.labels, s)
+        # the class: the vote over the segment's parts (of the areas of its classes)
+        p = self.parts
+        names, pci = np.unique(p["class"], return_inverse=True)
+        tally = np.zeros((s, len(names)))
+        tally[p["segment"], pci.reshape(-1)] = p["area"]
+        seg_cls = names[tally.argmax(axis=1)] if s else names[:0]
+        # a segment of zero area has confidence 1 (the layers' features: the mean of their faces)
+        conf = np.divide(f["confidence_sum"], f["area"], out=np.ones(s), where=f["area"] > 0)
+        return {"segment": np.arange(s), "area": f["area"], "mean_normal": f["mean_normal"],
+                "slope": f["slope"], "azimuth": f["azimuth"], "z_min": f["z_min"], "z_max": f["z_max"],
+                "class": seg_cls, "confidence": conf}
 
     def class_areas(self) -> dict[str, float]:
         """Total face area per class."""

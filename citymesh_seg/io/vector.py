@@ -36,6 +36,11 @@ subtracted), ``confidence`` the area-weighted mean of the faces', ``slope``
 degrees from horizontal, ``azimuth`` degrees clockwise from north *in the
 output CRS* (grid north of a projected CRS, true north of a geographic one),
 NaN for horizontal surfaces; ``z_min``/``z_max`` heights in the output CRS.
+These figures are the Segmentation's: ``Segmentation.parts`` at the segment
+level, ``Segmentation.figures_of`` the pieces or faces at the others; the writer
+only turns the azimuth into the output CRS (``_azimuth_in``) and takes the
+heights from the written (transformed) points, which equal ``parts["z_min"]`` /
+``["z_max"]`` where the layer is in the input's CRS.
 ``type``, ``parent_id`` and ``lod`` are the building's CityObject type
 ("Building", "BuildingPart"), its parent's id and the LoD read (as a string:
 "2", "2.2"), from ``mesh.attributes`` "type", "parent", "lod"; null where the
@@ -89,10 +94,10 @@ import numpy as np
 import pyproj
 
 from .. import georef
-from ..figures import slope_azimuth
+from ..figures import group_faces
 from . import register_writer
 from .atomic import atomic_output, check_output_path, input_paths
-from .vector_geometry import _group, _multipolygons, _piece_geometry
+from .vector_geometry import _multipolygons, _piece_geometry
 
 log = logging.getLogger(__name__)
 
@@ -112,9 +117,9 @@ def _target_crs(mesh, to_crs):
     return mesh.source_crs or mesh.crs
 
 
-def _azimuth_in(dst, mesh, centers, normals):
-    """Azimuth (degrees from north in ``dst``) of the horizontal normals at local points."""
-    _, az = slope_azimuth(normals)
+def _azimuth_in(dst, mesh, centers, az):
+    """Azimuth (degrees from north in ``dst``) of azimuths ``az`` (grid north of ``mesh.crs``)
+    at local points ``centers`` (k, 3): the direction turned into ``dst``."""
     if dst is None or mesh.crs is None or dst == mesh.crs:
         return az
     ok = np.isfinite(az)
@@ -166,13 +171,15 @@ def _suffix(flag: np.ndarray, text: np.ndarray) -> np.ndarray:
 def _building(seg, level, dst):
     """Columns (dict of (F,) arrays, z_min/z_max missing) and geometry of one building.
 
+    The figures of the features: ``seg.parts`` (segment level) or ``seg.figures_of``
+    the polygon pieces / faces.
+
     Geometry: points (N, 3) of all open rings back to back (local coordinates),
     ring sizes (R,), number of rings of each polygon part (P,) and number of parts
     of each feature (F,).
     """
     mesh = seg.mesh
     m = mesh.n_faces
-    a = mesh.face_areas
     names, ci = np.unique(seg.classes, return_inverse=True)
     ci = ci.astype(np.int64)
     lab = seg.labels
@@ -183,8 +190,7 @@ def _building(seg, level, dst):
     pids = _polygon_ids(mesh) if have_polys else \
         np.char.add(f"{mesh.id}/", np.arange(m).astype(str)).astype(object)
     if level == "face":
-        fid = np.arange(m)
-        first = fid
+        fig = seg.figures_of(np.arange(m), m)
         sid = np.char.add(f"{mesh.id}/face", np.arange(m).astype(str)).astype(object)
         poly_id = pids[fp]
         pts = mesh.vertices[mesh.faces].reshape(-1, 3)
@@ -193,50 +199,41 @@ def _building(seg, level, dst):
         feat_parts = np.ones(m, np.int64)
     else:
         # pieces: the faces of one polygon in one segment with one class
-        pc, order, starts = _group(fp, lab, ci)
+        pc, order, starts = group_faces(fp, lab, ci)
         pfirst = order[starts]
         p_of = fp[pfirst]
         n_in = np.diff(np.r_[starts, m])
         whole = n_in == np.bincount(fp, minlength=len(pids))[p_of]
         if level == "polygon":
-            fid, first = pc, pfirst
-            ps, ps_order, ps_starts = _group(fp, lab)
+            fid = pc
+            fig = seg.figures_of(pc, len(starts))
+            ps, ps_order, ps_starts = group_faces(fp, lab)
             multi_seg = np.bincount(fp[ps_order[ps_starts]], minlength=len(pids))[p_of] > 1
             multi_cls = np.bincount(ps[pfirst])[ps[pfirst]] > 1
             poly_id = pids[p_of]
             sid = (poly_id + _suffix(multi_seg, np.char.add("/segment", lab[pfirst].astype(str)))
                    + _suffix(multi_cls, np.char.add("/", names[ci[pfirst]])))
-        else:
-            fid, f_order, f_starts = _group(lab, ci)
-            first = f_order[f_starts]
-            multi_cls = np.bincount(lab[first])[lab[first]] > 1
-            sid = (np.char.add(f"{mesh.id}/segment", lab[first].astype(str)).astype(object)
-                   + _suffix(multi_cls, np.char.add("/", names[ci[first]])))
-            poly_id = np.full(len(first), None, dtype=object)
+        else:                # the Segmentation's (segment, class) parts
+            fig = seg.parts
+            fid, f_seg = fig["part"], fig["segment"]
+            multi_cls = np.bincount(f_seg)[f_seg] > 1
+            sid = (np.char.add(f"{mesh.id}/segment", f_seg.astype(str)).astype(object)
+                   + _suffix(multi_cls, np.char.add("/", fig["class"])))
+            poly_id = np.full(len(f_seg), None, dtype=object)
         pts, ring_sizes, part_rings, feat_parts = _piece_geometry(
-            mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(first))
-    n = len(first)
-    area = np.bincount(fid, a, n)
-    count = np.bincount(fid, minlength=n)
-    conf = np.divide(np.bincount(fid, seg.confidence * a, n), area,
-                     out=np.bincount(fid, seg.confidence, n) / np.maximum(count, 1), where=area > 0)
-    wn = np.stack([np.bincount(fid, seg.normals[:, i] * a, n) for i in range(3)], axis=1)
-    ln = np.linalg.norm(wn, axis=1, keepdims=True)
-    normals = np.divide(wn, ln, out=np.zeros_like(wn), where=ln > 0)
-    centers = np.stack([np.bincount(fid, mesh.face_centroids[:, i], n) for i in range(3)], axis=1)
-    centers /= np.maximum(count, 1)[:, None]
-    slope, _ = slope_azimuth(normals)
+            mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(fig["area"]))
+    n = len(fig["area"])
     at = mesh.attributes
     lod = at.get("lod")
     cols = {
         "building_id": np.full(n, mesh.id, dtype=object),
         "surface_id": sid,
-        "segment": lab[first].astype(np.int64),
-        "class": names[ci[first]].astype(object),
-        "confidence": conf,
-        "area": area,
-        "slope": slope,
-        "azimuth": _azimuth_in(dst, mesh, centers, normals),
+        "segment": fig["segment"].astype(np.int64),
+        "class": fig["class"].astype(object),
+        "confidence": fig["confidence"],
+        "area": fig["area"],
+        "slope": fig["slope"],
+        "azimuth": _azimuth_in(dst, mesh, fig["center"], fig["azimuth"]),
         "method": np.full(n, seg.method or "", dtype=object),
         "type": np.full(n, at.get("type"), dtype=object),
         "parent_id": np.full(n, at.get("parent"), dtype=object),

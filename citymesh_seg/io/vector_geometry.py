@@ -98,22 +98,6 @@ def _union_in_plane(tri, uv, area, origin, u, w, rtol: float = 1e-3):
     return out
 
 
-def _group(*keys):
-    """Group faces by integer keys (primary first).
-
-    Returns gid (m,) group of each face (groups numbered in key order), order (m,)
-    the faces sorted by group and starts (g,) the position in ``order`` where each
-    group begins; ``order[starts]`` is a face of each group.
-    """
-    order = np.lexsort(keys[::-1])
-    new = np.ones(len(order), dtype=bool)
-    if len(order) > 1:
-        new[1:] = np.any([k[order][1:] != k[order][:-1] for k in keys], axis=0)
-    gid = np.empty(len(order), np.int64)
-    gid[order] = np.cumsum(new) - 1
-    return gid, order, np.flatnonzero(new)
-
-
 def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piece_feat, n_feat):
     """Geometry of polygon pieces grouped into features (see ``_building``).
 

@@ -196,3 +196,29 @@ def test_a_mesh_as_read_is_a_layer_with_the_files_classes(data_dir, tmp_path):
     got = g.groupby("class")["area"].sum().to_dict()
     assert got.keys() == want.keys() and all(abs(got[c] - a) <= 1e-6 * a for c, a in want.items())
     assert set(g["method"]) == {"none (as read)"}
+
+
+def test_segment_layer_is_the_segmentations_parts(data_dir):
+    """The segment level writes ``Segmentation.parts`` (planar segments, a class per face:
+    some segments are two features); to_crs turns only the azimuth, by the meridian
+    convergence (UTM 33 grid north vs true north in Berlin: about -1.3°)."""
+    import pyproj
+
+    from citymesh_seg.io.vector import to_geodataframe
+
+    meshes = list(cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"))[:8]
+    segs = [cms.segment_mesh(m, "planar", per="face") for m in meshes]
+    g = to_geodataframe(segs)
+    assert len(g) > sum(s.n_segments for s in segs)
+    for col in ("segment", "class", "area", "slope", "azimuth", "confidence", "z_min", "z_max"):
+        parts = np.concatenate([s.parts[col] for s in segs])
+        np.testing.assert_array_equal(g[col].to_numpy(parts.dtype if col != "class" else object), parts)
+    w = to_geodataframe(segs, to_crs="EPSG:4326")
+    for col in ("segment", "class", "area", "slope", "confidence"):
+        assert g[col].equals(w[col])
+    c = g.geometry.centroid
+    lon, lat = pyproj.Transformer.from_crs(g.crs, "EPSG:4326", always_xy=True).transform(c.x, c.y)
+    gamma = pyproj.Proj(meshes[0].crs).get_factors(lon, lat).meridian_convergence
+    turn = (w["azimuth"] - g["azimuth"] + 180) % 360 - 180
+    ok = turn.notna()
+    assert ok.sum() > 50 and np.all(np.abs(turn[ok] - gamma[ok]) < 0.1) and np.all(gamma < -1.0)
