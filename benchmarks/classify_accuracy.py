@@ -19,10 +19,11 @@ import numpy as np
 
 import citymesh_seg as cms
 from citymesh_seg.classify import classify
+from citymesh_seg.classes import SurfaceClass
 from citymesh_seg.pipeline import segment_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
-MAIN = ("RoofSurface", "WallSurface", "GroundSurface")
+MAIN = (SurfaceClass.ROOF.value, SurfaceClass.WALL.value, SurfaceClass.GROUND.value)
 
 
 def accuracy(path, method=None, per="face"):

@@ -13,8 +13,9 @@ The segmentation entry points are loaded on first use, so ``import citymesh_seg`
 stays light for readers and ``citymesh-seg info``.
 """
 from . import georef  # noqa: F401  (public: cms.georef)
+from .classes import SurfaceClass
 from .errors import CityMeshError, CRSError, GeometryError, InputError, UnknownFormatError
-from .io import open_stream, read, readable_suffixes, save
+from .io import open_stream, open_writer, read, readable_suffixes, save
 from .mesh import SURFACE_CLASSES, BuildingMesh
 from .normalize import Normalization, normalize
 from .polygons import SourcePolygon
@@ -47,5 +48,5 @@ __all__ = [
     "readable_suffixes", "normalize", "Normalization", "CityMeshError", "InputError",
     "UnknownFormatError", "CRSError", "GeometryError", "__version__",
     "segment_mesh", "classify", "Segmentation", "segment_files", "to_layer", "available_methods",
-    "get_segmenter",
+    "get_segmenter", "SurfaceClass", "open_writer",
 ]

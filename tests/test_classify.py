@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 import citymesh_seg as cms
+from citymesh_seg.classes import SurfaceClass
 from citymesh_seg.classify import classify, vote
 from citymesh_seg.sample_data import neighbourhood
 
-MAIN = ("RoofSurface", "WallSurface", "GroundSurface")
+MAIN = (SurfaceClass.ROOF.value, SurfaceClass.WALL.value, SurfaceClass.GROUND.value)
 # honest exceptions (see issue 3): libcitygml labels two vertical gables RoofSurface;
 # LoD3 reveals of windows and doors are WallSurface by convention although horizontal
 EXCEPTIONS = {"libcitygml/b1_lod2_cs_w_sem.gml": 0.9, "fzk/FZK-Haus-LoD3-KIT-IAI-KHH-B36-V1__v3.gml": 0.98,

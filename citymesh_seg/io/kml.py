@@ -259,7 +259,7 @@ def _file_crs(p: _Placement):
 @register_reader("KML", ".kml", ".kmz")
 def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: bool = True,
              truth_from_material: bool = True, link_root=None, max_member_mb: float = KMZ_MAX_MEMBER_MB,
-             max_expansion_ratio: float = KMZ_MAX_EXPANSION_RATIO, **options):
+             max_expansion_ratio: float = KMZ_MAX_EXPANSION_RATIO):
     """Yield one BuildingMesh per KML ``<Model>`` (see the module docstring).
 
     Parameters
@@ -283,8 +283,6 @@ def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: 
     for name, v in (("max_member_mb", max_member_mb), ("max_expansion_ratio", max_expansion_ratio)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
             raise ValueError(f"{name}={v!r}: give a positive number")
-    if options:
-        log.debug("read_kml: options %s not used", sorted(options))
     path = os.path.abspath(str(path))
     root = os.path.dirname(path) if link_root is None else os.path.abspath(os.fspath(link_root))
     if link_root is not None and not os.path.isdir(root):

@@ -425,7 +425,7 @@ def triangle_polygons(local_vertices: np.ndarray, faces: np.ndarray) -> tuple:
 
 
 @register_reader("Mesh", *_SUFFIXES)
-def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None, **options):
+def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None):
     """Yield the one BuildingMesh of an OBJ / PLY / OFF / STL file.
 
     Parameters
@@ -442,8 +442,6 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None, **opt
     suffix = os.path.splitext(path)[1].lower()
     if suffix not in _SUFFIXES:
         raise InputError(path, f"suffix {suffix!r} is not one of {', '.join(_SUFFIXES)}")
-    if options:
-        log.debug("read_meshfile: options %s not used", sorted(options))
     meta.update(version=None, crs=None, subformat=suffix[1:].upper())
     if suffix == ".obj":
         yield _obj_mesh(path)

@@ -43,6 +43,7 @@ import numpy as np
 from lxml import etree
 
 from ...errors import InputError
+from ..xmlsafe import _ns
 from .document import NS_141, UP_AXIS_ROTATION, GeoLocation, _asset_info, _Doc, _floats, _local, parse_xml
 
 #: one logger for the format (reader and writer), named as before the split
@@ -147,7 +148,7 @@ def _pycollada_geometries(doc: _Doc):
 
 def _positions64(src) -> np.ndarray:
     """(n, 3) float64 positions of a pycollada FloatSource, re-read from its XML."""
-    ns = src.xmlnode.tag[1:].split("}")[0] if src.xmlnode.tag.startswith("{") else ""
+    ns = _ns(src.xmlnode)
     q = (lambda n: f"{{{ns}}}{n}") if ns else (lambda n: n)
     arr = src.xmlnode.find(q("float_array"))
     acc = src.xmlnode.find(f"{q('technique_common')}/{q('accessor')}")

@@ -135,7 +135,7 @@ def split_parts(model: ColladaModel, split: str, stem: str) -> list:
 
 @register_reader("Collada", ".dae")
 def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: bool = True,
-                 georeference: bool = True, **options):
+                 georeference: bool = True):
     """Yield the buildings of a COLLADA file (see the module docstring).
 
     Parameters
@@ -151,8 +151,6 @@ def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: 
     BuildingMesh, real coordinates in metres: local model frame (crs None) or the
     local UTM zone (3D) when georeferenced.
     """
-    if options:
-        log.debug("read_collada: options %s not used", sorted(options))
     if split not in _SPLITS:
         raise ValueError(f"split={split!r}: choose one of {', '.join(_SPLITS)}")
     path = str(path)
