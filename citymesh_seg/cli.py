@@ -195,7 +195,10 @@ def cmd_segment(args) -> int:
                     areas[c] = areas.get(c, 0.0) + a
                 if keep is not None:
                     keep.append(item)
-        errors_csv = write_errors(out, failures)
+            if hasattr(sink, "add_failures"):       # a GeoPackage: its "errors" layer
+                sink.add_failures(failures)
+        errors_csv = f"{out} (layer errors)" if failures and hasattr(sink, "add_failures") \
+            else write_errors(out, failures)
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -140,20 +140,58 @@ def test_default_jobs_is_the_usable_cores():
     assert batch.default_jobs() == len(os.sched_getaffinity(0))
 
 
-def test_cli_lists_failures_in_an_errors_csv(sample_dir, tmp_path, capsys):
+def test_cli_lists_failures_in_an_errors_layer_or_csv(sample_dir, tmp_path, capsys):
+    """GeoPackage: a non-spatial "errors" layer in the output; other formats: OUT.errors.csv.
+    A clean run leaves no list of an earlier run behind."""
     import csv
 
     bad = tmp_path / "broken.gml"
     bad.write_text("<core:CityModel xmlns:core='http://www.opengis.net/citygml/2.0'><oops></core:CityModel>")
     good = str(sample_dir / "neighbourhood.gml")
-    out = tmp_path / "o.gpkg"
-    assert main(["segment", str(bad), good, "-o", str(out), "--k", "40"]) == 1
-    rows = list(csv.DictReader(open(f"{out}.errors.csv", encoding="utf-8")))
-    assert rows[0]["file"] == str(bad) and rows[0]["stage"] == "read" and rows[0]["building_id"] == ""
-    seg = [r for r in rows if r["stage"] == "segment"]
-    assert seg and all(r["file"] == good and "n_segments=40" in r["message"] for r in seg)
-    n_written = pyogrio.read_dataframe(out)["building_id"].nunique()
-    assert n_written + len(seg) == 15
-    assert f"{len(rows)} failed: listed in {out}.errors.csv" in capsys.readouterr().err
-    assert main(["segment", good, "-o", str(out)]) == 0            # a clean run: no stale list
-    assert not os.path.exists(f"{out}.errors.csv")
+    for name in ("o.gpkg", "o.geojson"):
+        out = tmp_path / name
+        assert main(["segment", str(bad), good, "-o", str(out), "--k", "40"]) == 1
+        if name.endswith(".gpkg"):
+            rows = pyogrio.read_dataframe(out, layer="errors").to_dict("records")
+            listed = f"{out} (layer errors)"
+        else:
+            rows = list(csv.DictReader(open(f"{out}.errors.csv", encoding="utf-8")))
+            listed = f"{out}.errors.csv"
+        assert rows[0]["file"] == str(bad) and rows[0]["stage"] == "read" and rows[0]["building_id"] == ""
+        seg = [r for r in rows if r["stage"] == "segment"]
+        assert seg and all(r["file"] == good and "n_segments=40" in r["message"] for r in seg)
+        n_written = pyogrio.read_dataframe(out, layer=0)["building_id"].nunique()
+        assert n_written + len(seg) == 15
+        assert f"{len(rows)} failed: listed in {listed}" in capsys.readouterr().err
+        assert main(["segment", good, "-o", str(out)]) == 0            # a clean run: no stale list
+        assert not os.path.exists(f"{out}.errors.csv")
+        if name.endswith(".gpkg"):
+            assert [n for n, _ in pyogrio.list_layers(out)] == ["segments"]
+
+
+def test_geopackage_stream_equals_the_one_shot_layer(data_dir, tmp_path, monkeypatch):
+    """Appended in small batches, the layer has the features, columns, CRS of the one-shot writer."""
+    from citymesh_seg.io import vector_stream
+
+    results = [r for c in batch.run([str(data_dir / NRW)], batch.Job(method="planar")) for r in c.results]
+    monkeypatch.setattr(vector_stream, "BATCH_FACES", 300)
+    one, many = tmp_path / "one.gpkg", tmp_path / "many.gpkg"
+    cms.save(results, str(one))
+    with cms.open_writer(str(many)) as w:
+        for i in range(0, len(results), 7):
+            w.write(results[i:i + 7])
+    a, b = pyogrio.read_dataframe(one), pyogrio.read_dataframe(many)
+    assert len(a) == len(b) > 300 and list(a.columns) == list(b.columns)
+    assert a.drop(columns="geometry").equals(b.drop(columns="geometry"))
+    assert all(g.equals_exact(h, 1e-9) for g, h in zip(a.geometry, b.geometry))
+    assert pyogrio.read_info(one)["crs"] == pyogrio.read_info(many)["crs"]
+
+
+def test_geopackage_stream_abort_leaves_nothing(sample_dir, tmp_path):
+    results = [r for c in batch.run([str(sample_dir / "neighbourhood.gml")], batch.Job()) for r in c.results]
+    out = tmp_path / "x.gpkg"
+    with pytest.raises(RuntimeError):
+        with cms.open_writer(str(out)) as w:
+            w.write(results[:3])
+            raise RuntimeError("stop")
+    assert list(tmp_path.iterdir()) == []

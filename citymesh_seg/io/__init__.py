@@ -25,7 +25,7 @@ log = logging.getLogger(__name__)
 
 _READERS: dict[str, "Reader"] = {}
 _WRITERS: dict[str, "Writer"] = {}
-_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "vector", "segfile")
+_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "vector", "vector_stream", "segfile")
 _loaded = False
 
 

@@ -1,0 +1,84 @@
+"""End-to-end throughput against a bare XML parse, with 1 and 2 worker processes.
+
+    .venv/bin/python benchmarks/throughput.py [--mb 20] [--methods planar,kmeans++] [--repeat 1]
+
+For the NRW LoD2 tile, the Berlin sample and a synthetic file of about ``--mb``
+megabytes made of the NRW buildings (``synthetic.py``), prints per method and
+jobs: buildings per second end to end (read, normalize, segment, classify,
+write a GeoPackage, exactly what ``citymesh-seg segment`` does), the time of
+``lxml.etree.parse`` alone on the same file measured in the same run, their
+ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
+ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs.
+Times are the best of ``--repeat`` runs.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from lxml import etree
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import citymesh_seg as cms  # noqa: E402
+from citymesh_seg import batch  # noqa: E402
+from synthetic import make_city  # noqa: E402
+
+DATA = Path(os.environ.get("CITYMESH_SHARED", Path(__file__).resolve().parents[2] / "shared")) / "data"
+NRW = DATA / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+BERLIN = DATA / "citygml/berlin/berlin_open_data_sample_data.citygml"
+
+
+def best(f, repeat):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = f()
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def end_to_end(path, method, jobs, out) -> int:
+    """What the CLI does: chunks through batch.run, buildings streamed to the writer."""
+    n = 0
+    with cms.open_writer(out) as sink:
+        for item in batch.iter_buildings(batch.run([str(path)], batch.Job(method=method), jobs=jobs)):
+            if not isinstance(item, batch.Failure):
+                sink.write([item])
+                n += 1
+    return n
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mb", type=float, default=20.0, help="size of the synthetic file")
+    ap.add_argument("--methods", default="planar,kmeans++")
+    ap.add_argument("--repeat", type=int, default=1)
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        synth = Path(tmp) / "synthetic_nrw.gml"
+        info = make_city(NRW, synth, a.mb)
+        files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"),
+                 (synth, f"synthetic ({info['copies']} x NRW)")]
+        print(f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
+              f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8}")
+        for path, label in files:
+            t_xml, _ = best(lambda p=path: etree.parse(str(p)), a.repeat)
+            mb = os.path.getsize(path) / 1e6
+            for method in a.methods.split(","):
+                t1 = None
+                for jobs in (1, 2):
+                    out = Path(tmp) / f"o{jobs}.gpkg"
+                    t, n = best(lambda p=path, m=method, j=jobs, o=out: end_to_end(p, m, j, o), a.repeat)
+                    t1 = t if jobs == 1 else t1
+                    up = f"{t1 / t:8.2f}" if jobs == 2 else f"{'':>8}"
+                    print(f"{label:<26} {mb:6.1f} {n:6d} {method:<9} {jobs:4d} {t:7.2f} {n / t:7.1f} "
+                          f"{t_xml:7.3f} {t / t_xml:6.1f} {up}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,194 @@
+"""GeoPackage layers written building by building (``io.open_writer``), in bounded memory.
+
+Buildings given to :meth:`GeoPackageStream.write` are kept until a batch holds
+``BATCH_FACES`` faces; the batch then becomes features (``to_geodataframe``,
+exactly as the one-shot writer makes them) appended to the layer of a temporary
+GeoPackage (pyogrio ``append=True``), which ``close`` moves into place. The
+layer is the same as ``vector._write`` gives for the same buildings: the same
+features in the same order, the same columns, CRS and dataset options.
+
+Rules that the one-shot writer takes from the whole run are taken from the
+first building here: the layer's CRS is ``to_crs``, else the first building's
+input CRS; a later building in another CRS is reprojected to it (one warning
+naming both); a building without CRS in a georeferenced layer (or the reverse)
+is an error, as in ``to_geodataframe``. Failures given to ``add_failures`` go to
+a non-spatial ``errors`` layer (``batch.ERROR_COLUMNS``) of the same file.
+
+``attributes=True`` is not streamed: the type of an attribute column (numbers
+where every building gives numbers, else strings) depends on every building, so
+such a layer is made in one piece on close, like GeoJSON and FlatGeobuf layers
+(whose drivers cannot append) — memory then grows with the run.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import warnings
+
+from .. import georef
+from ..errors import CRSError
+from . import StreamWriter, register_stream_writer, writer_for
+from .atomic import atomic_output, check_output_path, input_paths
+from .vector import GPKG_VERSIONS, _other_layers, _target_crs, _write, as_segmentations, to_geodataframe
+
+log = logging.getLogger("citymesh_seg.io.vector")
+
+#: faces per appended batch
+BATCH_FACES = 50_000
+#: the non-spatial layer of a run's failures
+ERRORS_LAYER = "errors"
+
+
+class GeoPackageStream(StreamWriter):
+    """Streaming form of the GeoPackage writer (options: those of ``vector._write``)."""
+
+    def __init__(self, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
+        self.path = os.fspath(path)
+        self._opts = dict(level=level, to_crs=to_crs, layer=layer, attributes=attributes,
+                          gpkg_version=gpkg_version)
+        if attributes:                      # see the module docstring: made on close
+            super().__init__(path, writer_for(self.path), **self._opts)
+            self._streaming = False
+            return
+        self._streaming = True
+        version = "1.3" if gpkg_version is None else str(gpkg_version)
+        if version not in GPKG_VERSIONS:
+            raise ValueError(f"gpkg_version={gpkg_version!r}: use one of {', '.join(GPKG_VERSIONS)}")
+        self._version, self._level = version, level
+        self._name = layer or "segments"
+        self._to_crs = georef.as_crs(to_crs, self.path, "to_crs")
+        self._batch, self._faces = [], 0
+        self._crs = self._first = None
+        self._warned_crs = False
+        self._n_features = 0
+        self._failures = []
+        self._ctx = self._tmp = None
+
+    # -- StreamWriter ---------------------------------------------------------------
+    def write(self, items) -> None:
+        if not self._streaming:
+            return super().write(items)
+        for seg in as_segmentations(items):
+            if self._ctx is None:
+                self._open(seg)
+            self._check_crs(seg)
+            self._batch.append(seg)
+            self._faces += seg.mesh.n_faces
+            if self._faces >= BATCH_FACES:
+                self._flush()
+
+    def add_failures(self, failures) -> None:
+        """Failures (``batch.Failure``) to write as the ``errors`` layer."""
+        self._failures.extend(failures)
+
+    def close(self):
+        if not self._streaming:
+            path = super().close()
+            self._write_errors_to(path)
+            return path
+        if self._ctx is None:                   # nothing written: a valid, empty layer
+            _write([], self.path, **{**self._opts, "to_crs": self._to_crs})
+            self._write_errors_to(self.path)
+            return self.path
+        self._flush(final=True)
+        self._write_errors_to(self._tmp)
+        if not self._failures:
+            _drop_table(self._tmp, ERRORS_LAYER)      # an earlier run's list, copied with the kept layers
+        ctx, self._ctx = self._ctx, None
+        ctx.__exit__(None, None, None)          # the atomic rename
+        log.info("%s: %d features (%s level) in layer %r", self.path, self._n_features, self._level, self._name)
+        return self.path
+
+    def abort(self) -> None:
+        if not self._streaming:
+            return super().abort()
+        self._batch = []
+        if self._ctx is not None:
+            ctx, self._ctx = self._ctx, None
+            try:
+                raise RuntimeError("aborted")
+            except RuntimeError as exc:
+                ctx.__exit__(type(exc), exc, exc.__traceback__)   # removes the temporary file
+
+    # -- internals ------------------------------------------------------------------
+    def _open(self, first) -> None:
+        """Output checks and the temporary file, at the first building."""
+        inputs = input_paths([first])
+        check_output_path(self.path, inputs)
+        keep = _other_layers(self.path, self._name)
+        if keep:
+            log.info("%s: layer %r replaced, the other layers (%s) kept", self.path, self._name, ", ".join(keep))
+        self._ctx = atomic_output(self.path, inputs, keep_existing=bool(keep))
+        self._tmp = self._ctx.__enter__()
+        self._keep = bool(keep)
+        self._first = first.mesh
+        self._crs = self._to_crs if self._to_crs is not None else _target_crs(first.mesh, None)
+        if self._crs is None:
+            log.warning("%s: written without a CRS (the input has none); give the input's CRS "
+                        "(--crs, Python crs=) to georeference the layer", self.path)
+
+    def _check_crs(self, seg) -> None:
+        mesh = seg.mesh
+        if (self._crs is None) != (mesh.crs is None):
+            none, other = (mesh, self._first) if mesh.crs is None else (self._first, mesh)
+            raise CRSError(none.attributes.get("source_path") or none.id,
+                           f"building {none.id} has no CRS, unlike building {other.id} of "
+                           f"{other.attributes.get('source_path') or 'this run'}, written to the same layer {self.path}",
+                           fix="give its CRS with --crs (Python crs=), or write it to another output")
+        own = mesh.source_crs or mesh.crs
+        if self._to_crs is None and own is not None and not self._warned_crs and own != self._crs:
+            self._warned_crs = True
+            from ..api import crs_string
+
+            log.warning("inputs in different CRSs (%s: %s; %s: %s): all written in %s, the first "
+                        "building's; --to-crs chooses another", self._first.id, crs_string(self._crs),
+                        mesh.id, crs_string(own), crs_string(self._crs))
+
+    def _flush(self, final: bool = False) -> None:
+        import pyogrio
+
+        if not self._batch and not (final and self._n_features == 0):
+            return
+        gdf = to_geodataframe(self._batch, level=self._level, to_crs=self._crs)
+        self._batch, self._faces = [], 0
+        first_batch = self._n_features == 0 and not getattr(self, "_created", False)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
+            pyogrio.write_dataframe(gdf, self._tmp, layer=self._name, driver="GPKG", geometry_type="MultiPolygon Z",
+                                    append=not first_batch,
+                                    dataset_options={"VERSION": self._version}
+                                    if first_batch and not self._keep else None)
+        self._created = True
+        self._n_features += len(gdf)
+
+    def _write_errors_to(self, target) -> None:
+        if not self._failures:
+            return
+        import geopandas as gpd  # noqa: F401  (pandas through geopandas' import)
+        import pandas as pd
+        import pyogrio
+
+        from ..batch import ERROR_COLUMNS
+
+        df = pd.DataFrame([(f.file, f.building_id or "", f.stage, f.message) for f in self._failures],
+                          columns=list(ERROR_COLUMNS))
+        pyogrio.write_dataframe(df, target, layer=ERRORS_LAYER, driver="GPKG", append=False)
+
+
+def _drop_table(gpkg, name: str) -> None:
+    """Remove the non-spatial table ``name`` from a GeoPackage, if it has one."""
+    import sqlite3
+
+    con = sqlite3.connect(gpkg)
+    try:
+        if con.execute("SELECT 1 FROM gpkg_contents WHERE table_name = ?", (name,)).fetchone():
+            con.execute(f'DROP TABLE IF EXISTS "{name}"')
+            con.execute("DELETE FROM gpkg_contents WHERE table_name = ?", (name,))
+            if con.execute("SELECT 1 FROM sqlite_master WHERE name = 'gpkg_ogr_contents'").fetchone():
+                con.execute("DELETE FROM gpkg_ogr_contents WHERE table_name = ?", (name,))
+            con.commit()
+    finally:
+        con.close()
+
+
+register_stream_writer("GeoPackage", GeoPackageStream)
