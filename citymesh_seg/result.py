@@ -1,7 +1,7 @@
 """Segmentation: the result of segmenting and classifying one building."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 
 import numpy as np
@@ -38,6 +38,17 @@ class Segmentation:
         for a in arrs:
             a.setflags(write=False)
         return cls(mesh, *arrs, method=method, params=dict(params or {}))
+
+    # -- pickling (process pools, Dask): the fields; the cached tables are recomputed --
+    def __getstate__(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore the fields with the arrays read-only, as ``build`` makes them."""
+        for name in ("labels", "classes", "confidence", "normals"):
+            state[name].setflags(write=False)
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
 
     @property
     def building_id(self) -> str:

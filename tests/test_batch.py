@@ -195,3 +195,18 @@ def test_geopackage_stream_abort_leaves_nothing(sample_dir, tmp_path):
             w.write(results[:3])
             raise RuntimeError("stop")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_segmentations_pickle_to_equal_read_only_objects(sample_dir):
+    results = [r for c in batch.run([str(sample_dir / "neighbourhood.gml")], batch.Job(method="planar"))
+               for r in c.results][:3]
+    for seg in results:
+        _ = seg.segments
+        back = pickle.loads(pickle.dumps(seg))
+        _same_mesh(seg.mesh, back.mesh)
+        assert (back.method, back.params) == (seg.method, seg.params) and "segments" not in back.__dict__
+        for name in ("labels", "classes", "confidence", "normals"):
+            a, b = getattr(seg, name), getattr(back, name)
+            assert np.array_equal(a, b) and a.dtype == b.dtype and not b.flags.writeable
+        for key, val in seg.segments.items():
+            np.testing.assert_array_equal(back.segments[key], val)
