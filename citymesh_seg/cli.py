@@ -184,7 +184,9 @@ def cmd_segment(args) -> int:
     areas: dict = {}
     try:
         with cio.open_writer(out, **opts) as sink:
-            for item in batch.iter_buildings(batch.run(args.inputs, job, jobs=args.jobs, progress=bar)):
+            chunks = batch.run(args.inputs, job, jobs=args.jobs, progress=bar, scheduler=args.scheduler,
+                               parts_dir=f"{out}.parts" if args.scheduler else None)
+            for item in batch.iter_buildings(chunks):
                 if isinstance(item, batch.Failure):
                     failures.append(item)
                     continue
@@ -276,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes (default: the number of cores; 1: in this process). "
                          "Large CityGML files are cut into ranges of buildings; the output is "
                          "the same for every N")
+    sg.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on an existing Dask distributed cluster (e.g. tcp://10.0.0.5:8786); "
+                         "its workers must see the output's folder (parts are left in OUT.parts/)")
     sg.add_argument("--png", help="also write a picture of the buildings coloured by class")
     sg.add_argument("--param", action="append", metavar="KEY=VALUE",
                     help="a parameter of the method, e.g. --param preset=building --param angle_tol=3 (repeatable)")

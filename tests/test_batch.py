@@ -210,3 +210,36 @@ def test_segmentations_pickle_to_equal_read_only_objects(sample_dir):
             assert np.array_equal(a, b) and a.dtype == b.dtype and not b.flags.writeable
         for key, val in seg.segments.items():
             np.testing.assert_array_equal(back.segments[key], val)
+
+
+@pytest.fixture(scope="module")
+def dask_cluster():
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=None, silence_logs=40)
+    yield cluster
+    cluster.close()
+
+
+def test_dask_cluster_gives_the_local_result(dask_cluster, data_dir, tmp_path):
+    """The same chunks as tasks of a Dask cluster on 127.0.0.1: equal results, parts removed."""
+    job = batch.Job(method="kmeans++")
+    path = str(data_dir / NRW)
+    local = [r for c in batch.run([path], job, jobs=1, chunk_bytes=300_000) for r in c.results]
+    parts = tmp_path / "parts"
+    remote = [r for c in batch.run([path], job, jobs=2, chunk_bytes=300_000, scheduler=dask_cluster.scheduler_address,
+                                   parts_dir=parts) for r in c.results]
+    assert [r.building_id for r in remote] == [r.building_id for r in local] and len(local) == 113
+    for a, b in zip(local, remote):
+        assert np.array_equal(a.labels, b.labels) and np.array_equal(a.classes, b.classes)
+    assert not parts.exists()
+
+
+def test_cli_scheduler_writes_the_local_layer(dask_cluster, data_dir, tmp_path):
+    src = str(data_dir / "citygml/potsdam/Potsdam_LoD1.gml")
+    a, b = tmp_path / "local.gpkg", tmp_path / "dask.gpkg"
+    assert main(["segment", src, "-o", str(a), "--jobs", "1"]) == 0
+    assert main(["segment", src, "-o", str(b), "--scheduler", dask_cluster.scheduler_address]) == 0
+    x, y = pyogrio.read_dataframe(a), pyogrio.read_dataframe(b)
+    assert len(x) > 50 and x.drop(columns="geometry").equals(y.drop(columns="geometry"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dask.gpkg", "local.gpkg"]
