@@ -11,7 +11,10 @@ read_citygml, write_citygml, srs_name_of``). The code is in topic modules:
 - ``attributes``: the attributes read (names, building properties,
   generic attributes, address);
 - ``elements``: element names and helpers the reader parts share;
-- ``writer``: ``write_citygml`` (LoD, solids, BuildingParts, ids);
+- ``writer``: ``write_citygml`` (LoD, solids, BuildingParts, ids) and the
+  serializer of one member;
+- ``stream``: ``CityGMLStream``, the output written building by building
+  (``io.open_writer``; Envelope, CRS, version and id rules of a stream);
 - ``attribute_xml``: the attributes written.
 
 Each module's docstring describes its part of the format. All of them log to
@@ -21,5 +24,6 @@ from __future__ import annotations
 
 from .reader import read_citygml
 from .writer import srs_name_of, write_citygml
+from .stream import CityGMLStream  # noqa: E402  (registers the stream writer)
 
-__all__ = ["read_citygml", "write_citygml", "srs_name_of"]
+__all__ = ["read_citygml", "write_citygml", "srs_name_of", "CityGMLStream"]

@@ -30,34 +30,38 @@ schemas (building, generics and the xAL address schema):
   their parent Building (2.0 ``bldg:consistsOfBuildingPart``, 3.0
   ``bldg:buildingPart``), with the parent's own mesh when there is one, else
   without geometry from the parts' ``parent_attributes``. The parts of one
-  parent are gathered wherever they come in the stream (CityJSON lists them in
-  any order); this holds no more in memory than the writer does anyway, since
-  the document's envelope precedes its members. The Building is placed where
-  its parent or first part came.
+  parent are gathered as they come (CityJSON lists them in any order) while
+  their Building is open (``stream``: within 64 Buildings of its first piece);
+  the Building is placed where its parent or first part came.
 - Every gml:id written is a valid, unique xs:ID (``io/xmlids.py``: characters
   outside letters, digits, ``_ - .`` become ``_``, ``id_`` is put before an id
   that does not start with a letter, and an id already used in the document,
   also one that became equal to another by that rule, gets a suffix ``_2``,
   ``_3``, ...).
 
-The attributes are turned into XML in ``attribute_xml``.
+The attributes are turned into XML in ``attribute_xml``; ``write_citygml`` is a
+thin wrapper over ``stream.CityGMLStream``, which documents the rules of a run
+written building by building (Envelope, output CRS, version, ids).
 """
 from __future__ import annotations
 
 import logging
 import os
+import shutil
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from ... import georef
 from ...classes import BOUNDARY_2, SurfaceClass
-from ...errors import CRSError, InputError
+from ...errors import CRSError
+from ...mesh import BuildingMesh
+from ...result import Segmentation
 from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
 from .attribute_xml import _attribute_xml
 from ..results import as_meshes
-from ..xmlids import XmlIds
+from ..xmlids import XmlIds, xml_id
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")
@@ -116,6 +120,14 @@ def _poslist(ring: np.ndarray, decimals: int) -> str:
     return " ".join(np.char.mod(f"%.{decimals}f", closed.ravel()))
 
 
+def check_options(version, lod) -> None:
+    """ValueError for a version or LoD CityGML does not have."""
+    if version is not None and str(version) not in _DIALECTS:
+        raise ValueError(f"version={version!r}: CityGML {', '.join(_DIALECTS)} can be written")
+    if lod is not None and not (isinstance(lod, (int, np.integer)) and 0 <= int(lod) <= 4):
+        raise ValueError(f"lod={lod!r}: CityGML LoDs are 0, 1, 2, 3 and 4")
+
+
 @register_writer("CityGML", ".gml", ".citygml", ".xml")
 def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod=None, decimals=3,
                   version=None, attributes=True, **_ignored):
@@ -130,7 +142,8 @@ def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod
         ``polygons`` are written, holes kept; a Segmentation's classes, see
         ``io/results.py``); BuildingPart meshes go into their parent
     path : output file; refused if it is one of the inputs
-    to_crs : CRS of the output (default: each mesh's ``source_crs``)
+    to_crs : CRS of the output (default: the first building's ``source_crs``;
+        see ``stream`` for buildings in other CRSs)
     classes : ``{mesh.id: class per polygon}`` or a callable ``mesh -> sequence``
         (default: the segmentation's classes, else the polygons' ``truth``);
         polygons without class go to ``lod{lod}MultiSurface`` (or the Solid)
@@ -141,72 +154,57 @@ def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod
     decimals : int, decimals of the coordinates (3 = millimetres for metres)
     version : "2.0", "3.0", or None (default): 2.0, unless a building written
         below LoD 2 carries classes, which CityGML 2.0 cannot hold (it has no
-        LoD 0/1 thematic surfaces): then 3.0, with a warning
+        LoD 0/1 thematic surfaces): then 3.0, with a warning (this function sees
+        every building; ``CityGMLStream`` decides from the first one)
     attributes : bool, write the name, building properties, generic attributes
         and address of ``attributes["attributes"]`` (and ``parent_attributes``)
     """
-    if version is not None and str(version) not in _DIALECTS:
-        raise ValueError(f"version={version!r}: CityGML {', '.join(_DIALECTS)} can be written")
-    if lod is not None and not (isinstance(lod, (int, np.integer)) and 0 <= int(lod) <= 4):
-        raise ValueError(f"lod={lod!r}: CityGML LoDs are 0, 1, 2, 3 and 4")
+    check_options(version, lod)
     path = os.fspath(path)
-    meshes, classes, surface_ids = as_meshes(meshes, classes, surface_ids)
-    check_output_path(path, input_paths(meshes))
-    if version is None:
-        version = _auto_version(meshes, classes, lod, path)
-    w = _Writer(str(version), path, to_crs, lod, decimals, attributes)
-    w.inputs = input_paths(meshes)
-    groups: list = []   # the Buildings of the output, in the order they first appear
-    latest: dict = {}   # object id -> its latest group (an id can come twice)
-    for mesh in meshes:
-        src = mesh.attributes.get("source_path")
-        if src and os.path.abspath(src) == os.path.abspath(path):
-            raise InputError(path, "refusing to overwrite the input file", fix="choose another output path")
-        parent = mesh.attributes.get("parent")
-        if mesh.attributes.get("type") == "BuildingPart" and parent:
-            group = latest.get(str(parent))
-            if group is None:  # the parent has no mesh (yet): written from the part's parent_attributes
-                group = latest[str(parent)] = _Group(str(parent), w.ids.take(parent),
-                                                     mesh.attributes.get("parent_attributes"))
-                groups.append(group)
-            group.add_part(w, mesh, classes, surface_ids)
-            continue
-        group = latest.get(str(mesh.id))
-        if group is not None and group.own is None:  # the parent after (some of) its parts
-            group.attrs = mesh.attributes.get("attributes")
-        else:
-            group = latest[str(mesh.id)] = _Group(str(mesh.id), w.ids.take(mesh.id),
-                                                  mesh.attributes.get("attributes"))
-            groups.append(group)
-        group.own = w.body(mesh, group.gid, classes, surface_ids)
-    for group in groups:
-        w.flush(group)
-    w.finish()
+    items = [meshes] if isinstance(meshes, (BuildingMesh, Segmentation)) else list(meshes)
+    check_output_path(path, input_paths(items))   # before any work or warning
+    if version is None:   # this call sees every building: the rule of the whole run (see stream)
+        version = _auto_version(items, classes, lod, path)
+    from .stream import CityGMLStream
+
+    with CityGMLStream(path, to_crs=to_crs, classes=classes, surface_ids=surface_ids, lod=lod,
+                       decimals=decimals, version=version, attributes=attributes) as sink:
+        sink.write(items)
     return path
 
 
-class _Group:
-    """One Building of the output: its own geometry (or None) and its parts."""
+class _Ids(XmlIds):
+    """``XmlIds`` that remembers the last suffix of each id: the same ids, without
+    scanning ``_2``, ``_3``, ... again for every repeat of an id (a city run that
+    holds a file twice repeats every polygon id)."""
 
-    def __init__(self, pid, gid, attrs):
-        self.pid, self.gid, self.attrs = pid, gid, attrs
-        self.own = None
-        self.parts: list = []  # (gid, body, attributes) per part
+    def __init__(self):
+        super().__init__()
+        self._last: dict = {}
 
-    def add_part(self, w, mesh, classes, surface_ids):
-        gid = w.ids.take(mesh.id)
-        self.parts.append((gid, w.body(mesh, gid, classes, surface_ids), mesh.attributes.get("attributes")))
+    def take(self, s) -> str:
+        base = xml_id(s)
+        n = self._last.get(base, 1)
+        t = base if n == 1 else f"{base}_{n}"
+        while t in self.used:
+            n += 1
+            t = f"{base}_{n}"
+        self.used.add(t)
+        if n > 1:
+            self._last[base] = n
+        return t
 
 
 class _Writer:
-    """State of one write_citygml call: the members so far, their envelope and ids."""
+    """Serializer of one output: members go to ``out`` (the body file) as they are
+    flushed; kept: their envelope, the ids and the namespace prefixes used."""
 
-    def __init__(self, version, path, to_crs, lod, decimals, attributes):
+    def __init__(self, version, path, to_crs, lod, decimals, attributes, out=None):
         self.version, self.dia = version, _DIALECTS[version]
         self.path, self.to_crs, self.lod, self.decimals = path, to_crs, lod, decimals
         self.attributes = attributes
-        self.ids = XmlIds()
-        self.members: list = []
+        self.ids = _Ids()
+        self.out = out   # text file the members are written to
         self.prefixes: set = set()  # optional namespace prefixes used so far
         self.lo = np.full(3, np.inf)
         self.hi = np.full(3, -np.inf)
@@ -295,7 +293,7 @@ class _Writer:
                   + self._object("bldg:Building", group.gid, group.own or empty, group.attrs, parts)
                   + "</core:cityObjectMember>\n")
         self.prefixes.update(k for k in ("gen", "xAL") if k not in self.prefixes and f"<{k}:" in member)
-        self.members.append(member)
+        self.out.write(member)
 
     def _object(self, tag, gid, body, attrs, parts) -> str:
         a = _attribute_xml(attrs or {}, self.version) if self.attributes else {}
@@ -307,7 +305,9 @@ class _Writer:
                      + a.get("address", ""))
         return f"<{tag} gml:id={quoteattr(gid)}>{inner}</{tag}>"
 
-    def finish(self):
+    def finish(self, body, inputs=()):
+        """Write the document to ``path`` (atomic): header with the Envelope, the
+        members of the file ``body`` (copied, not read into memory), footer."""
         if self.dropped_classes:
             log.warning("%s: CityGML 2.0 has no thematic surfaces below LoD 2: the classes of %d LoD 0/1 "
                         "building(s) are not written (write version='3.0', or lod=2, to keep them)",
@@ -319,30 +319,43 @@ class _Writer:
                       if k not in ("gen", "xAL") or k in self.prefixes)
         schema = self.dia["schema"] + (" " + self.dia["gen_schema"] if "gen" in self.prefixes else "")
         srs_attr = f' srsName={quoteattr(self.srs)}' if self.srs else ""
-        with atomic_output(self.path, self.inputs) as tmp, open(tmp, "w", encoding="utf-8") as out:
-            out.write('<?xml version="1.0" encoding="UTF-8"?>\n')
-            out.write(f'<core:CityModel {ns} xsi:schemaLocation="{schema}">\n')
-            if np.isfinite(self.lo).all():
-                out.write(f'<gml:boundedBy><gml:Envelope{srs_attr} srsDimension="3">'
-                          f'<gml:lowerCorner>{" ".join(map(repr, self.lo.tolist()))}</gml:lowerCorner>'
-                          f'<gml:upperCorner>{" ".join(map(repr, self.hi.tolist()))}</gml:upperCorner>'
-                          f'</gml:Envelope></gml:boundedBy>\n')
-            out.writelines(self.members)
-            out.write("</core:CityModel>\n")
+        head = ['<?xml version="1.0" encoding="UTF-8"?>\n',
+                f'<core:CityModel {ns} xsi:schemaLocation="{schema}">\n']
+        if np.isfinite(self.lo).all():
+            head.append(f'<gml:boundedBy><gml:Envelope{srs_attr} srsDimension="3">'
+                        f'<gml:lowerCorner>{" ".join(map(repr, self.lo.tolist()))}</gml:lowerCorner>'
+                        f'<gml:upperCorner>{" ".join(map(repr, self.hi.tolist()))}</gml:upperCorner>'
+                        f'</gml:Envelope></gml:boundedBy>\n')
+        with atomic_output(self.path, inputs) as tmp, open(tmp, "wb") as out, open(body, "rb") as src:
+            out.write("".join(head).encode("utf-8"))
+            shutil.copyfileobj(src, out, 1 << 20)
+            out.write(b"</core:CityModel>\n")
 
 
-def _auto_version(meshes, classes, lod, path) -> str:
+def needs_3(mesh, classes, lod) -> bool:
+    """True when ``mesh`` is written below LoD 2 and carries classes (``classes``: the
+    per-polygon spec of ``as_meshes``), which CityGML 2.0 cannot hold."""
+    if (int(lod) if lod is not None else _mesh_lod(mesh)) >= 2:
+        return False
+    return any(c in _CLASSES_2 for c in _per_polygon(classes, mesh, [p.truth for p in mesh.polygons]))
+
+
+def warn_version_3(path, n, rule="") -> None:
+    log.warning("%s: written as CityGML 3.0%s: %d building(s) of LoD 0/1 carry roof/wall/ground "
+                "classes, which CityGML 2.0 has no place for (version='2.0' / --citygml-version 2.0 "
+                "writes 2.0 without them)", path, rule, n)
+
+
+def _auto_version(items, classes, lod, path) -> str:
     """"3.0" when a building written below LoD 2 has classes (2.0 cannot hold them), else "2.0"."""
     n = 0
-    for mesh in meshes:
-        if (int(lod) if lod is not None else _mesh_lod(mesh)) >= 2:
-            continue
-        cls = _per_polygon(classes, mesh, [p.truth for p in mesh.polygons])
-        n += any(c in _CLASSES_2 for c in cls)
+    for it in items:
+        mesh = getattr(it, "mesh", it)
+        if (int(lod) if lod is not None else _mesh_lod(mesh)) < 2:
+            _, cls, _ = as_meshes(it, classes, None)
+            n += needs_3(mesh, cls, lod)
     if n:
-        log.warning("%s: written as CityGML 3.0: %d building(s) of LoD 0/1 carry roof/wall/ground "
-                    "classes, which CityGML 2.0 has no place for (version='2.0' / --citygml-version 2.0 "
-                    "writes 2.0 without them)", path, n)
+        warn_version_3(path, n)
         return "3.0"
     return "2.0"
 
