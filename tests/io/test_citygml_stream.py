@@ -198,3 +198,25 @@ def test_retained_state_is_small_per_building(sample, tmp_path):
     assert per_id < 250, per_id
     assert peak - cur1 < 1_000_000
     assert cur1 - cur0 < out.stat().st_size / 2     # far less than what was written
+
+
+def test_a_part_long_after_its_building_gets_a_building_of_its_own(data_dir, tmp_path, citygml_schemas,
+                                                                   caplog):
+    from citymesh_seg.io.citygml.stream import OPEN
+
+    src = list(cms.read(data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"))
+    part = next(m for m in src if m.attributes.get("type") == "BuildingPart")
+    others = [m for m in src if m.attributes.get("type") != "BuildingPart"]
+    parent = next(m for m in others if m.id == part.attributes["parent"])
+    fill = [m for m in others if m is not parent]
+    fill = (fill * (OPEN // len(fill) + 2))[:OPEN + 1]    # repeats: ids made unique
+    out = tmp_path / "late.gml"
+    with caplog.at_level(logging.WARNING, logger="citymesh_seg"):
+        with CityGMLStream(out) as sink:
+            sink.write([parent])
+            sink.write(fill)
+            sink.write([part])
+    assert sum("came more than" in r.getMessage() for r in caplog.records) == 1
+    doc = etree.parse(str(out))
+    assert citygml_schemas["2.0"].validate(doc), citygml_schemas["2.0"].error_log
+    assert len(doc.findall("{*}cityObjectMember")) == 1 + len(fill) + 1
