@@ -234,7 +234,7 @@ def default_jobs() -> int:
 
 def run(paths, job: Job, *, jobs: int | None = 1, progress: Progress | None = None,
         chunk_bytes: int | None = None, scheduler: str | None = None,
-        parts_dir=None) -> Iterator[ChunkResult]:
+        parts_dir=None, resume=None) -> Iterator[ChunkResult]:
     """Yield the ChunkResult of every chunk of ``paths``, in input order.
 
     jobs : worker processes (None: :func:`default_jobs`); 1 runs in this process
@@ -244,6 +244,8 @@ def run(paths, job: Job, *, jobs: int | None = 1, progress: Progress | None = No
         then only sets the chunk size
     parts_dir : folder shared by the client and the cluster's workers where each
         task leaves its part file (required with ``scheduler``)
+    resume : a ``resume.Parts``: chunks it holds (same input bytes, same Job) are
+        loaded instead of run, and every chunk run is saved there as it finishes
 
     Raises ValueError for a bad Job (before anything is read) and Cancelled
     when ``progress`` returns False (the workers are terminated first).
@@ -253,6 +255,25 @@ def run(paths, job: Job, *, jobs: int | None = 1, progress: Progress | None = No
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     chunks = plan_chunks(paths, jobs, chunk_bytes)
+    if resume is None:
+        yield from _dispatch(chunks, job, jobs, progress, scheduler, parts_dir)
+        return
+    resume.remove_temporaries()
+    kept = {c.index: r for c in chunks if (r := resume.load(c)) is not None}
+    if kept:
+        log.info("resuming: %d of %d chunks already done", len(kept), len(chunks))
+    todo = _dispatch([c for c in chunks if c.index not in kept], job, jobs, progress, scheduler, parts_dir)
+    for c in chunks:
+        if c.index in kept:
+            yield kept.pop(c.index)
+            continue
+        res = next(todo)
+        resume.save(res)
+        yield res
+
+
+def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[ChunkResult]:
+    """Run ``chunks`` in this process, a pool or on Dask; results in order."""
     total = float(sum(c.nbytes for c in chunks)) or 1.0
     done = 0
     if scheduler is not None:

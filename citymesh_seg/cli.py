@@ -178,6 +178,9 @@ def cmd_segment(args) -> int:
     # buildings are written as they come; nothing segmented: OUT is still written,
     # valid and empty, so that an earlier run's file never stands in for this run's
     # result (and the exit status is 1)
+    from .resume import Parts
+
+    parts = Parts(f"{out}.parts", job) if args.resume else None
     failures: list = []
     keep = [] if args.png else None         # the picture needs every building
     n_done = faces = 0
@@ -185,7 +188,7 @@ def cmd_segment(args) -> int:
     try:
         with cio.open_writer(out, **opts) as sink:
             chunks = batch.run(args.inputs, job, jobs=args.jobs, progress=bar, scheduler=args.scheduler,
-                               parts_dir=f"{out}.parts" if args.scheduler else None)
+                               parts_dir=f"{out}.parts" if args.scheduler else None, resume=parts)
             for item in batch.iter_buildings(chunks):
                 if isinstance(item, batch.Failure):
                     failures.append(item)
@@ -206,6 +209,8 @@ def cmd_segment(args) -> int:
         return 1
     finally:
         bar.close()
+    if parts is not None:               # the output is in place: the kept chunks are done with
+        parts.clear()
     if keep:
         from .render import render_classes
         render_classes(keep, args.png, title=f"{args.method}: classes")
@@ -278,6 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes (default: the number of cores; 1: in this process). "
                          "Large CityGML files are cut into ranges of buildings; the output is "
                          "the same for every N")
+    sg.add_argument("--resume", action="store_true",
+                    help="keep each finished chunk in OUT.parts/; the same command run again after an "
+                         "interruption skips the chunks whose input is unchanged")
     sg.add_argument("--scheduler", metavar="ADDRESS",
                     help="run on an existing Dask distributed cluster (e.g. tcp://10.0.0.5:8786); "
                          "its workers must see the output's folder (parts are left in OUT.parts/)")

@@ -243,3 +243,41 @@ def test_cli_scheduler_writes_the_local_layer(dask_cluster, data_dir, tmp_path):
     x, y = pyogrio.read_dataframe(a), pyogrio.read_dataframe(b)
     assert len(x) > 50 and x.drop(columns="geometry").equals(y.drop(columns="geometry"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dask.gpkg", "local.gpkg"]
+
+
+def test_resume_skips_the_chunks_done_before_an_interruption(data_dir, tmp_path, monkeypatch):
+    from citymesh_seg.resume import Parts
+
+    path = str(data_dir / NRW)
+    job = batch.Job(method="planar")
+    ref = [r for c in batch.run([path], job, chunk_bytes=200_000) for r in c.results]
+    parts = Parts(tmp_path / "o.gpkg.parts", job)
+    calls = []
+    real = batch.run_chunk
+
+    def counted(chunk, job, progress=None):
+        calls.append(chunk.index)
+        if len(calls) == 4:
+            raise KeyboardInterrupt            # the run is interrupted in its 4th chunk
+        return real(chunk, job, progress)
+
+    monkeypatch.setattr(batch, "run_chunk", counted)
+    with pytest.raises(KeyboardInterrupt):
+        list(batch.run([path], job, chunk_bytes=200_000, resume=parts))
+    assert len(list((tmp_path / "o.gpkg.parts").glob("*.key"))) == 3
+    calls.clear()
+    monkeypatch.setattr(batch, "run_chunk", lambda c, j, p=None: (calls.append(c.index), real(c, j, p))[1])
+    again = [r for c in batch.run([path], job, chunk_bytes=200_000, resume=parts) for r in c.results]
+    n_chunks = len(batch.plan_chunks([path], chunk_bytes=200_000))
+    assert calls == list(range(3, n_chunks))                   # the first three were loaded
+    assert [r.building_id for r in again] == [r.building_id for r in ref]
+    assert all(np.array_equal(a.labels, b.labels) for a, b in zip(ref, again))
+    # another Job (or changed input bytes) does not reuse them
+    other = Parts(tmp_path / "o.gpkg.parts", batch.Job(method="kmeans++"))
+    assert other.load(batch.plan_chunks([path], chunk_bytes=200_000)[0]) is None
+
+
+def test_cli_resume_removes_the_parts_once_written(sample_dir, tmp_path):
+    out = tmp_path / "o.gpkg"
+    assert main(["segment", str(sample_dir / "neighbourhood.gml"), "-o", str(out), "--resume"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.gpkg"]
