@@ -133,7 +133,7 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
 
 def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per: str = "face",
                   lod=None, crs=None, random_state=0, progress: Progress | None = None,
-                  reader_options: dict | None = None, **params):
+                  reader_options: dict | None = None, jobs: int = 1, **params):
     """Read, segment and classify every building of ``paths`` (files or folders).
 
     Parameters
@@ -147,6 +147,9 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
     random_state : seed of randomized methods (default 0: reproducible)
     progress : ``progress(fraction, message) -> bool``; False cancels (raises Cancelled)
     reader_options : further reader options, e.g. ``{"missing": "skip"}`` for KML
+    jobs : worker processes (``citymesh_seg.batch``; None: the cores); 1 (default)
+        reads every file first, then segments in this process, with progress per
+        building; more run the files' chunks in a pool, progress per chunk
     params : further parameters of the method
 
     Returns
@@ -165,6 +168,9 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
                          f"{', '.join(available_methods())}")
     from .pipeline import make_segmenter
     make_segmenter(method, k=k, random_state=random_state, **params)   # bad parameters fail before reading
+    if jobs != 1:
+        return _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options,
+                                jobs, params)
     meshes, failures = read_files(paths, lod=lod, crs=crs, progress=progress, share=READ_SHARE,
                                   **(reader_options or {}))
     weights = [max(m.n_faces, 1) for m in meshes]
@@ -189,6 +195,22 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
         except (CityMeshError, ValueError) as exc:
             failures.append((mesh.id, str(exc)))
         done += w
+    report(progress, 1.0, f"{len(results)} buildings segmented, {len(failures)} failed")
+    return results, failures
+
+
+def _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options, jobs, params):
+    """``segment_files`` through ``batch.run`` with ``jobs`` worker processes."""
+    from . import batch
+
+    job = batch.Job(method=method, k=k, per=per, random_state=random_state, params=dict(params),
+                    reader_options=_reader_options(lod, crs, **(reader_options or {})))
+    results, failures = [], []
+    for item in batch.iter_buildings(batch.run(paths, job, jobs=jobs, progress=progress)):
+        if isinstance(item, batch.Failure):
+            failures.append(item.as_pair())
+        else:
+            results.append(item)
     report(progress, 1.0, f"{len(results)} buildings segmented, {len(failures)} failed")
     return results, failures
 

@@ -293,7 +293,7 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
             done += c.nbytes
             yield res
         return
-    ctx = multiprocessing.get_context("forkserver")
+    ctx = _mp_context()
     pool = ctx.Pool(min(jobs, len(chunks)), initializer=_init_worker,
                     initargs=(job, logging.getLogger("citymesh_seg").getEffectiveLevel()))
     try:
@@ -309,6 +309,23 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
         raise
     finally:
         pool.join()
+
+
+def _mp_context():
+    """The forkserver context, with a Python interpreter as its executable: inside QGIS
+    ``sys.executable`` is the QGIS program, which cannot run the forkserver."""
+    import sys
+
+    ctx = multiprocessing.get_context("forkserver")
+    name = os.path.basename(sys.executable or "")
+    if not name.startswith("python"):
+        ver = f"{sys.version_info.major}.{sys.version_info.minor}"
+        for cand in (os.path.join(sys.exec_prefix, "bin", f"python{ver}"),
+                     os.path.join(sys.exec_prefix, "bin", "python3"), f"/usr/bin/python{ver}"):
+            if os.access(cand, os.X_OK):
+                ctx.set_executable(cand)
+                break
+    return ctx
 
 
 def _ordered(pool, chunks, ahead: int) -> Iterator[ChunkResult]:

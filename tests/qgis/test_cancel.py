@@ -101,3 +101,14 @@ def test_cancel_export_writes_nothing(plugin, tmp_path):
         processing.run("citymesh_seg:export", {"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "x.gml")},
                        feedback=fb)
     assert leftovers(tmp_path) == []
+
+
+def test_cancel_stops_the_worker_processes(plugin, tmp_path, berlin):
+    """JOBS=2: canceled once the first chunk is back, the pool's workers are terminated."""
+    import multiprocessing
+
+    fb = CancelingFeedback(lambda kind, v: kind == "progress" and v > 0)
+    run({"INPUT": [str(SAMPLE_GML), str(berlin), str(SAMPLE_GML)], "JOBS": 2,
+         "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
+    assert not multiprocessing.active_children()
+    assert leftovers(tmp_path) == []

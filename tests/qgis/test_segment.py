@@ -298,3 +298,16 @@ def test_every_registered_method_runs_in_qgis(plugin, tmp_path):
         res = run_segment({"INPUT": [str(one)], "METHOD": i, "OUTPUT": str(out)})
         assert res["BUILDINGS"] == 1 and res["FEATURES"] >= 1, method
         assert {f["method"] for f in QgsVectorLayer(str(out), "m", "ogr").getFeatures()} == {method}
+
+
+def test_jobs_give_the_layer_of_one_process(plugin, tmp_path, berlin):
+    """JOBS=2 runs the files in worker processes started by QGIS's Python: the same layer."""
+    layers = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}.gpkg"
+        res = run_segment({"INPUT": [str(SAMPLE_GML), str(berlin)], "JOBS": jobs, "OUTPUT": str(out)})
+        assert res["BUILDINGS"] == 15 + 61 and res["FAILED"] == 0
+        layer = QgsVectorLayer(str(out), "segments", "ogr")
+        layers[jobs] = [(f["surface_id"], f["class"], round(f["area"], 9), f.geometry().asWkt(6))
+                        for f in layer.getFeatures()]
+    assert len(layers[1]) > 100 and layers[1] == layers[2]

@@ -36,6 +36,15 @@ def methods() -> tuple[str, ...]:
         return FALLBACK_METHODS
 
 
+def default_jobs() -> int:
+    """Worker processes by default: the usable cores less one (QGIS keeps one), at least 1."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:      # not Linux
+        n = os.cpu_count() or 1
+    return max(n - 1, 1)
+
+
 def tr(text: str) -> str:
     return QCoreApplication.translate("CityMeshSeg", text)
 
@@ -86,6 +95,7 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
     TARGET_CRS = "TARGET_CRS"
     PER = "PER"
     SEED = "SEED"
+    JOBS = "JOBS"
     PER_OPTIONS = ("face", "segment")
 
     def createInstance(self):
@@ -133,7 +143,13 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                                          defaultValue=0)
         seed = QgsProcessingParameterNumber(self.SEED, self.tr("Random seed"),
                                             QgsProcessingParameterNumber.Integer, defaultValue=0)
-        for p in (per, seed):
+        jobs = QgsProcessingParameterNumber(
+            self.JOBS, self.tr("Worker processes (1: in QGIS's process)"),
+            QgsProcessingParameterNumber.Integer, defaultValue=default_jobs(), minValue=1)
+        jobs.setHelp(self.tr("Files, and large CityGML files cut into ranges of buildings, are segmented "
+                             "by this many worker processes; the result is the same for any number. "
+                             "Default: the cores less one, so QGIS stays responsive."))
+        for p in (per, seed, jobs):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
 
@@ -150,6 +166,11 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         if not 0 <= i < len(methods_):
             raise QgsProcessingException(f"METHOD={i}: choose 0..{len(methods_) - 1} ({', '.join(methods_)})")
         return methods_[i]
+
+    def jobs(self, parameters, context) -> int:
+        if parameters.get(self.JOBS) is None:
+            return default_jobs()
+        return max(self.parameterAsInt(parameters, self.JOBS, context), 1)
 
     def k(self, parameters, context):
         v = parameters.get(self.K)
@@ -200,7 +221,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
             results, failures = segment_files(
                 files, method, k=self.k(parameters, context), per=self.per(parameters, context),
                 lod=self.lod(parameters, context),
-                random_state=self.parameterAsInt(parameters, self.SEED, context), progress=bridge)
+                random_state=self.parameterAsInt(parameters, self.SEED, context), progress=bridge,
+                jobs=self.jobs(parameters, context))
         except Cancelled:
             raise QgsProcessingException(self.tr("Canceled: nothing was written"))
         except (CityMeshError, ValueError) as exc:
