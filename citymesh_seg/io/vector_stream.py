@@ -46,6 +46,7 @@ class GeoPackageStream(StreamWriter):
         self.path = os.fspath(path)
         self._opts = dict(level=level, to_crs=to_crs, layer=layer, attributes=attributes,
                           gpkg_version=gpkg_version)
+        self._failures = []
         if attributes:                      # see the module docstring: made on close
             super().__init__(path, writer_for(self.path), **self._opts)
             self._streaming = False
@@ -61,7 +62,6 @@ class GeoPackageStream(StreamWriter):
         self._crs = self._first = None
         self._warned_crs = False
         self._n_features = 0
-        self._failures = []
         self._ctx = self._tmp = None
 
     # -- StreamWriter ---------------------------------------------------------------
