@@ -22,7 +22,8 @@ from . import __version__
 from .errors import CityMeshError
 
 FORMATS = {"gpkg": ".gpkg", "geojson": ".geojson", "fgb": ".fgb", "citygml": ".gml", "gml": ".gml",
-           "cityjson": ".city.json", "json": ".city.json", "seg": ".seg"}
+           "cityjson": ".city.json", "json": ".city.json", "cityjsonseq": ".city.jsonl", "dae": ".dae",
+           "collada": ".dae", "seg": ".seg"}
 
 
 def _reader_options(args) -> dict:

@@ -281,3 +281,16 @@ def test_cli_resume_removes_the_parts_once_written(sample_dir, tmp_path):
     out = tmp_path / "o.gpkg"
     assert main(["segment", str(sample_dir / "neighbourhood.gml"), "-o", str(out), "--resume"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o.gpkg"]
+
+
+def test_cli_writes_cityjsonseq(data_dir, tmp_path):
+    """-o OUT.city.jsonl (or --format cityjsonseq): one CityJSONFeature per line, read back whole."""
+    src = str(data_dir / "citygml/potsdam/Potsdam_LoD1.gml")
+    out = tmp_path / "o.city.jsonl"
+    assert main(["segment", src, "-o", str(tmp_path / "o"), "--format", "cityjsonseq", "--jobs", "2"]) == 0
+    lines = out.read_text(encoding="utf-8").splitlines()
+    back = list(cms.read(str(out)))
+    n_read = len(list(cms.read(src)))
+    assert len(back) == n_read == len(lines) - 1 > 50
+    assert all('"CityJSONFeature"' in ln for ln in lines[1:])
+    assert {c for m in back for c in m.truth} >= {"RoofSurface", "WallSurface"}
