@@ -4,6 +4,11 @@ From kmeanspp-building-models-3dgeoinfo2016 §3.2.1: the area-weighted centroid
 ``G = Σ s_i G_i / S`` of the triangle centroids ``G_i`` (areas ``s_i``, total ``S``),
 translation by ``−G`` and scaling by ``C = 1 / max‖p − G‖`` over the vertices, so the
 normalized building lies in the unit ball centred at the origin.
+
+Orientation does not change under translation and uniform positive scaling, so
+``normalize(mesh, with_orientation=True)`` hands the input's orientation repair
+(``BuildingMesh.face_flip``) to the normalized mesh instead of computing it again:
+``orient()`` runs once per building across the segmenters and ``classify``.
 """
 from __future__ import annotations
 
@@ -42,13 +47,20 @@ def area_weighted_centroid(mesh: BuildingMesh) -> np.ndarray:
     return (mesh.face_centroids * s[:, None]).sum(axis=0) / total
 
 
-def normalize(mesh: BuildingMesh) -> tuple[BuildingMesh, Normalization]:
+def normalize(mesh: BuildingMesh, *, with_orientation: bool = False) -> tuple[BuildingMesh, Normalization]:
     """Normalized copy of ``mesh`` (same faces, polygons and truth) and the transform.
 
     The returned mesh records the transform and the input's origin in
     ``attributes["normalization"]``; its own origin is zero and its crs None:
     normalized coordinates are unitless. Polygon rings are normalized too. ``tf.invert(normalized.vertices)``
     restores the input's local vertices.
+
+    ``with_orientation``: the normalized mesh carries the input's ``face_flip``
+    ((m,) bool, computed on the input if not cached yet, then cached on both), so its
+    ``face_flip`` and ``outward_normals`` (on the normalized vertices) need no second
+    ``orient()``. Without it nothing is carried, and the normalized mesh would orient
+    itself on demand: the same flips up to rounding in ties (a flat part through the
+    centroid, a closed part of zero volume), where the input's are the ones ``classify`` uses.
     """
     g = area_weighted_centroid(mesh)
     r = np.linalg.norm(mesh.vertices - g, axis=1).max()
@@ -61,4 +73,8 @@ def normalize(mesh: BuildingMesh) -> tuple[BuildingMesh, Normalization]:
     polygons = tuple(replace(p, rings=tuple(tf.apply(r) for r in p.rings)) for p in mesh.polygons)
     out = mesh.replace(vertices=tf.apply(mesh.vertices), origin=np.zeros(3), crs=None,
                        source_crs=None, polygons=polygons, attributes=attrs)
+    if with_orientation:
+        # BuildingMesh caches derived arrays as functools.cached_property values in the
+        # instance __dict__ (the frozen dataclass does not block that): seed the cache
+        vars(out)["face_flip"] = mesh.face_flip
     return out, tf

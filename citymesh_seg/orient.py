@@ -17,6 +17,11 @@ are consistently wound across manifold edges and point away from the inside:
    An open component (or a single face) is flipped when its area-weighted
    normals point on average toward the building's area-weighted centroid rather
    than away from it (a wall or roof of a building faces away from its centre).
+
+A mesh orients itself once: ``BuildingMesh.face_flip`` caches ``orient()`` and
+``outward_normals`` the normals after it; ``normalize(mesh, with_orientation=True)``
+hands the flips on to the normalized copy (they do not change under translation and
+uniform scaling), so segmenters and ``classify`` share one ``orient()`` per building.
 """
 from __future__ import annotations
 
@@ -98,8 +103,7 @@ def orient(vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = N
     rep = duplicate_groups(faces)
     active = rep == np.arange(m)
     flip, comp, orientable = consistent_flips(faces, active)
-    f = faces.copy()
-    f[flip] = f[flip][:, [0, 2, 1]]
+    f = flipped_faces(faces, flip)
     cross = face_cross(vertices, f)  # 2 * area * normal
     v0 = vertices[f[:, 0]]
     area = 0.5 * np.linalg.norm(cross, axis=1) if areas is None else areas
@@ -120,8 +124,7 @@ def orient(vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = N
     unit_flip = score < 0
     flip[act] ^= unit_flip[u]
     # duplicates copy their representative: same final orientation as it
-    f_final = faces.copy()
-    f_final[flip] = f_final[flip][:, [0, 2, 1]]
+    f_final = flipped_faces(faces, flip)
     dup = np.flatnonzero(~active)
     if len(dup):
         r = rep[dup]
@@ -142,6 +145,13 @@ def _closed_units(f: np.ndarray, unit: np.ndarray, nunits: int) -> np.ndarray:
     is_open = np.zeros(nunits, bool)
     is_open[(k_unique % nunits)[open_edge]] = True
     return ~is_open
+
+
+def flipped_faces(faces: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    """A new (m, 3) int64 array: ``faces`` with the winding of the ``flip`` (m,) bool rows reversed."""
+    f = np.array(faces, dtype=np.int64)
+    f[flip] = f[flip][:, [0, 2, 1]]
+    return f
 
 
 def oriented_normals(vertices: np.ndarray, faces: np.ndarray, flip: np.ndarray) -> np.ndarray:

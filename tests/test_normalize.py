@@ -30,3 +30,35 @@ def test_centroid_is_area_weighted_not_vertex_mean():
     g = area_weighted_centroid(BuildingMesh("t", v, f))
     expected = (np.array([5, 5, 0]) * 100 + np.array([100.0333, 0.0333, 0]) * 0.005) / 100.005
     assert np.allclose(g, expected, atol=1e-3)
+
+
+def _flipped_box():
+    """A 4 × 2 × 3 box far from the origin, with every other triangle wound inward."""
+    from citymesh_seg import BuildingMesh
+    v = np.array([[x, y, z] for x in (0, 4) for y in (0, 2) for z in (0, 3)], float) + [1e5, 2e5, 50]
+    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    f[::2] = f[::2][:, [0, 2, 1]]
+    return BuildingMesh("box", v, f)
+
+
+def test_with_orientation_carries_the_inputs_face_flip(monkeypatch):
+    import citymesh_seg.orient as orient_mod
+    from citymesh_seg.orient import orient, oriented_normals
+
+    m = _flipped_box()
+    n, _ = cms.normalize(m, with_orientation=True)
+    assert "face_flip" in vars(m)                     # computed once, on the input
+    monkeypatch.setattr(orient_mod, "orient", None)  # the normalized mesh must not orient again
+    assert n.face_flip is m.face_flip and m.face_flip.any()
+    np.testing.assert_array_equal(n.outward_normals, oriented_normals(n.vertices, n.faces, m.face_flip))
+    np.testing.assert_allclose(n.outward_normals, m.outward_normals, atol=1e-12)
+    # the same flips the normalized mesh would find itself (not a tie: no flat part through the centroid)
+    np.testing.assert_array_equal(orient(n.vertices, n.faces, n.face_areas), m.face_flip)
+
+
+def test_without_orientation_nothing_is_carried_or_computed():
+    m = _flipped_box()
+    n, _ = cms.normalize(m)
+    assert "face_flip" not in vars(m) and "face_flip" not in vars(n)
+    assert "outward_normals" not in vars(n)

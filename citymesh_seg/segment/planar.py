@@ -30,7 +30,6 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..orient import orient, oriented_normals
 from .base import Bool, Int, Real, Segmenter, register, report
 
 
@@ -81,7 +80,7 @@ class PlanarRegions(Segmenter):
         m = len(f)
         areas = mesh.face_areas
         cent = mesh.face_centroids
-        normals = oriented_normals(v, f, orient(v, f, areas))
+        normals = mesh.outward_normals          # the orientation repair, cached on the mesh
         scale = 1.0
         if self.relative:
             g = (cent * areas[:, None]).sum(axis=0) / max(areas.sum(), 1e-300)

@@ -114,13 +114,11 @@ class SharpVertexHierarchical(Segmenter):
 
     def _fit(self, mesh, progress):
         from ..normalize import normalize
-        from ..orient import orient
+        from ..orient import flipped_faces
 
-        norm, _ = normalize(mesh)
+        norm, _ = normalize(mesh, with_orientation=True)   # the input's cached orientation
         v = norm.vertices
-        f = np.array(mesh.faces)
-        flip = orient(v, f, norm.face_areas)
-        f[flip] = f[flip][:, [0, 2, 1]]
+        f = flipped_faces(norm.faces, norm.face_flip)
         n, m = len(v), len(f)
         report(progress, 0.02, "oriented and normalized")
 

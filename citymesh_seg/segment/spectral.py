@@ -37,7 +37,7 @@ from scipy.sparse.csgraph import connected_components
 from ..curvature import face_curvatures
 from ..mesh import BuildingMesh
 from ..normalize import normalize
-from ..orient import orient, oriented_normals
+from ..orient import flipped_faces
 from .base import Bool, Choice, Int, Real, Seed, Segmenter, register, report
 from .spectral_affinity import (affinity_matrix, concave_candidates, convex_candidates,  # noqa: F401
                                 drop_small_components, edge_affinity_matrix, mean_dihedral_degrees,
@@ -318,11 +318,9 @@ class SpectralNCC(Segmenter):
         p = self.resolved_params()
         m = mesh.n_faces
         pairs = mesh.face_adjacency
-        normed, _ = normalize(mesh)
-        flip = orient(normed.vertices, normed.faces, normed.face_areas)
-        faces = normed.faces.copy()
-        faces[flip] = faces[flip][:, [0, 2, 1]]
-        normals = oriented_normals(normed.vertices, normed.faces, flip)
+        normed, _ = normalize(mesh, with_orientation=True)   # the input's cached orientation
+        faces = flipped_faces(normed.faces, normed.face_flip)
+        normals = normed.outward_normals
         if p["affinity"] == "edges":
             sd = signed_pair_dihedral(normed.vertices, faces, normals, pairs, mesh.face_adjacency_edges)
             th0, th1 = p["theta_min"], p["theta_max"]
