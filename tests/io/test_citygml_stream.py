@@ -205,17 +205,17 @@ def test_a_part_long_after_its_building_gets_a_building_of_its_own(data_dir, tmp
     from citymesh_seg.io.citygml.stream import OPEN
 
     src = list(cms.read(data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"))
-    part = next(m for m in src if m.attributes.get("type") == "BuildingPart")
-    others = [m for m in src if m.attributes.get("type") != "BuildingPart"]
-    parent = next(m for m in others if m.id == part.attributes["parent"])
-    fill = [m for m in others if m is not parent]
+    parts = [m for m in src if m.attributes.get("type") == "BuildingPart"]
+    first = parts[0]
+    later = next(m for m in parts[1:] if m.attributes["parent"] == first.attributes["parent"])
+    fill = [m for m in src if m.attributes.get("type") != "BuildingPart"]
     fill = (fill * (OPEN // len(fill) + 2))[:OPEN + 1]    # repeats: ids made unique
     out = tmp_path / "late.gml"
     with caplog.at_level(logging.WARNING, logger="citymesh_seg"):
         with CityGMLStream(out) as sink:
-            sink.write([parent])
+            sink.write([first])
             sink.write(fill)
-            sink.write([part])
+            sink.write([later])    # its Building (first's parent) is no longer open
     assert sum("came more than" in r.getMessage() for r in caplog.records) == 1
     doc = etree.parse(str(out))
     assert citygml_schemas["2.0"].validate(doc), citygml_schemas["2.0"].error_log
