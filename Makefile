@@ -46,6 +46,7 @@ demo: venv
 
 test: venv qgis-venv
 	$(PY) -m ruff check citymesh_seg tests benchmarks qgis_plugin
+	$(PY) -m ruff format --check citymesh_seg tests benchmarks qgis_plugin
 	CITYMESH_SHARED=$(SHARED) $(PY) -m pytest -q tests --ignore=tests/qgis; rc=$$?; [ $$rc -eq 5 ] && rc=0; \
 	$(MAKE) --no-print-directory test-qgis; rq=$$?; \
 	[ $$rc -ne 0 ] && exit $$rc; exit $$rq

@@ -8,6 +8,7 @@ stripped before classifying; plus face-level accuracy on the Collada sample
 ``--method`` segments first and classifies ``per="segment"`` (area-weighted vote
 inside each segment): what a segmentation is worth for semantics.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 import citymesh_seg as cms
-from citymesh_seg.classify import classify
 from citymesh_seg.classes import SurfaceClass
+from citymesh_seg.classify import classify
 from citymesh_seg.pipeline import segment_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,8 +70,10 @@ def main(argv=None):
         tot += m.face_areas.sum()
         ok += m.face_areas[seg.classes == m.truth].sum()
     print(f"| sample_data/neighbourhood.dae (face level, 10 % faces flipped) | {n_faces} faces | {ok / tot:.5f} |")
-    print(f"\n{len(accs)} labeled files; median {np.median(accs):.5f}, min {min(accs):.5f}; "
-          f"{time.perf_counter() - t0:.1f} s")
+    print(
+        f"\n{len(accs)} labeled files; median {np.median(accs):.5f}, min {min(accs):.5f}; "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
 
 
 if __name__ == "__main__":

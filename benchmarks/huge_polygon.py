@@ -7,6 +7,7 @@ the CityGML reader) and the triangulation alone, with and without a hole, and th
 area error against the exact polygon. Rings above ``polygons.LARGE_RING`` vertices
 go to GEOS's constrained Delaunay triangulation; below, earcut.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,12 +21,16 @@ from citymesh_seg.io import read
 from citymesh_seg.mesh import BuildingMesh
 from citymesh_seg.polygons import LARGE_RING, SourcePolygon
 
-HEAD = ('<?xml version="1.0"?><CityModel xmlns="http://www.opengis.net/citygml/2.0" '
-        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">'
-        '<cityObjectMember><bldg:Building gml:id="B"><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
-        '<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>')
-TAIL = ('</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>'
-        '</bldg:lod2MultiSurface></bldg:Building></cityObjectMember></CityModel>')
+HEAD = (
+    '<?xml version="1.0"?><CityModel xmlns="http://www.opengis.net/citygml/2.0" '
+    'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">'
+    '<cityObjectMember><bldg:Building gml:id="B"><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
+    "<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>"
+)
+TAIL = (
+    "</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>"
+    "</bldg:lod2MultiSurface></bldg:Building></cityObjectMember></CityModel>"
+)
 
 
 def circle(n, r, cx=500000.0, cy=5700000.0):
@@ -57,10 +62,11 @@ def main():
             t0 = time.perf_counter()
             mh = BuildingMesh.from_polygons("b", [SourcePolygon("p", (ring, hole))])
             t_hole = time.perf_counter() - t0
-            exact = 0.5 * n * 50.0 ** 2 * np.sin(2 * np.pi / n)
+            exact = 0.5 * n * 50.0**2 * np.sin(2 * np.pi / n)
             err = abs(m.face_areas.sum() - exact) / exact
-            print(f"| {n} | {len(text) / 2**20:.1f} | {t_read:.2f} | {t_tri:.2f} | {t_hole:.2f} | {err:.1e} |",
-                  flush=True)
+            print(
+                f"| {n} | {len(text) / 2**20:.1f} | {t_read:.2f} | {t_tri:.2f} | {t_hole:.2f} | {err:.1e} |", flush=True
+            )
             assert mh.n_faces > 0
             n *= 10
 

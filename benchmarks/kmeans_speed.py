@@ -35,6 +35,7 @@ C. Quality: best inertia over ``--seeds`` random states for each.
 iteration; ``kmeans_pp`` counts update steps, so on the same iterates
 sklearn's number is ours + 1.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,14 +61,16 @@ FZK = SHARED / "data/citygml/fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml"
 def subdivided_features(level: int) -> np.ndarray:
     """(16 · 4^level, 3) normalized triangle centroids of the subdivided FZK-Haus."""
     mesh = next(iter(cms.read(FZK)))
-    tris = mesh.vertices[mesh.faces]                               # (m, 3, 3)
-    for _ in range(level):                                         # midpoint split, vectorized
+    tris = mesh.vertices[mesh.faces]  # (m, 3, 3)
+    for _ in range(level):  # midpoint split, vectorized
         a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
         ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
-        tris = np.stack([np.stack(t, axis=1) for t in
-                         ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))], axis=1).reshape(-1, 3, 3)
-    fine = cms.BuildingMesh(f"{mesh.id}/subdivided{level}", tris.reshape(-1, 3),
-                            np.arange(3 * len(tris)).reshape(-1, 3))
+        tris = np.stack(
+            [np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))], axis=1
+        ).reshape(-1, 3, 3)
+    fine = cms.BuildingMesh(
+        f"{mesh.id}/subdivided{level}", tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3)
+    )
     normed, _ = cms.normalize(fine)
     return np.ascontiguousarray(normed.face_centroids)
 
@@ -100,11 +103,15 @@ def main(argv=None):
     X = subdivided_features(args.level)
     k = 5
     r = args.repeats
-    print(f"features: {X.shape[0]:,} normalized centroids of the FZK-Haus subdivided {args.level}x "
-          f"({X.dtype}, {X.nbytes / 2**20:.0f} MiB), k={k}")
-    print(f"python {platform.python_version()}, numpy {np.__version__}, scikit-learn {sklearn.__version__}, "
-          f"{os.cpu_count()} CPUs; sklearn threads: "
-          + ", ".join(f"{i['internal_api']}={i['num_threads']}" for i in threadpool_info()))
+    print(
+        f"features: {X.shape[0]:,} normalized centroids of the FZK-Haus subdivided {args.level}x "
+        f"({X.dtype}, {X.nbytes / 2**20:.0f} MiB), k={k}"
+    )
+    print(
+        f"python {platform.python_version()}, numpy {np.__version__}, scikit-learn {sklearn.__version__}, "
+        f"{os.cpu_count()} CPUs; sklearn threads: "
+        + ", ".join(f"{i['internal_api']}={i['num_threads']}" for i in threadpool_info())
+    )
     print(f"load average at start: {os.getloadavg()[0]:.2f}")
 
     def sk(init, tol, seed=None):
@@ -123,12 +130,12 @@ def main(argv=None):
     for s in range(r):
         C = X[seed_centers(X, k, seeding="d2", rng=s)]
         c0 = time.process_time()
-        t1, mine = timed(lambda: kmeans_pp(X, k, init=C))
+        t1, mine = timed(lambda C=C: kmeans_pp(X, k, init=C))
         c1 = time.process_time()
-        t2, ref = timed(lambda: sk(C, 0.0))
+        t2, ref = timed(lambda C=C: sk(C, 0.0))
         c2 = time.process_time()
         with threadpool_limits(limits=1, user_api="openmp"):
-            t3, ref1 = timed(lambda: sk(C, 0.0))
+            t3, ref1 = timed(lambda C=C: sk(C, 0.0))
         c3 = time.process_time()
         cpu["kmeans_pp"] += c1 - c0
         cpu["sklearn"] += c2 - c1
@@ -139,19 +146,27 @@ def main(argv=None):
         it_m += mine.n_iter
         it_s += ref.n_iter_
         agree = float(np.mean(mine.labels == ref.labels_))
-        print(f"  seed {s}: kmeans_pp {t1:6.3f} s  n_iter {mine.n_iter:3d}  inertia {mine.inertia:.6f} | "
-              f"sklearn {t2:6.3f} s (1 thread {t3:6.3f} s)  n_iter {ref.n_iter_:3d}  inertia {ref.inertia_:.6f} | "
-              f"labels equal {agree:.4%}  inertia diff {pct(mine.inertia, ref.inertia_):+.2e} %")
+        print(
+            f"  seed {s}: kmeans_pp {t1:6.3f} s  n_iter {mine.n_iter:3d}  inertia {mine.inertia:.6f} | "
+            f"sklearn {t2:6.3f} s (1 thread {t3:6.3f} s)  n_iter {ref.n_iter_:3d}  inertia {ref.inertia_:.6f} | "
+            f"labels equal {agree:.4%}  inertia diff {pct(mine.inertia, ref.inertia_):+.2e} %"
+        )
         assert ref1.n_iter_ == ref.n_iter_
-    print(f"  median wall: kmeans_pp {med(ta):.3f} s, sklearn {med(ts):.3f} s, sklearn 1 thread {med(t1s):.3f} s"
-          f" -> time ratio {med(ta) / med(ts):.2f} (target <= 1.5), vs 1 thread {med(ta) / med(t1s):.2f}")
-    print(f"  per iteration: kmeans_pp {1e3 * sum(ta) / it_m:.1f} ms, sklearn {1e3 * sum(ts) / it_s:.1f} ms, "
-          f"sklearn 1 thread {1e3 * sum(t1s) / it_s:.1f} ms; CPU seconds (all threads, {r} runs): "
-          + ", ".join(f"{n} {v:.2f}" for n, v in cpu.items()))
+    print(
+        f"  median wall: kmeans_pp {med(ta):.3f} s, sklearn {med(ts):.3f} s, sklearn 1 thread {med(t1s):.3f} s"
+        f" -> time ratio {med(ta) / med(ts):.2f} (target <= 1.5), vs 1 thread {med(ta) / med(t1s):.2f}"
+    )
+    print(
+        f"  per iteration: kmeans_pp {1e3 * sum(ta) / it_m:.1f} ms, sklearn {1e3 * sum(ts) / it_s:.1f} ms, "
+        f"sklearn 1 thread {1e3 * sum(t1s) / it_s:.1f} ms; CPU seconds (all threads, {r} runs): "
+        + ", ".join(f"{n} {v:.2f}" for n, v in cpu.items())
+    )
 
     # ---------------------------------------------------------------- B
-    print("\nB. whole fit, each with its own k-means++ "
-          "(sklearn: KMeans(n_clusters=5, init='k-means++', n_init=1, algorithm='lloyd'), tol=1e-4)")
+    print(
+        "\nB. whole fit, each with its own k-means++ "
+        "(sklearn: KMeans(n_clusters=5, init='k-means++', n_init=1, algorithm='lloyd'), tol=1e-4)"
+    )
     variants = {
         "kmeans_pp d2 (tol=0)": lambda s: kmeans_pp(X, k, seeding="d2", rng=s),
         "kmeans_pp d2 tol=1e-4": lambda s: kmeans_pp(X, k, seeding="d2", rng=s, tol=1e-4),
@@ -163,23 +178,27 @@ def main(argv=None):
     inert = {name: [] for name in variants}
     for s in range(r):
         for name, fn in variants.items():
-            t, res = timed(lambda: fn(s))
+            t, res = timed(lambda fn=fn, s=s: fn(s))
             times[name].append(t)
             iters[name].append(res.n_iter if hasattr(res, "n_iter") else res.n_iter_)
             inert[name].append(res.inertia if hasattr(res, "inertia") else res.inertia_)
     ref_t = med(times["sklearn k-means++"])
     ref_i = med(inert["sklearn k-means++"])
     for name in variants:
-        print(f"  {name:24s} median {med(times[name]):6.3f} s  ratio {med(times[name]) / ref_t:5.2f}  "
-              f"n_iter {iters[name]}  median inertia {med(inert[name]):.6f} "
-              f"({pct(med(inert[name]), ref_i):+.3f} % vs sklearn)")
+        print(
+            f"  {name:24s} median {med(times[name]):6.3f} s  ratio {med(times[name]) / ref_t:5.2f}  "
+            f"n_iter {iters[name]}  median inertia {med(inert[name]):.6f} "
+            f"({pct(med(inert[name]), ref_i):+.3f} % vs sklearn)"
+        )
 
     # ---------------------------------------------------------------- C
     print(f"\nC. best inertia over random states 0..{args.seeds - 1}")
     best = {}
-    for name, fn in (("kmeans_pp d2", lambda s: kmeans_pp(X, k, seeding="d2", rng=s).inertia),
-                     ("kmeans_pp paper", lambda s: kmeans_pp(X, k, seeding="paper", rng=s).inertia),
-                     ("sklearn k-means++", lambda s: sk("k-means++", 1e-4, s).inertia_)):
+    for name, fn in (
+        ("kmeans_pp d2", lambda s: kmeans_pp(X, k, seeding="d2", rng=s).inertia),
+        ("kmeans_pp paper", lambda s: kmeans_pp(X, k, seeding="paper", rng=s).inertia),
+        ("sklearn k-means++", lambda s: sk("k-means++", 1e-4, s).inertia_),
+    ):
         vals = [fn(s) for s in range(args.seeds)]
         best[name] = min(vals)
         print(f"  {name:18s} best {best[name]:.6f}  all {', '.join(f'{v:.4f}' for v in vals)}")

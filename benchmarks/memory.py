@@ -10,6 +10,7 @@ RSS of the parent and the largest peak of any worker, the buildings written and
 the time. Targets (issue 13): below 400 MB each, and flat (within 20 %) between
 the smallest and the largest input.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,8 +53,15 @@ def measure(cmd) -> dict:
             break
         time.sleep(0.2)
     out, err = proc.communicate()
-    return {"rc": proc.returncode, "parent": parent, "worker": child, "workers": len(workers),
-            "seconds": time.perf_counter() - t0, "stdout": out, "stderr": err}
+    return {
+        "rc": proc.returncode,
+        "parent": parent,
+        "worker": child,
+        "workers": len(workers),
+        "seconds": time.perf_counter() - t0,
+        "stdout": out,
+        "stderr": err,
+    }
 
 
 def main():
@@ -74,12 +82,17 @@ def main():
                 sys.exit(f"run failed ({r['rc']}):\n{r['stderr'][-2000:]}")
             n = r["stdout"].split(" buildings segmented")[0].rsplit("\n", 1)[-1]
             rows.append(r)
-            print(f"{info['bytes'] / 1e6:8.0f} {n:>9} {a.jobs:4d} {r['seconds']:7.0f} {r['parent']:9.0f} "
-                  f"{r['worker']:9.0f} {r['workers']:5d}", flush=True)
+            print(
+                f"{info['bytes'] / 1e6:8.0f} {n:>9} {a.jobs:4d} {r['seconds']:7.0f} {r['parent']:9.0f} "
+                f"{r['worker']:9.0f} {r['workers']:5d}",
+                flush=True,
+            )
     if len(rows) > 1:
         lo, hi = rows[0], rows[-1]
-        print(f"growth smallest -> largest input: parent {hi['parent'] / lo['parent'] - 1:+.0%}, "
-              f"worker {hi['worker'] / lo['worker'] - 1:+.0%}")
+        print(
+            f"growth smallest -> largest input: parent {hi['parent'] / lo['parent'] - 1:+.0%}, "
+            f"worker {hi['worker'] / lo['worker'] - 1:+.0%}"
+        )
 
 
 if __name__ == "__main__":

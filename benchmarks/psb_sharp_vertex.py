@@ -33,6 +33,7 @@ the automatic k on a copy decimated (Open3D quadric decimation) to the
 paper's vertex count, since the benchmark meshes are 4-20 times denser than
 the paper's.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,22 +56,32 @@ from citymesh_seg.segment.sharp_vertices import SharpVertexHierarchical, choose_
 SHARED = Path(os.environ.get("CITYMESH_SHARED", ROOT.parent / "shared"))
 
 #: the paper's Table 3 (vertices, priority 1, 2, 3, clusters) and the benchmark category used
-PAPER = {"fish": (221, "Fish", 1604, 51, 1, 55, 15), "bird": (241, "Bird", 567, 49, 0, 10, 18),
-         "tiger": (381, "Fourleg", 956, 49, 0, 66, 13), "human head": (1, "Human", 428, 19, 12, 64, 11),
-         "human head (bust)": (301, "Bust", 428, 19, 12, 64, 11)}
+PAPER = {
+    "fish": (221, "Fish", 1604, 51, 1, 55, 15),
+    "bird": (241, "Bird", 567, 49, 0, 10, 18),
+    "tiger": (381, "Fourleg", 956, 49, 0, 66, 13),
+    "human head": (1, "Human", 428, 19, 12, 64, 11),
+    "human head (bust)": (301, "Bust", 428, 19, 12, 64, 11),
+}
 
 
 #: name -> parameters of the configurations compared
-CONFIGS = {"preset": {}, "knee": {"n_clusters_rule": "knee"},
-           "centroid": {"assignment": "centroid", "curvature_scale": None},
-           "path": {"assignment": "path"}}
+CONFIGS = {
+    "preset": {},
+    "knee": {"n_clusters_rule": "knee"},
+    "centroid": {"assignment": "centroid", "curvature_scale": None},
+    "path": {"assignment": "path"},
+}
 
 
 def decimated(mesh, n_vertices: int):
     """Quadric decimation of a closed mesh to about ``n_vertices`` vertices (2n − 4 faces)."""
     import open3d as o3d
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.array(mesh.vertices)),
-                                  o3d.utility.Vector3iVector(np.array(mesh.faces, dtype=np.int32)))
+
+    m = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.array(mesh.vertices)),
+        o3d.utility.Vector3iVector(np.array(mesh.faces, dtype=np.int32)),
+    )
     d = m.simplify_quadric_decimation(2 * n_vertices - 4)
     d.remove_unreferenced_vertices()
     return cms.BuildingMesh(f"{mesh.id}-decimated", np.asarray(d.vertices), np.asarray(d.triangles))
@@ -91,11 +102,10 @@ def main(argv=None):
         for name, params in CONFIGS.items():
             auto = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, **params).fit(mesh)
             r[f"{name}_auto"] = psb_rand_index(auto.labels_, segs)
-            if name == "knee":              # the rule is not used when k is given: the preset's
+            if name == "knee":  # the rule is not used when k is given: the preset's
                 r["knee_k"] = r["preset_k"]
             else:
-                given = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, n_segments=k0,
-                                                **params).fit(mesh)
+                given = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle, n_segments=k0, **params).fit(mesh)
                 r[f"{name}_k"] = psb_rand_index(given.labels_, segs)
             if name == "preset":
                 r["kauto"] = auto.n_clusters_auto_
@@ -103,30 +113,43 @@ def main(argv=None):
             elif name == "knee":
                 r["kknee"] = auto.n_clusters_auto_
         rows.append(r)
-        print(f"{mid:>4} {r['cat']:10s} faces={r['m']:6d} k0={k0:2d} auto k={r['kauto']:2d} (knee {r['kknee']:3d}) "
-              + "  ".join(f"{name} auto={r[name + '_auto']:.3f} k={r[name + '_k']:.3f}" for name in CONFIGS),
-              file=sys.stderr, flush=True)
-    print(f"\n{len(rows)} meshes in {time.perf_counter() - t0:.0f} s; tolerance_angle = "
-          f"{args.tolerance_angle}°\n")
+        print(
+            f"{mid:>4} {r['cat']:10s} faces={r['m']:6d} k0={k0:2d} auto k={r['kauto']:2d} (knee {r['kknee']:3d}) "
+            + "  ".join(f"{name} auto={r[name + '_auto']:.3f} k={r[name + '_k']:.3f}" for name in CONFIGS),
+            file=sys.stderr,
+            flush=True,
+        )
+    print(f"\n{len(rows)} meshes in {time.perf_counter() - t0:.0f} s; tolerance_angle = {args.tolerance_angle}°\n")
     print("Rand Index error (1 − RI, face count, mean over the human segmentations; lower is better)\n")
     keys = [f"{name}_{kind}" for name in CONFIGS for kind in ("auto", "k")]
-    print("| category | mesh | faces | k of _0.seg | automatic k (jump / knee) | "
-          + " | ".join(f"{name}, {'automatic k' if kind == 'auto' else 'k given'}"
-                       for name in CONFIGS for kind in ("auto", "k")) + " | human vs human |")
+    print(
+        "| category | mesh | faces | k of _0.seg | automatic k (jump / knee) | "
+        + " | ".join(
+            f"{name}, {'automatic k' if kind == 'auto' else 'k given'}" for name in CONFIGS for kind in ("auto", "k")
+        )
+        + " | human vs human |"
+    )
     print("|---|---:|---:|---:|---:|" + "---:|" * len(keys) + "---:|")
     for r in rows:
-        print(f"| {r['cat']} | {r['id']} | {r['m']} | {r['k0']} | {r['kauto']} / {r['kknee']} | "
-              + " | ".join(f"{r[key]:.3f}" for key in keys) + f" | {r['human']:.3f} |")
+        print(
+            f"| {r['cat']} | {r['id']} | {r['m']} | {r['k0']} | {r['kauto']} / {r['kknee']} | "
+            + " | ".join(f"{r[key]:.3f}" for key in keys)
+            + f" | {r['human']:.3f} |"
+        )
     mean = {key: float(np.mean([r[key] for r in rows])) for key in keys + ["human"]}
-    print(f"| **mean** | {len(rows)} | | | | " + " | ".join(f"**{mean[key]:.3f}**" for key in keys)
-          + f" | {mean['human']:.3f} |")
-    print("\ntarget with k given: <= 0.25; " + ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS)
-          + "\n")
+    print(
+        f"| **mean** | {len(rows)} | | | | "
+        + " | ".join(f"**{mean[key]:.3f}**" for key in keys)
+        + f" | {mean['human']:.3f} |"
+    )
+    print("\ntarget with k given: <= 0.25; " + ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS) + "\n")
 
     print("The paper's animal-like models (Table 3) and the benchmark meshes used for them\n")
-    print("| paper model | benchmark mesh (category) | vertices (paper) | priority 1 / 2 / 3 (paper) "
-          "| sharp % (paper) | initial clusters h (paper) | automatic k, jump / knee (paper) "
-          "| automatic k, jump / knee, decimated to the paper's vertices |")
+    print(
+        "| paper model | benchmark mesh (category) | vertices (paper) | priority 1 / 2 / 3 (paper) "
+        "| sharp % (paper) | initial clusters h (paper) | automatic k, jump / knee (paper) "
+        "| automatic k, jump / knee, decimated to the paper's vertices |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for name, (mid, cat, nv, p1, p2, p3, kp) in PAPER.items():
         if str(mid) not in fitted:
@@ -139,9 +162,11 @@ def main(argv=None):
         sd = SharpVertexHierarchical(tolerance_angle=args.tolerance_angle).fit(dec)
         kd = f"{sd.n_clusters_auto_} / {choose_n_clusters(sd.merge_curve_, 'knee')}"
         kk = f"{seg.n_clusters_auto_} / {choose_n_clusters(seg.merge_curve_, 'knee')}"
-        print(f"| {name} | {mid} ({cat}) | {mesh.n_vertices} ({nv}) | {a} / {b} / {c} ({p1} / {p2} / {p3}) "
-              f"| {100 * (a + b + c) / mesh.n_vertices:.1f} ({100 * (p1 + p2 + p3) / nv:.1f}) "
-              f"| {a + b} ({p1 + p2}) | {kk} ({kp}) | {kd} ({dec.n_vertices} vertices) |")
+        print(
+            f"| {name} | {mid} ({cat}) | {mesh.n_vertices} ({nv}) | {a} / {b} / {c} ({p1} / {p2} / {p3}) "
+            f"| {100 * (a + b + c) / mesh.n_vertices:.1f} ({100 * (p1 + p2 + p3) / nv:.1f}) "
+            f"| {a + b} ({p1 + p2}) | {kk} ({kp}) | {kd} ({dec.n_vertices} vertices) |"
+        )
 
 
 if __name__ == "__main__":

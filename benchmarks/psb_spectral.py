@@ -11,6 +11,7 @@ the others) and a single segment. Target: mean <= 0.20.
 
 Prints a Markdown table (per category and the mean).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,16 +45,28 @@ def main(argv=None):
         m = next(cms.read(off))
         labs = [read_seg(s) for s in segs]
         k = len(np.unique(labs[0]))
-        seg = SpectralNCC(n_segments=None if args.auto else k, preset=args.preset,
-                          solver=args.solver, random_state=args.seed).fit(m)
-        rows.append((psb_category(mid), mid, m.n_faces, len(labs), k, seg.n_segments_,
-                     psb_rand_index(seg.labels_, labs),
-                     psb_human_rand_index(labs),
-                     psb_rand_index(np.zeros(m.n_faces, np.int64), labs)))
+        seg = SpectralNCC(
+            n_segments=None if args.auto else k, preset=args.preset, solver=args.solver, random_state=args.seed
+        ).fit(m)
+        rows.append(
+            (
+                psb_category(mid),
+                mid,
+                m.n_faces,
+                len(labs),
+                k,
+                seg.n_segments_,
+                psb_rand_index(seg.labels_, labs),
+                psb_human_rand_index(labs),
+                psb_rand_index(np.zeros(m.n_faces, np.int64), labs),
+            )
+        )
         print(f"  {mid}: done", file=sys.stderr, flush=True)
     mode = "automatic k" if args.auto else "k = segments of <id>_0.seg"
-    print(f"\nSpectral NCC ({args.preset} preset, {args.solver}, {mode}), Rand Index error "
-          f"(1 − RI, face pairs, mean over the human segmentations)\n")
+    print(
+        f"\nSpectral NCC ({args.preset} preset, {args.solver}, {mode}), Rand Index error "
+        f"(1 − RI, face pairs, mean over the human segmentations)\n"
+    )
     print("| category | mesh | faces | human segs | k | segments | spectral | human vs human | single segment |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:

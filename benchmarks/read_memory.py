@@ -7,6 +7,7 @@ file; target: below 300 MB.
 
     .venv/bin/python benchmarks/read_memory.py [--mb 200] [--shared ../shared]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,7 +33,7 @@ def make_big_citygml(src: Path, dst: Path, target_mb: float) -> int:
     with open(dst, "w", encoding="utf-8") as f:
         f.write(head)
         while f.tell() < target_mb * 1e6:
-            f.write(ids.sub(lambda m: f'{m.group(1)}{m.group(2)}_c{copies}"', members))
+            f.write(ids.sub(lambda m, c=copies: f'{m.group(1)}{m.group(2)}_c{c}"', members))
             copies += 1
         f.write(tail)
     return copies
@@ -55,9 +56,12 @@ def main(argv=None):
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         small = subprocess.run([str(exe), "info", "--json", str(src)], capture_output=True, text=True, check=True)
     import json
+
     info = json.loads(out.stdout)
-    print(f"file: {size:.0f} MB ({copies} copies of the Berlin sample), {info['buildings']} buildings, "
-          f"{info['polygons']} polygons, {info['triangles']} triangles")
+    print(
+        f"file: {size:.0f} MB ({copies} copies of the Berlin sample), {info['buildings']} buildings, "
+        f"{info['polygons']} polygons, {info['triangles']} triangles"
+    )
     print(f"citymesh-seg info: {wall:.1f} s, peak resident memory {peak_mb:.0f} MB (target < 300 MB)")
     print(f"ratio peak memory / file size: {peak_mb / size:.2f}")
     assert json.loads(small.stdout)["polygons"] * copies == info["polygons"], "polygon count does not scale"

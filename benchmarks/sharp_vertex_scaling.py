@@ -28,6 +28,7 @@ allocations are traced) and the largest dense array by construction —
 max(s12 · s, min(chunk, s12) · n, k · n) float64 values, where chunk·n ≤ 4·10⁶
 is a Dijkstra block — next to the (sharp × vertices) bound s · n.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,6 +54,7 @@ HUMAN = SHARED / "data/psb/off/1.off"
 
 def meshes(base: int, levels: int):
     import open3d as o3d
+
     m = o3d.io.read_triangle_mesh(str(HUMAN))
     m = m.simplify_quadric_decimation(base)
     m.remove_unreferenced_vertices()
@@ -95,29 +97,51 @@ def main(argv=None):
         chunk = max(1, sv._CHUNK_ELEMENTS // n)
         s12 = len(seg.sharp_)
         largest = max(s12 * s, min(chunk, s12) * n, k * n)
-        rows.append(dict(kind=kind, m=m, n=n, s=s, s12=s12, k=k, t=statistics.median(times),
-                         peak=peak / 2**20, largest=largest * 8 / 2**20, bound=s * n * 8 / 2**20))
+        rows.append(
+            dict(
+                kind=kind,
+                m=m,
+                n=n,
+                s=s,
+                s12=s12,
+                k=k,
+                t=statistics.median(times),
+                peak=peak / 2**20,
+                largest=largest * 8 / 2**20,
+                bound=s * n * 8 / 2**20,
+            )
+        )
         r = rows[-1]
-        print(f"{kind:8s} faces={m:7d} vertices={n:6d} sharp={s:5d} (p1-2 {r['s12']:4d}) k={k:3d} "
-              f"time={r['t']:7.2f} s ({1e9 * r['t'] / (max(s12, 1) * n):5.0f} ns per source·vertex)  peak={r['peak']:7.1f} MB  largest dense={r['largest']:7.1f} MB  "
-              f"sharp x vertices={r['bound']:8.1f} MB", flush=True)
+        print(
+            f"{kind:8s} faces={m:7d} vertices={n:6d} sharp={s:5d} (p1-2 {r['s12']:4d}) k={k:3d} "
+            f"time={r['t']:7.2f} s ({1e9 * r['t'] / (max(s12, 1) * n):5.0f} ns per source·vertex)  "
+            f"peak={r['peak']:7.1f} MB  largest dense={r['largest']:7.1f} MB  "
+            f"sharp x vertices={r['bound']:8.1f} MB",
+            flush=True,
+        )
     print()
-    print("| subdivision | faces | vertices | sharp s (p1-2 s12) | time (s) | slope to previous "
-          "| ns / (s12·n) | tracemalloc peak (MB) | largest dense array (MB) | s × n (MB) |")
+    print(
+        "| subdivision | faces | vertices | sharp s (p1-2 s12) | time (s) | slope to previous "
+        "| ns / (s12·n) | tracemalloc peak (MB) | largest dense array (MB) | s × n (MB) |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for kind in ("midpoint", "loop"):
         rr = [r for r in rows if r["kind"] == kind]
         for i, r in enumerate(rr):
             sl = "" if i == 0 else f"{slope([rr[i - 1]['m'], r['m']], [rr[i - 1]['t'], r['t']]):.2f}"
-            print(f"| {kind} | {r['m']} | {r['n']} | {r['s']} ({r['s12']}) | {r['t']:.2f} | {sl} "
-                  f"| {1e9 * r['t'] / (max(r['s12'], 1) * r['n']):.0f} | {r['peak']:.1f} "
-                  f"| {r['largest']:.1f} | {r['bound']:.1f} |")
+            print(
+                f"| {kind} | {r['m']} | {r['n']} | {r['s']} ({r['s12']}) | {r['t']:.2f} | {sl} "
+                f"| {1e9 * r['t'] / (max(r['s12'], 1) * r['n']):.0f} | {r['peak']:.1f} "
+                f"| {r['largest']:.1f} | {r['bound']:.1f} |"
+            )
     print()
     for kind in ("midpoint", "loop"):
         rr = [r for r in rows if r["kind"] == kind]
-        print(f"{kind}: log-log slope of time vs faces = {slope([r['m'] for r in rr], [r['t'] for r in rr]):.2f} "
-              f"(target <= 1.3); sharp vertices {rr[0]['s']} -> {rr[-1]['s']}; "
-              f"largest dense array <= s x n: {all(r['largest'] <= r['bound'] + 1e-9 for r in rr)}")
+        print(
+            f"{kind}: log-log slope of time vs faces = {slope([r['m'] for r in rr], [r['t'] for r in rr]):.2f} "
+            f"(target <= 1.3); sharp vertices {rr[0]['s']} -> {rr[-1]['s']}; "
+            f"largest dense array <= s x n: {all(r['largest'] <= r['bound'] + 1e-9 for r in rr)}"
+        )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@
 
     .venv/bin/python benchmarks/spectral_speed.py [--mesh sphere armadillo] [--repeat 3]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,6 +45,7 @@ from citymesh_seg.segment.spectral import SpectralNCC, fiedler_vector, ncc_sweep
 
 def sphere_mesh():
     import open3d as o3d
+
     s = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=200)
     return cms.BuildingMesh("sphere200", np.asarray(s.vertices), np.asarray(s.triangles))
 
@@ -54,7 +56,7 @@ def subdivide(v, f):
     uniq, inv = np.unique(e, axis=0, return_inverse=True)
     k = len(f)
     inv = inv.ravel() + len(v)
-    m01, m12, m20 = inv[:k], inv[k:2 * k], inv[2 * k:]
+    m01, m12, m20 = inv[:k], inv[k : 2 * k], inv[2 * k :]
     v2 = np.r_[v, v[uniq].mean(axis=1)]
     f2 = np.r_[np.c_[f[:, 0], m01, m20], np.c_[f[:, 1], m12, m01], np.c_[f[:, 2], m20, m12], np.c_[m01, m12, m20]]
     return v2, f2
@@ -83,17 +85,24 @@ def compare(mesh, repeat, label):
     (v_l, lam_l), t_l = timed(lambda: fiedler_vector(W, solver="lobpcg-amg", rng=0), repeat)
     ncc_e, side_e = ncc_sweep(W, v_e)
     ncc_l, side_l = ncc_sweep(W, v_l)
-    differ = min((side_e == side_l).mean(), (side_e != side_l).mean())   # up to swapping sides
-    print(f"eigsh shift-invert : best {min(t_e):7.2f} s  median {statistics.median(t_e):7.2f} s  "
-          f"lambda2 {lam_e:.6e}  NCC {ncc_e:.6g}")
-    print(f"LOBPCG + AMG       : best {min(t_l):7.2f} s  median {statistics.median(t_l):7.2f} s  "
-          f"lambda2 {lam_l:.6e}  NCC {ncc_l:.6g}")
-    print(f"ratio eigsh / LOBPCG: best {min(t_e) / min(t_l):.1f}x, median "
-          f"{statistics.median(t_e) / statistics.median(t_l):.1f}x (target >= 5x)")
-    print(f"NCC difference: {100 * abs(ncc_l - ncc_e) / ncc_e:.3f} % (target <= 1 %); "
-          f"faces on different sides of the two cuts: {100 * differ:.2f} %"
-          + (" (a sphere's λ2 is multiple: equal cuts in different directions)"
-             if mesh.id.startswith("sphere") else ""))
+    differ = min((side_e == side_l).mean(), (side_e != side_l).mean())  # up to swapping sides
+    print(
+        f"eigsh shift-invert : best {min(t_e):7.2f} s  median {statistics.median(t_e):7.2f} s  "
+        f"lambda2 {lam_e:.6e}  NCC {ncc_e:.6g}"
+    )
+    print(
+        f"LOBPCG + AMG       : best {min(t_l):7.2f} s  median {statistics.median(t_l):7.2f} s  "
+        f"lambda2 {lam_l:.6e}  NCC {ncc_l:.6g}"
+    )
+    print(
+        f"ratio eigsh / LOBPCG: best {min(t_e) / min(t_l):.1f}x, median "
+        f"{statistics.median(t_e) / statistics.median(t_l):.1f}x (target >= 5x)"
+    )
+    print(
+        f"NCC difference: {100 * abs(ncc_l - ncc_e) / ncc_e:.3f} % (target <= 1 %); "
+        f"faces on different sides of the two cuts: {100 * differ:.2f} %"
+        + (" (a sphere's λ2 is multiple: equal cuts in different directions)" if mesh.id.startswith("sphere") else "")
+    )
     return min(t_e) / min(t_l), abs(ncc_l - ncc_e) / ncc_e
 
 
@@ -105,7 +114,7 @@ def full_psb():
     for mid, off, segs in psb_meshes(SHARED / "data"):
         m = next(cms.read(off))
         k = len(np.unique(read_seg(segs[0])))
-        _ = m.face_adjacency                                 # reading, not segmenting
+        _ = m.face_adjacency  # reading, not segmenting
         t = time.perf_counter()
         SpectralNCC(n_segments=k, random_state=0).fit(m)
         dt = time.perf_counter() - t
@@ -126,8 +135,10 @@ def main(argv=None):
     ap.add_argument("--default-threads", action="store_true", help="also compare with BLAS's own threads")
     ap.add_argument("--skip-psb", action="store_true")
     args = ap.parse_args(argv)
-    print(f"cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} "
-          f"(machine shared: compare the two solvers within this run only)")
+    print(
+        f"cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} "
+        f"(machine shared: compare the two solvers within this run only)"
+    )
     meshes = {"sphere": sphere_mesh, "armadillo": armadillo_mesh}
     for name in args.mesh:
         mesh = meshes[name]()

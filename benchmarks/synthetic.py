@@ -9,6 +9,7 @@ values and ``#id`` references get the suffix ``_k`` so that ids stay unique.
 The header (root, namespaces, Envelope) and tail of ``SRC`` are kept; the
 Envelope is not widened (readers do not use it for geometry).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,7 +27,7 @@ _ID = re.compile(rb'(gml:id="|xlink:href="#)([^"]+)(")')
 def _parts(data: bytes):
     starts = [m.start() for m in _MEMBER.finditer(data)]
     end = list(_ROOT_END.finditer(data))[-1].start()
-    return data[:starts[0]], data[starts[0]:end], data[end:]
+    return data[: starts[0]], data[starts[0] : end], data[end:]
 
 
 def _extent(body: bytes) -> float:

@@ -11,6 +11,7 @@ ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
 ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs.
 Times are the best of ``--repeat`` runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,9 +25,10 @@ from lxml import etree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from synthetic import make_city  # noqa: E402
+
 import citymesh_seg as cms  # noqa: E402
 from citymesh_seg import batch  # noqa: E402
-from synthetic import make_city  # noqa: E402
 
 DATA = Path(os.environ.get("CITYMESH_SHARED", Path(__file__).resolve().parents[2] / "shared")) / "data"
 NRW = DATA / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
@@ -62,10 +64,11 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         synth = Path(tmp) / "synthetic_nrw.gml"
         info = make_city(NRW, synth, a.mb)
-        files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"),
-                 (synth, f"synthetic ({info['copies']} x NRW)")]
-        print(f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
-              f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8}")
+        files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"), (synth, f"synthetic ({info['copies']} x NRW)")]
+        print(
+            f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
+            f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8}"
+        )
         for path, label in files:
             t_xml, _ = best(lambda p=path: etree.parse(str(p)), a.repeat)
             mb = os.path.getsize(path) / 1e6
@@ -76,8 +79,11 @@ def main():
                     t, n = best(lambda p=path, m=method, j=jobs, o=out: end_to_end(p, m, j, o), a.repeat)
                     t1 = t if jobs == 1 else t1
                     up = f"{t1 / t:8.2f}" if jobs == 2 else f"{'':>8}"
-                    print(f"{label:<26} {mb:6.1f} {n:6d} {method:<9} {jobs:4d} {t:7.2f} {n / t:7.1f} "
-                          f"{t_xml:7.3f} {t / t_xml:6.1f} {up}", flush=True)
+                    print(
+                        f"{label:<26} {mb:6.1f} {n:6d} {method:<9} {jobs:4d} {t:7.2f} {n / t:7.1f} "
+                        f"{t_xml:7.3f} {t / t_xml:6.1f} {up}",
+                        flush=True,
+                    )
 
 
 if __name__ == "__main__":

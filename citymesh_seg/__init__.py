@@ -12,6 +12,7 @@ Public API::
 The segmentation entry points are loaded on first use, so ``import citymesh_seg``
 stays light for readers and ``citymesh-seg info``.
 """
+
 from . import georef  # noqa: F401  (public: cms.georef)
 from .classes import SurfaceClass
 from .errors import CityMeshError, CRSError, GeometryError, InputError, UnknownFormatError
@@ -43,10 +44,30 @@ def __getattr__(name):
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
+
 __all__ = [
-    "BuildingMesh", "SourcePolygon", "SURFACE_CLASSES", "read", "open_stream", "save",
-    "readable_suffixes", "normalize", "Normalization", "CityMeshError", "InputError",
-    "UnknownFormatError", "CRSError", "GeometryError", "__version__",
-    "segment_mesh", "classify", "Segmentation", "segment_files", "to_layer", "available_methods",
-    "get_segmenter", "SurfaceClass", "open_writer",
+    "BuildingMesh",
+    "SourcePolygon",
+    "SURFACE_CLASSES",
+    "read",
+    "open_stream",
+    "save",
+    "readable_suffixes",
+    "normalize",
+    "Normalization",
+    "CityMeshError",
+    "InputError",
+    "UnknownFormatError",
+    "CRSError",
+    "GeometryError",
+    "__version__",
+    "segment_mesh",
+    "classify",
+    "Segmentation",
+    "segment_files",
+    "to_layer",
+    "available_methods",
+    "get_segmenter",
+    "SurfaceClass",
+    "open_writer",
 ]

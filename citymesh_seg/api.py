@@ -14,11 +14,12 @@ between buildings and inside a segmentation, by raising :class:`Cancelled`.
 Nothing is written by :func:`segment_files`, so a cancelled run leaves nothing
 behind.
 """
+
 from __future__ import annotations
 
 import logging
 import os
-from typing import Iterable
+from collections.abc import Iterable
 
 from .errors import CityMeshError, CRSError, NotACityModelError
 from .georef import as_crs
@@ -28,10 +29,28 @@ from .pipeline import segment_mesh
 from .render import CLASS_COLORS, OTHER_COLOR
 from .segment import Cancelled, Progress, available_methods, report
 
-__all__ = ["segment_files", "read_files", "expand_paths", "expand_paths_found", "skip_notice", "common_crs", "to_layer", "output_crs", "crs_string",
-           "available_methods", "to_geodataframe", "save",
-           "readable_suffixes", "Cancelled", "CityMeshError", "CLASS_COLORS", "OTHER_COLOR", "LEVELS",
-           "COLUMNS", "READ_SHARE"]
+__all__ = [
+    "segment_files",
+    "read_files",
+    "expand_paths",
+    "expand_paths_found",
+    "skip_notice",
+    "common_crs",
+    "to_layer",
+    "output_crs",
+    "crs_string",
+    "available_methods",
+    "to_geodataframe",
+    "save",
+    "readable_suffixes",
+    "Cancelled",
+    "CityMeshError",
+    "CLASS_COLORS",
+    "OTHER_COLOR",
+    "LEVELS",
+    "COLUMNS",
+    "READ_SHARE",
+]
 
 log = logging.getLogger(__name__)
 
@@ -92,8 +111,7 @@ def _reader_options(lod=None, crs=None, **options) -> dict:
     return opts
 
 
-def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, share: float = 1.0,
-               **options):
+def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, share: float = 1.0, **options):
     """Read every building of ``paths`` (files or folders).
 
     Returns ``(meshes, failures)``: the BuildingMesh objects in file order, and
@@ -105,7 +123,7 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
     meshes, failures = [], []
     skipped = unread = 0
     opts = _reader_options(lod, crs, **options)
-    check_reader_options(opts)        # a typo in an option fails before anything is read
+    check_reader_options(opts)  # a typo in an option fails before anything is read
     for i, (path, in_folder) in enumerate(found):
         report(progress, share * i / max(len(files), 1), f"reading {os.path.basename(path)}")
         try:
@@ -113,8 +131,9 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
             stream = open_stream(path, **opts)
             for mesh in stream:
                 got.append(mesh)
-                report(progress, share * i / max(len(files), 1),
-                       f"reading {os.path.basename(path)}: {len(got)} buildings")
+                report(
+                    progress, share * i / max(len(files), 1), f"reading {os.path.basename(path)}: {len(got)} buildings"
+                )
             meshes.extend(got)
             failures.extend(part_failures(path, stream.meta))
         except Cancelled:
@@ -131,9 +150,20 @@ def read_files(paths, *, lod=None, crs=None, progress: Progress | None = None, s
     return meshes, failures
 
 
-def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per: str = "face",
-                  lod=None, crs=None, random_state=0, progress: Progress | None = None,
-                  reader_options: dict | None = None, jobs: int = 1, **params):
+def segment_files(
+    paths,
+    method: str = "kmeans++",
+    *,
+    k: int | None = None,
+    per: str = "face",
+    lod=None,
+    crs=None,
+    random_state=0,
+    progress: Progress | None = None,
+    reader_options: dict | None = None,
+    jobs: int = 1,
+    **params,
+):
     """Read, segment and classify every building of ``paths`` (files or folders).
 
     Parameters
@@ -164,15 +194,15 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     if method not in available_methods():
-        raise ValueError(f"unknown segmentation method {method!r}; known methods: "
-                         f"{', '.join(available_methods())}")
+        raise ValueError(f"unknown segmentation method {method!r}; known methods: {', '.join(available_methods())}")
     from .pipeline import make_segmenter
-    make_segmenter(method, k=k, random_state=random_state, **params)   # bad parameters fail before reading
+
+    make_segmenter(method, k=k, random_state=random_state, **params)  # bad parameters fail before reading
     if jobs != 1:
-        return _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options,
-                                jobs, params)
-    meshes, failures = read_files(paths, lod=lod, crs=crs, progress=progress, share=READ_SHARE,
-                                  **(reader_options or {}))
+        return _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options, jobs, params)
+    meshes, failures = read_files(
+        paths, lod=lod, crs=crs, progress=progress, share=READ_SHARE, **(reader_options or {})
+    )
     weights = [max(m.n_faces, 1) for m in meshes]
     total = float(sum(weights)) or 1.0
     done = 0.0
@@ -188,8 +218,7 @@ def segment_files(paths, method: str = "kmeans++", *, k: int | None = None, per:
             return progress(min(max(_lo + _span * float(fraction), 0.0), 1.0), f"{_id}: {message}")
 
         try:
-            results.append(segment_mesh(mesh, method, k=k, per=per, random_state=random_state,
-                                        progress=sub, **params))
+            results.append(segment_mesh(mesh, method, k=k, per=per, random_state=random_state, progress=sub, **params))
         except Cancelled:
             raise
         except (CityMeshError, ValueError) as exc:
@@ -203,8 +232,14 @@ def _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, re
     """``segment_files`` through ``batch.run`` with ``jobs`` worker processes."""
     from . import batch
 
-    job = batch.Job(method=method, k=k, per=per, random_state=random_state, params=dict(params),
-                    reader_options=_reader_options(lod, crs, **(reader_options or {})))
+    job = batch.Job(
+        method=method,
+        k=k,
+        per=per,
+        random_state=random_state,
+        params=dict(params),
+        reader_options=_reader_options(lod, crs, **(reader_options or {})),
+    )
     results, failures = [], []
     for item in batch.iter_buildings(batch.run(paths, job, jobs=jobs, progress=progress)):
         if isinstance(item, batch.Failure):
@@ -222,8 +257,14 @@ def output_crs(results, to_crs=None):
     crs = common_crs(results, to_crs)
     if crs is not None:
         return crs
-    return next((c for c in (getattr(it, "mesh", it).source_crs or getattr(it, "mesh", it).crs
-                             for it in results) if c is not None), None)
+    return next(
+        (
+            c
+            for c in (getattr(it, "mesh", it).source_crs or getattr(it, "mesh", it).crs for it in results)
+            if c is not None
+        ),
+        None,
+    )
 
 
 def common_crs(items, to_crs=None):
@@ -247,13 +288,20 @@ def common_crs(items, to_crs=None):
     known = [c for c in crss if c is not None]
     if known and len(known) < len(crss):
         none = [f for f, c in by_file.items() if c is None]
-        raise CRSError(none[0], f"has no CRS, unlike {len(known)} other input(s) of this run",
-                       fix="give its CRS with --crs (Python: crs=), or write it to another output")
+        raise CRSError(
+            none[0],
+            f"has no CRS, unlike {len(known)} other input(s) of this run",
+            fix="give its CRS with --crs (Python: crs=), or write it to another output",
+        )
     if not known or all(c == known[0] for c in known):
         return None
     names = "; ".join(f"{os.path.basename(str(f))}: {crs_string(c)}" for f, c in by_file.items())
-    log.warning("inputs in %d different CRSs (%s): all written in %s, the first file's; "
-                "--to-crs chooses another", len({c.to_wkt() for c in known}), names, crs_string(known[0]))
+    log.warning(
+        "inputs in %d different CRSs (%s): all written in %s, the first file's; --to-crs chooses another",
+        len({c.to_wkt() for c in known}),
+        names,
+        crs_string(known[0]),
+    )
     return known[0]
 
 
@@ -275,7 +323,7 @@ def crs_string(crs) -> str | None:
         candidates.append(crs.sub_crs_list[0])
     try:
         candidates.append(crs.to_2d())
-    except Exception:      # pragma: no cover - very old pyproj
+    except Exception:  # pragma: no cover - very old pyproj
         pass
     for c in candidates:
         auth = c.to_authority(min_confidence=90)

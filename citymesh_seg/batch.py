@@ -21,14 +21,15 @@ Progress is measured in bytes of input (a chunk's share of the run's bytes);
 ``progress(fraction, message)`` returning False cancels: the pool's workers are
 terminated and :class:`Cancelled` is raised.
 """
+
 from __future__ import annotations
 
 import logging
 import multiprocessing
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 from .errors import CityMeshError
 from .segment import Cancelled, Progress, report
@@ -171,16 +172,27 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
         for i, mesh in enumerate(stream):
             report(progress, 0.0, f"{name}: building {i + 1}: {mesh.id}")
             try:
-                out.results.append(segment_mesh(mesh, job.method, k=job.k, per=job.per,
-                                                random_state=job.random_state, progress=_sub(progress, mesh.id),
-                                                **job.params))
+                out.results.append(
+                    segment_mesh(
+                        mesh,
+                        job.method,
+                        k=job.k,
+                        per=job.per,
+                        random_state=job.random_state,
+                        progress=_sub(progress, mesh.id),
+                        **job.params,
+                    )
+                )
             except Cancelled:
                 raise
             except (CityMeshError, ValueError) as exc:
                 out.failures.append(Failure(chunk.path, mesh.id, "segment", str(exc)))
         out.meta = {k: v for k, v in stream.meta.items() if k in ("format", "version", "crs")}
-        out.failures.extend(Failure(chunk.path, str(what), "read", str(why))
-                            for key in PART_FAILURE_KEYS for what, why in stream.meta.get(key) or ())
+        out.failures.extend(
+            Failure(chunk.path, str(what), "read", str(why))
+            for key in PART_FAILURE_KEYS
+            for what, why in stream.meta.get(key) or ()
+        )
     except Cancelled:
         raise
     except CityMeshError as exc:
@@ -189,7 +201,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
             out.notices.append(notice)
         else:
             out.failures.append(Failure(chunk.path, None, "read", str(exc)))
-        out.results = []           # a file that fails as a whole gives no building
+        out.results = []  # a file that fails as a whole gives no building
     out.seconds = time.perf_counter() - t0
     return out
 
@@ -200,6 +212,7 @@ def _sub(progress, building_id):
 
     def sub(fraction, message):
         return progress(0.0, f"{building_id}: {message}")
+
     return sub
 
 
@@ -228,13 +241,21 @@ def default_jobs() -> int:
     """Cores this process may use (``os.sched_getaffinity``), at least 1."""
     try:
         return max(len(os.sched_getaffinity(0)), 1)
-    except AttributeError:      # pragma: no cover - not Linux
+    except AttributeError:  # pragma: no cover - not Linux
         return max(os.cpu_count() or 1, 1)
 
 
-def run(paths, job: Job, *, jobs: int | None = 1, progress: Progress | None = None,
-        chunk_bytes: int | None = None, scheduler: str | None = None,
-        parts_dir=None, resume=None) -> Iterator[ChunkResult]:
+def run(
+    paths,
+    job: Job,
+    *,
+    jobs: int | None = 1,
+    progress: Progress | None = None,
+    chunk_bytes: int | None = None,
+    scheduler: str | None = None,
+    parts_dir=None,
+    resume=None,
+) -> Iterator[ChunkResult]:
     """Yield the ChunkResult of every chunk of ``paths``, in input order.
 
     jobs : worker processes (None: :func:`default_jobs`); 1 runs in this process
@@ -294,14 +315,16 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
             yield res
         return
     ctx = _mp_context()
-    pool = ctx.Pool(min(jobs, len(chunks)), initializer=_init_worker,
-                    initargs=(job, logging.getLogger("citymesh_seg").getEffectiveLevel()))
+    pool = ctx.Pool(
+        min(jobs, len(chunks)),
+        initializer=_init_worker,
+        initargs=(job, logging.getLogger("citymesh_seg").getEffectiveLevel()),
+    )
     try:
         report(progress, 0.0, f"{len(chunks)} chunks on {min(jobs, len(chunks))} workers")
         for res in _ordered(pool, chunks, 2 * jobs):
             done += res.chunk.nbytes
-            report(progress, done / total,
-                   f"{os.path.basename(res.chunk.path)}: {len(res.results)} buildings")
+            report(progress, done / total, f"{os.path.basename(res.chunk.path)}: {len(res.results)} buildings")
             yield res
         pool.close()
     except BaseException:
@@ -320,8 +343,11 @@ def _mp_context():
     name = os.path.basename(sys.executable or "")
     if not name.startswith("python"):
         ver = f"{sys.version_info.major}.{sys.version_info.minor}"
-        for cand in (os.path.join(sys.exec_prefix, "bin", f"python{ver}"),
-                     os.path.join(sys.exec_prefix, "bin", "python3"), f"/usr/bin/python{ver}"):
+        for cand in (
+            os.path.join(sys.exec_prefix, "bin", f"python{ver}"),
+            os.path.join(sys.exec_prefix, "bin", "python3"),
+            f"/usr/bin/python{ver}",
+        ):
             if os.access(cand, os.X_OK):
                 ctx.set_executable(cand)
                 break
@@ -389,6 +415,7 @@ def write_errors(out, failures) -> str | None:
 
 # -- Dask distributed ---------------------------------------------------------------------
 
+
 def _part_path(parts_dir, chunk: Chunk) -> str:
     return os.path.join(os.fspath(parts_dir), f"part-{chunk.index:06d}.pickle")
 
@@ -408,8 +435,13 @@ def run_chunk_to_part(chunk: Chunk, job: Job, parts_dir) -> dict:
     with open(tmp, "wb") as f:
         pickle.dump(res, f, protocol=pickle.HIGHEST_PROTOCOL)
     os.replace(tmp, path)
-    return {"index": chunk.index, "part": path, "buildings": len(res.results),
-            "failures": len(res.failures), "seconds": res.seconds}
+    return {
+        "index": chunk.index,
+        "part": path,
+        "buildings": len(res.results),
+        "failures": len(res.failures),
+        "seconds": res.seconds,
+    }
 
 
 def _run_dask(chunks, job: Job, scheduler: str, parts_dir, progress, total) -> Iterator[ChunkResult]:
@@ -430,8 +462,17 @@ def _run_dask(chunks, job: Job, scheduler: str, parts_dir, progress, total) -> I
     futures = []
     try:
         job_f = client.scatter(job, broadcast=True)
-        futures = [client.submit(run_chunk_to_part, c, job_f, os.fspath(parts_dir), pure=False,
-                                 key=f"citymesh-chunk-{c.index}-{os.getpid()}-{id(chunks)}") for c in chunks]
+        futures = [
+            client.submit(
+                run_chunk_to_part,
+                c,
+                job_f,
+                os.fspath(parts_dir),
+                pure=False,
+                key=f"citymesh-chunk-{c.index}-{os.getpid()}-{id(chunks)}",
+            )
+            for c in chunks
+        ]
         report(progress, 0.0, f"{len(chunks)} chunks on the Dask cluster at {scheduler}")
         done = 0
         for c, fut in zip(chunks, futures):

@@ -23,6 +23,7 @@ Per class (``TABLE``):
 * ``color``: ``'#rrggbb'`` of the PNG rendering, the QGIS style and the Collada
   materials, or None (drawn in ``OTHER_COLOR``, like any unknown value).
 """
+
 from __future__ import annotations
 
 import enum
@@ -79,9 +80,9 @@ class ClassInfo(NamedTuple):
 _S = SurfaceClass
 #: the one table: alias, CityGML 2.0 boundary surface, LAS code, colour
 TABLE: dict[SurfaceClass, ClassInfo] = {
-    _S.ROOF: ClassInfo("roof", True, 1, "#d7301f"),                   # red
-    _S.WALL: ClassInfo("wall", True, 2, "#d9d9d9"),                   # light grey
-    _S.GROUND: ClassInfo("ground", True, 3, "#525252"),               # dark grey
+    _S.ROOF: ClassInfo("roof", True, 1, "#d7301f"),  # red
+    _S.WALL: ClassInfo("wall", True, 2, "#d9d9d9"),  # light grey
+    _S.GROUND: ClassInfo("ground", True, 3, "#525252"),  # dark grey
     _S.CLOSURE: ClassInfo("closure", True, 5, "#9ecae1"),
     _S.OUTER_CEILING: ClassInfo("outer_ceiling", True, 4, "#fd8d3c"),  # orange
     _S.OUTER_FLOOR: ClassInfo("outer_floor", True, 6, "#fdd0a2"),
@@ -104,7 +105,7 @@ ALIASES: dict[str, SurfaceClass] = {a: c for c in SurfaceClass for a in (c.alias
 _BY_NAME = {c.value: c for c in SurfaceClass}
 _SORTED_NAMES = np.array(sorted(_BY_NAME))
 _SORTED_LAS = np.array([TABLE[_BY_NAME[n]].las for n in _SORTED_NAMES], dtype=np.uint8)
-_LAS_NAMES = np.full(256, "", dtype=_SORTED_NAMES.dtype)     # code -> name ('' where none)
+_LAS_NAMES = np.full(256, "", dtype=_SORTED_NAMES.dtype)  # code -> name ('' where none)
 _LAS_NAMES[_SORTED_LAS] = _SORTED_NAMES
 
 
@@ -118,8 +119,10 @@ def from_alias(name: str) -> SurfaceClass:
         return _BY_NAME[s]
     c = ALIASES.get(s.lower())
     if c is None:
-        raise ValueError(f"{s!r} is not a surface class; use one of {', '.join(NAMES)} or a short name "
-                         f"({' / '.join(k.alias for k in SurfaceClass)})")
+        raise ValueError(
+            f"{s!r} is not a surface class; use one of {', '.join(NAMES)} or a short name "
+            f"({' / '.join(k.alias for k in SurfaceClass)})"
+        )
     return c
 
 
@@ -150,7 +153,7 @@ def color(name) -> str:
 def rgb(name) -> tuple[float, float, float]:
     """``color(name)`` as (r, g, b) floats in [0, 1] (channel / 255)."""
     h = color(name)
-    return tuple(int(h[k:k + 2], 16) / 255 for k in (1, 3, 5))
+    return tuple(int(h[k : k + 2], 16) / 255 for k in (1, 3, 5))
 
 
 def class_colors(classes=None) -> dict[str, str]:

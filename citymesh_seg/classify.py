@@ -23,6 +23,7 @@ Confidence per face: the distance of ``φ`` from the nearest class boundary,
 divided by ``wall_angle`` and clipped to [0, 1] (1 = clearly that class); for
 ``per="segment"`` the area share of the winning class in the segment.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,7 +36,7 @@ from .mesh import BuildingMesh
 from .result import Segmentation
 
 ROOF, WALL, GROUND = SurfaceClass.ROOF, SurfaceClass.WALL, SurfaceClass.GROUND
-CEILING = SurfaceClass.OUTER_CEILING     # overhangs, eaves, passage ceilings (not a room's CeilingSurface)
+CEILING = SurfaceClass.OUTER_CEILING  # overhangs, eaves, passage ceilings (not a room's CeilingSurface)
 #: the classes a segmentation gives a face (the last two only by a segment vote of a labeled model)
 CLASSES = (ROOF, WALL, GROUND, CEILING, SurfaceClass.OUTER_FLOOR, SurfaceClass.CLOSURE)
 
@@ -54,9 +55,13 @@ def _rays_hit_below(vertices, faces, normals, queries, eps):
     hit = np.zeros(len(queries), bool)
     chunk = max(1, 4_000_000 // max(len(targets), 1))
     for s in range(0, len(queries), chunk):
-        cq = c[s:s + chunk]
-        inside = ((cq[:, None, 0] >= lo[None, :, 0]) & (cq[:, None, 0] <= hi[None, :, 0])
-                  & (cq[:, None, 1] >= lo[None, :, 1]) & (cq[:, None, 1] <= hi[None, :, 1]))
+        cq = c[s : s + chunk]
+        inside = (
+            (cq[:, None, 0] >= lo[None, :, 0])
+            & (cq[:, None, 0] <= hi[None, :, 0])
+            & (cq[:, None, 1] >= lo[None, :, 1])
+            & (cq[:, None, 1] <= hi[None, :, 1])
+        )
         qi, ti = np.nonzero(inside)
         if not len(qi):
             continue
@@ -77,8 +82,9 @@ def _rays_hit_below(vertices, faces, normals, queries, eps):
     return hit
 
 
-def face_classes(mesh: BuildingMesh, *, wall_angle: float = 10.0, clearance: float = 1.8,
-                 normals: np.ndarray | None = None):
+def face_classes(
+    mesh: BuildingMesh, *, wall_angle: float = 10.0, clearance: float = 1.8, normals: np.ndarray | None = None
+):
     """Class and confidence of every face.
 
     Returns classes (m,) str, confidence (m,) float64 in [0, 1], normals (m, 3)
@@ -86,7 +92,7 @@ def face_classes(mesh: BuildingMesh, *, wall_angle: float = 10.0, clearance: flo
     """
     v, f = mesh.vertices, mesh.faces
     if normals is None:
-        normals = mesh.outward_normals          # the orientation repair, cached on the mesh
+        normals = mesh.outward_normals  # the orientation repair, cached on the mesh
     phi = np.degrees(np.arcsin(np.clip(normals[:, 2], -1, 1)))
     cls = np.full(len(f), WALL, dtype=object)
     cls[phi >= wall_angle] = ROOF
@@ -128,9 +134,16 @@ def face_classes(mesh: BuildingMesh, *, wall_angle: float = 10.0, clearance: flo
     return cls, conf, normals
 
 
-def classify(mesh: BuildingMesh, labels: np.ndarray | None = None, *, per: str = "face",
-             method: str | None = None, params: dict | None = None, wall_angle: float = 10.0,
-             clearance: float = 1.8) -> Segmentation:
+def classify(
+    mesh: BuildingMesh,
+    labels: np.ndarray | None = None,
+    *,
+    per: str = "face",
+    method: str | None = None,
+    params: dict | None = None,
+    wall_angle: float = 10.0,
+    clearance: float = 1.8,
+) -> Segmentation:
     """Classify the faces of ``mesh`` and summarize the segments given by ``labels``.
 
     Parameters

@@ -9,6 +9,7 @@ file or building that cannot be read or segmented is reported on stderr with
 the package's message and the others go on; the exit status is 1 if any
 failed (the rest is written), 2 for usage errors.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,9 +22,19 @@ import time
 from . import __version__
 from .errors import CityMeshError
 
-FORMATS = {"gpkg": ".gpkg", "geojson": ".geojson", "fgb": ".fgb", "citygml": ".gml", "gml": ".gml",
-           "cityjson": ".city.json", "json": ".city.json", "cityjsonseq": ".city.jsonl", "dae": ".dae",
-           "collada": ".dae", "seg": ".seg"}
+FORMATS = {
+    "gpkg": ".gpkg",
+    "geojson": ".geojson",
+    "fgb": ".fgb",
+    "citygml": ".gml",
+    "gml": ".gml",
+    "cityjson": ".city.json",
+    "json": ".city.json",
+    "cityjsonseq": ".city.jsonl",
+    "dae": ".dae",
+    "collada": ".dae",
+    "seg": ".seg",
+}
 
 
 def _reader_options(args) -> dict:
@@ -110,8 +121,7 @@ def _method_params(items) -> dict:
 
 #: the writer option each output flag sets (a flag whose writer option the output's
 #: writer does not take is refused before anything is read)
-_OUTPUT_FLAGS = {"level": "--level", "version": "--citygml-version", "attributes": "--attributes",
-                 "to_crs": "--to-crs"}
+_OUTPUT_FLAGS = {"level": "--level", "version": "--citygml-version", "attributes": "--attributes", "to_crs": "--to-crs"}
 
 
 def _output_options(args, writer):
@@ -119,20 +129,26 @@ def _output_options(args, writer):
     format does not take (or None)."""
     from . import io as cio
 
-    given = {"level": args.level, "version": args.citygml_version,
-             "attributes": True if args.attributes else None, "to_crs": args.to_crs}
+    given = {
+        "level": args.level,
+        "version": args.citygml_version,
+        "attributes": True if args.attributes else None,
+        "to_crs": args.to_crs,
+    }
     given = {k: v for k, v in given.items() if v is not None}
     for name in given:
         if name not in writer.options:
             takes = sorted({w.format for w in cio.writers() if name in w.options})
-            return None, (f"{_OUTPUT_FLAGS[name]} does not apply to {writer.format} output ({args.output}); "
-                          f"it applies to: {', '.join(takes)}")
+            return None, (
+                f"{_OUTPUT_FLAGS[name]} does not apply to {writer.format} output ({args.output}); "
+                f"it applies to: {', '.join(takes)}"
+            )
     return given, None
 
 
 def cmd_segment(args) -> int:
-    from . import io as cio
     from . import batch
+    from . import io as cio
     from .api import expand_paths
     from .batch import write_errors
     from .georef import as_crs
@@ -169,8 +185,14 @@ def cmd_segment(args) -> int:
     reader_options = {k: v for k, v in (("lod", args.lod), ("crs", args.crs)) if v is not None}
     if args.skip_missing:
         reader_options["missing"] = "skip"
-    job = batch.Job(method=args.method, k=args.k, per=args.per, random_state=args.seed,
-                    params=_method_params(args.param), reader_options=reader_options)
+    job = batch.Job(
+        method=args.method,
+        k=args.k,
+        per=args.per,
+        random_state=args.seed,
+        params=_method_params(args.param),
+        reader_options=reader_options,
+    )
     try:
         job.check()
     except ValueError as exc:  # unknown method parameter or reader option: nothing was read
@@ -183,13 +205,20 @@ def cmd_segment(args) -> int:
 
     parts = Parts(f"{out}.parts", job) if args.resume else None
     failures: list = []
-    keep = [] if args.png else None         # the picture needs every building
+    keep = [] if args.png else None  # the picture needs every building
     n_done = faces = 0
     areas: dict = {}
     try:
         with cio.open_writer(out, **opts) as sink:
-            chunks = batch.run(args.inputs, job, jobs=args.jobs, progress=bar, scheduler=args.scheduler,
-                               parts_dir=f"{out}.parts" if args.scheduler else None, resume=parts)
+            chunks = batch.run(
+                args.inputs,
+                job,
+                jobs=args.jobs,
+                progress=bar,
+                scheduler=args.scheduler,
+                parts_dir=f"{out}.parts" if args.scheduler else None,
+                resume=parts,
+            )
             for item in batch.iter_buildings(chunks):
                 if isinstance(item, batch.Failure):
                     failures.append(item)
@@ -201,23 +230,27 @@ def cmd_segment(args) -> int:
                     areas[c] = areas.get(c, 0.0) + a
                 if keep is not None:
                     keep.append(item)
-            if hasattr(sink, "add_failures"):       # a GeoPackage: its "errors" layer
+            if hasattr(sink, "add_failures"):  # a GeoPackage: its "errors" layer
                 sink.add_failures(failures)
-        errors_csv = f"{out} (layer errors)" if failures and hasattr(sink, "add_failures") \
-            else write_errors(out, failures)
+        errors_csv = (
+            f"{out} (layer errors)" if failures and hasattr(sink, "add_failures") else write_errors(out, failures)
+        )
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     finally:
         bar.close()
-    if parts is not None:               # the output is in place: the kept chunks are done with
+    if parts is not None:  # the output is in place: the kept chunks are done with
         parts.clear()
     if keep:
         from .render import render_classes
+
         render_classes(keep, args.png, title=f"{args.method}: classes")
     total_area = sum(areas.values()) or 1.0
-    print(f"{n_done} buildings segmented ({args.method}), {faces} faces, "
-          f"{time.perf_counter() - t0:.1f} s -> {out}" + (f" and {args.png}" if keep else ""))
+    print(
+        f"{n_done} buildings segmented ({args.method}), {faces} faces, "
+        f"{time.perf_counter() - t0:.1f} s -> {out}" + (f" and {args.png}" if keep else "")
+    )
     for c, a in sorted(areas.items(), key=lambda kv: -kv[1]):
         print(f"  {c:<20} {a:12.1f} m2  {100 * a / total_area:5.1f} %")
     failures = [f.as_pair() for f in failures]
@@ -225,8 +258,9 @@ def cmd_segment(args) -> int:
         print(f"{len(failures)} failed: listed in {errors_csv}", file=sys.stderr)
     for what, why in failures:
         # the package's messages start with the file already
-        print(f"failed: {why}" if why.startswith(str(what).split(": ")[0]) else f"failed: {what}: {why}",
-              file=sys.stderr)
+        print(
+            f"failed: {why}" if why.startswith(str(what).split(": ")[0]) else f"failed: {what}: {why}", file=sys.stderr
+        )
     if not n_done:
         print(f"error: no building was segmented; {out} was written empty", file=sys.stderr)
         return 1
@@ -243,8 +277,9 @@ def cmd_sample_data(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="citymesh-seg",
-                                description="Segment 3D building models into roofs, walls and ground.")
+    p = argparse.ArgumentParser(
+        prog="citymesh-seg", description="Segment 3D building models into roofs, walls and ground."
+    )
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = p.add_subparsers(dest="command", required=True)
@@ -253,46 +288,79 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="one JSON object per file")
     i.add_argument("--lod", type=int, help="CityGML LoD to read (default: the highest of each building)")
     i.add_argument("--crs", help="CRS to assume instead of the file's (e.g. EPSG:25832)")
-    i.add_argument("--skip-missing", action="store_true",
-                   help="KML/KMZ: read the models that exist when some linked .dae files are missing")
+    i.add_argument(
+        "--skip-missing",
+        action="store_true",
+        help="KML/KMZ: read the models that exist when some linked .dae files are missing",
+    )
     i.set_defaults(func=cmd_info)
 
     from .segment import available_methods
+
     sg = sub.add_parser("segment", help="segment buildings, classify roof/wall/ground, export")
     sg.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")
-    sg.add_argument("-o", "--output", required=True, metavar="OUT",
-                    help="output file: .gpkg .geojson .fgb .gml .city.json .seg")
+    sg.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="output file: .gpkg .geojson .fgb .gml .city.json .seg"
+    )
     sg.add_argument("--method", default="kmeans++", choices=available_methods())
     sg.add_argument("--k", type=int, help="number of segments (default: the method's)")
-    sg.add_argument("--level", choices=["segment", "polygon", "face"],
-                    help="GIS layers: one feature per segment (default), source polygon piece or face")
-    sg.add_argument("--per", default="face", choices=["face", "segment"],
-                    help="class per face, or area-weighted vote per segment")
-    sg.add_argument("--to-crs", help="CRS of the output (default: the input's; inputs in several CRSs "
-                                     "are written in the first file's, with a warning)")
-    sg.add_argument("--attributes", action="store_true",
-                    help="GIS layers: add the input's attributes (CityGML / CityJSON) as columns")
+    sg.add_argument(
+        "--level",
+        choices=["segment", "polygon", "face"],
+        help="GIS layers: one feature per segment (default), source polygon piece or face",
+    )
+    sg.add_argument(
+        "--per", default="face", choices=["face", "segment"], help="class per face, or area-weighted vote per segment"
+    )
+    sg.add_argument(
+        "--to-crs",
+        help="CRS of the output (default: the input's; inputs in several CRSs "
+        "are written in the first file's, with a warning)",
+    )
+    sg.add_argument(
+        "--attributes",
+        action="store_true",
+        help="GIS layers: add the input's attributes (CityGML / CityJSON) as columns",
+    )
     sg.add_argument("--format", choices=sorted(FORMATS), help="output format (default: from OUT's suffix)")
-    sg.add_argument("--citygml-version", choices=["2.0", "3.0"],
-                    help="CityGML version of a .gml output (default 2.0)")
+    sg.add_argument("--citygml-version", choices=["2.0", "3.0"], help="CityGML version of a .gml output (default 2.0)")
     sg.add_argument("--lod", type=int, help="CityGML LoD to read")
     sg.add_argument("--crs", help="CRS to assume instead of the file's")
-    sg.add_argument("--skip-missing", action="store_true",
-                    help="KML/KMZ: segment the models that exist when some linked .dae files are missing")
+    sg.add_argument(
+        "--skip-missing",
+        action="store_true",
+        help="KML/KMZ: segment the models that exist when some linked .dae files are missing",
+    )
     sg.add_argument("--seed", type=int, default=0, help="random seed (default 0: reproducible)")
-    sg.add_argument("-j", "--jobs", type=_jobs, default=None, metavar="N",
-                    help="worker processes (default: the number of cores; 1: in this process). "
-                         "Large CityGML files are cut into ranges of buildings; the output is "
-                         "the same for every N")
-    sg.add_argument("--resume", action="store_true",
-                    help="keep each finished chunk in OUT.parts/; the same command run again after an "
-                         "interruption skips the chunks whose input is unchanged")
-    sg.add_argument("--scheduler", metavar="ADDRESS",
-                    help="run on an existing Dask distributed cluster (e.g. tcp://10.0.0.5:8786); "
-                         "its workers must see the output's folder (parts are left in OUT.parts/)")
+    sg.add_argument(
+        "-j",
+        "--jobs",
+        type=_jobs,
+        default=None,
+        metavar="N",
+        help="worker processes (default: the number of cores; 1: in this process). "
+        "Large CityGML files are cut into ranges of buildings; the output is "
+        "the same for every N",
+    )
+    sg.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep each finished chunk in OUT.parts/; the same command run again after an "
+        "interruption skips the chunks whose input is unchanged",
+    )
+    sg.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing Dask distributed cluster (e.g. tcp://10.0.0.5:8786); "
+        "its workers must see the output's folder (parts are left in OUT.parts/)",
+    )
     sg.add_argument("--png", help="also write a picture of the buildings coloured by class")
-    sg.add_argument("--param", action="append", metavar="KEY=VALUE",
-                    help="a parameter of the method, e.g. --param preset=building --param angle_tol=3 (repeatable)")
+    sg.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a parameter of the method, e.g. --param preset=building --param angle_tol=3 (repeatable)",
+    )
     sg.set_defaults(func=cmd_segment)
 
     sd = sub.add_parser("sample-data", help="write the sample neighbourhood (CityGML, CityJSON, Collada) into a folder")

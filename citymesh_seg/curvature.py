@@ -48,6 +48,7 @@ Everything is vectorized: per-edge numpy arithmetic, per-vertex sums with
 ``np.bincount``, the ring sums with a sparse (n, n) matrix and the 2×2
 eigenproblems with a closed form; no Python loop over vertices or faces.
 """
+
 from __future__ import annotations
 
 import logging
@@ -103,15 +104,15 @@ def edge_dihedral_signed(vertices, faces):
     starts = np.flatnonzero(np.r_[True, e_sorted[1:] != e_sorted[:-1]])
     counts = np.diff(np.r_[starts, len(e_sorted)])
     s = starts[counts == 2]
-    c1, c2 = order[s], order[s + 1]                     # flat corner ids (face * 3 + corner)
+    c1, c2 = order[s], order[s + 1]  # flat corner ids (face * 3 + corner)
     f1, f2 = c1 // 3, c2 // 3
-    keep = f1 != f2                                     # a degenerate face may use an edge twice
+    keep = f1 != f2  # a degenerate face may use an edge twice
     c1, c2, f1, f2, s = c1[keep], c2[keep], f1[keep], f2[keep], s[keep]
     # directed edge of face 1: corner k goes from f[k] to f[k + 1]
     a = f[f1, c1 % 3]
     b = f[f1, (c1 % 3 + 1) % 3]
     a2 = f[f2, c2 % 3]
-    n = face_normals(v, f)                              # zero rows for zero-area faces
+    n = face_normals(v, f)  # zero rows for zero-area faces
     flat = ~n.any(axis=1)
     n1 = n[f1]
     n2 = n[f2] * np.where(a2 == a, -1.0, 1.0)[:, None]  # same traversal: inconsistent winding
@@ -131,7 +132,7 @@ def _ring_matrix(edges: np.ndarray, n: int, rings: int) -> sp.csr_matrix:
     a = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     step = (a + a.T + eye).tocsr()
     r = step
-    for _ in range(rings - 1):                          # loop over rings, not vertices
+    for _ in range(rings - 1):  # loop over rings, not vertices
         r = r @ step
     r.data[:] = 1.0
     return r
@@ -155,11 +156,11 @@ def curvature_tensors(vertices, faces, *, rings: int = 1):
     d = v[edges[:, 1]] - v[edges[:, 0]]
     length = np.linalg.norm(d, axis=1)
     u = np.divide(d, length[:, None], out=np.zeros_like(d), where=length[:, None] > 0)
-    w = 0.5 * beta * length                             # β |e ∩ cell| for each endpoint
+    w = 0.5 * beta * length  # β |e ∩ cell| for each endpoint
     M = np.empty((n, 6))
-    for k, (i, j) in enumerate(_SYM):                   # six tensor components
+    for k, (i, j) in enumerate(_SYM):  # six tensor components
         c = w * u[:, i] * u[:, j]
-        M[:, k] = (np.bincount(edges[:, 0], c, minlength=n) + np.bincount(edges[:, 1], c, minlength=n))
+        M[:, k] = np.bincount(edges[:, 0], c, minlength=n) + np.bincount(edges[:, 1], c, minlength=n)
     cross = face_cross(v, f)
     fa = 0.5 * np.linalg.norm(cross, axis=1)
     cell = np.bincount(f.ravel(), np.repeat(fa / 3.0, 3), minlength=n)
@@ -219,7 +220,7 @@ def vertex_curvatures(vertices, faces, *, rings: int = 1):
     mean = 0.5 * (a + c)
     rad = np.hypot(0.5 * (a - c), b)
     lam1, lam2 = mean - rad, mean + rad
-    phi = 0.5 * np.arctan2(2.0 * b, a - c)              # angle of the λ2 eigenvector in (t1, t2)
+    phi = 0.5 * np.arctan2(2.0 * b, a - c)  # angle of the λ2 eigenvector in (t1, t2)
     e2 = np.cos(phi)[:, None] * t1 + np.sin(phi)[:, None] * t2
     e1 = -np.sin(phi)[:, None] * t1 + np.cos(phi)[:, None] * t2
     # the curvature of an eigenvalue lies along the other eigenvector

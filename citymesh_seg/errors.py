@@ -6,6 +6,7 @@ line) and, where there is one, the fix::
     InputError("b.gml", "posList has 10 numbers, not a multiple of srsDimension=3",
                where="gml:Polygon 'P1' (line 42)", fix="check srsDimension")
 """
+
 from __future__ import annotations
 
 
@@ -66,5 +67,5 @@ def require(module: str, extra: str, what: str):
         return importlib.import_module(module)
     except ImportError:
         raise MissingDependencyError(
-            f"{what} needs {module.split('.')[0]}, which is not installed: "
-            f"pip install 'citymesh_seg[{extra}]'") from None
+            f"{what} needs {module.split('.')[0]}, which is not installed: pip install 'citymesh_seg[{extra}]'"
+        ) from None

@@ -27,27 +27,45 @@ Rand Index
 All computations use a sparse contingency table: O(m) time and memory
 whatever the number of segments, never a loop or an array over face pairs.
 """
+
 from __future__ import annotations
 
 import logging
 import os
 import re
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["rand_index_error", "psb_meshes", "psb_rand_index", "psb_human_rand_index",
-           "psb_category", "PSB_CATEGORIES"]
+__all__ = ["rand_index_error", "psb_meshes", "psb_rand_index", "psb_human_rand_index", "psb_category", "PSB_CATEGORIES"]
 
 #: first mesh id of each Princeton benchmark category (20 meshes each; 261-280 Spring excluded)
-PSB_CATEGORIES = {1: "Human", 21: "Cup", 41: "Glasses", 61: "Airplane", 81: "Ant", 101: "Chair",
-                  121: "Octopus", 141: "Table", 161: "Teddy", 181: "Hand", 201: "Plier",
-                  221: "Fish", 241: "Bird", 261: "Spring", 281: "Armadillo", 301: "Bust",
-                  321: "Mech", 341: "Bearing", 361: "Vase", 381: "Fourleg"}
+PSB_CATEGORIES = {
+    1: "Human",
+    21: "Cup",
+    41: "Glasses",
+    61: "Airplane",
+    81: "Ant",
+    101: "Chair",
+    121: "Octopus",
+    141: "Table",
+    161: "Teddy",
+    181: "Hand",
+    201: "Plier",
+    221: "Fish",
+    241: "Bird",
+    261: "Spring",
+    281: "Armadillo",
+    301: "Bust",
+    321: "Mech",
+    341: "Bearing",
+    361: "Vase",
+    381: "Fourleg",
+}
 
 
 def _codes(labels, name: str) -> np.ndarray:
@@ -87,12 +105,12 @@ def rand_index_error(labels_a, labels_b, weights=None) -> float:
     if m < 2:
         return 0.0
     w2 = float(w @ w)
-    total = 0.5 * (float(w.sum()) ** 2 - w2)            # Σ_{f<g} w_f w_g
+    total = 0.5 * (float(w.sum()) ** 2 - w2)  # Σ_{f<g} w_f w_g
     if not total > 0:
         return 0.0
     sa = np.bincount(a, w)
     sb = np.bincount(b, w)
-    joint = sp.coo_matrix((w, (a, b)), shape=(len(sa), len(sb))).tocsr()   # sums duplicates
+    joint = sp.coo_matrix((w, (a, b)), shape=(len(sa), len(sb))).tocsr()  # sums duplicates
     same_a = 0.5 * (float(sa @ sa) - w2)
     same_b = 0.5 * (float(sb @ sb) - w2)
     same_ab = 0.5 * (float(joint.data @ joint.data) - w2)
@@ -113,8 +131,10 @@ def _psb_root(data_dir) -> Path:
     for cand in (d, d / "psb"):
         if (cand / "off").is_dir() and (cand / "seg").is_dir():
             return cand
-    raise FileNotFoundError(f"no Princeton benchmark data (off/ and seg/ folders) in {d} or {d / 'psb'}; "
-                            f"pass the shared data folder (shared/data) or its psb/ folder")
+    raise FileNotFoundError(
+        f"no Princeton benchmark data (off/ and seg/ folders) in {d} or {d / 'psb'}; "
+        f"pass the shared data folder (shared/data) or its psb/ folder"
+    )
 
 
 def _seg_index(path: Path) -> int:
@@ -135,12 +155,15 @@ def psb_meshes(data_dir) -> Iterator[tuple[str, Path, list[Path]]]:
     by their number: ``<id>_0.seg`` first)
     """
     root = _psb_root(data_dir)
-    offs = sorted(root.glob("off/*.off"), key=lambda p: (not p.stem.isdigit(), int(p.stem) if p.stem.isdigit() else 0, p.stem))
+    offs = sorted(
+        root.glob("off/*.off"), key=lambda p: (not p.stem.isdigit(), int(p.stem) if p.stem.isdigit() else 0, p.stem)
+    )
     for off in offs:
         segs = sorted((root / "seg" / off.stem).glob("*.seg"), key=lambda p: (_seg_index(p), p.name))
         if not segs:
-            logger.warning("benchmark mesh %s has no human segmentations in %s; skipped",
-                           off.stem, root / "seg" / off.stem)
+            logger.warning(
+                "benchmark mesh %s has no human segmentations in %s; skipped", off.stem, root / "seg" / off.stem
+            )
             continue
         yield off.stem, off, segs
 
@@ -148,12 +171,15 @@ def psb_meshes(data_dir) -> Iterator[tuple[str, Path, list[Path]]]:
 def _as_labels(seg, m: int | None):
     if isinstance(seg, (str, os.PathLike)):
         from .io.segfile import read_seg
+
         lab, name = read_seg(seg), os.fspath(seg)
     else:
         lab, name = np.asarray(seg), "a human segmentation"
     if m is not None and len(lab) != m:
-        raise ValueError(f"{name} labels {len(lab)} faces, the segmentation has {m}; "
-                         f"the .seg must come from the same mesh, faces in file order")
+        raise ValueError(
+            f"{name} labels {len(lab)} faces, the segmentation has {m}; "
+            f"the .seg must come from the same mesh, faces in file order"
+        )
     return lab
 
 
@@ -189,5 +215,5 @@ def psb_human_rand_index(human_segs: Sequence, areas=None) -> float:
         raise ValueError(f"the human baseline needs two or more segmentations, got {len(labs)}")
     scores = []
     for i, li in enumerate(labs):
-        scores.append(psb_rand_index(li, labs[:i] + labs[i + 1:], areas))
+        scores.append(psb_rand_index(li, labs[:i] + labs[i + 1 :], areas))
     return float(np.mean(scores))

@@ -6,6 +6,7 @@ geodesic (graph) distances over it.
 
 Shapes: ``vertices (n, 3) float64`` and ``faces (m, 3) int64``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -163,14 +164,15 @@ def dijkstra_chunks(graph: sp.csr_matrix, sources, callback=None, fraction=(0.0,
     n = graph.shape[0]
     chunk = max(1, DIJKSTRA_CHUNK_ELEMENTS // max(n, 1))
     f0, f1 = fraction
-    for i in range(0, len(sources), chunk):            # loop over chunks of sources
+    for i in range(0, len(sources), chunk):  # loop over chunks of sources
         if callback is not None:
             callback(f0 + (f1 - f0) * i / max(len(sources), 1), f"{label} {i}/{len(sources)}")
-        yield i, dijkstra(graph, directed=True, indices=sources[i:i + chunk])
+        yield i, dijkstra(graph, directed=True, indices=sources[i : i + chunk])
 
 
-def geodesic_distances(graph: sp.csr_matrix, sources, targets=None, vertices=None,
-                       callback=None, fraction=(0.0, 1.0)) -> np.ndarray:
+def geodesic_distances(
+    graph: sp.csr_matrix, sources, targets=None, vertices=None, callback=None, fraction=(0.0, 1.0)
+) -> np.ndarray:
     """Graph geodesic distances from ``sources`` (Dijkstra in chunks of sources).
 
     Parameters
@@ -192,7 +194,7 @@ def geodesic_distances(graph: sp.csr_matrix, sources, targets=None, vertices=Non
     tg = np.arange(graph.shape[0]) if targets is None else np.asarray(targets, dtype=np.int64)
     out = np.empty((len(sources), len(tg)))
     for i, d in dijkstra_chunks(graph, sources, callback, fraction):
-        out[i:i + len(d)] = d if targets is None else d[:, tg]
+        out[i : i + len(d)] = d if targets is None else d[:, tg]
     if vertices is not None and len(out) and not np.isfinite(out).all():
         r, c = np.nonzero(~np.isfinite(out))
         out[r, c] = np.linalg.norm(vertices[sources[r]] - vertices[tg[c]], axis=1)

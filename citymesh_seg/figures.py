@@ -8,6 +8,7 @@ computed: ``Segmentation.parts`` / ``segments`` and the GIS layer writer read
 them). One module that ``classify``, ``result`` and the writers import, so none
 imports another to reach them.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -94,6 +95,16 @@ def group_figures(gid, n, areas, normals, confidence, centroids, z_low, z_high) 
     z_max = np.full(n, -np.inf)
     np.minimum.at(z_min, gid, z_low)
     np.maximum.at(z_max, gid, z_high)
-    return {"area": area, "normal_sum": wn, "mean_normal": mean_n, "slope": slope, "azimuth": az,
-            "confidence_sum": conf_sum, "confidence": conf, "center": center, "z_min": z_min,
-            "z_max": z_max, "n_faces": count}
+    return {
+        "area": area,
+        "normal_sum": wn,
+        "mean_normal": mean_n,
+        "slope": slope,
+        "azimuth": az,
+        "confidence_sum": conf_sum,
+        "confidence": conf,
+        "center": center,
+        "z_min": z_min,
+        "z_max": z_max,
+        "n_faces": count,
+    }

@@ -10,6 +10,7 @@ Conventions
   the local UTM zone of the data (same datum), keeping the vertical CRS when the
   source is compound, or a user-given ``target_crs``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -32,9 +33,14 @@ log = logging.getLogger(__name__)
 
 #: AdV (German surveying authorities) CRS names used in CityGML from Germany.
 _ADV_HORIZONTAL = {
-    "ETRS89_UTM32": 25832, "ETRS89_UTM33": 25833,
-    "DE_DHDN_3GK2": 31466, "DE_DHDN_3GK3": 31467, "DE_DHDN_3GK4": 31468, "DE_DHDN_3GK5": 31469,
-    "ETRS89_3GK3": 5677, "ETRS89_GK3": 5677,
+    "ETRS89_UTM32": 25832,
+    "ETRS89_UTM33": 25833,
+    "DE_DHDN_3GK2": 31466,
+    "DE_DHDN_3GK3": 31467,
+    "DE_DHDN_3GK4": 31468,
+    "DE_DHDN_3GK5": 31469,
+    "ETRS89_3GK3": 5677,
+    "ETRS89_GK3": 5677,
 }
 _ADV_VERTICAL = {"DE_DHHN2016_NH": 7837, "DE_DHHN92_NH": 5783, "DE_DHHN12_NOH": 5784}
 
@@ -103,7 +109,7 @@ def parse_srs(name: str) -> Srs:
     codes = [int(c) for c in _EPSG_CODE.findall(s)]
     try:
         if low.startswith("urn:adv:crs:"):
-            parts = s[len("urn:adv:crs:"):].split("*")
+            parts = s[len("urn:adv:crs:") :].split("*")
             h = _ADV_HORIZONTAL.get(parts[0])
             if h is None:
                 raise CRSError(None, f"unknown AdV CRS {s!r}", fix="give the CRS with crs='EPSG:…'")
@@ -120,9 +126,9 @@ def parse_srs(name: str) -> Srs:
     except CRSError:
         raise
     except Exception as exc:  # pyproj raises several types
-        raise CRSError(None, f"unknown CRS {s!r} ({exc})",
-                       fix="give the CRS explicitly, e.g. crs='EPSG:25832'") from None
-
+        raise CRSError(
+            None, f"unknown CRS {s!r} ({exc})", fix="give the CRS explicitly, e.g. crs='EPSG:25832'"
+        ) from None
 
 
 def as_crs(value, path=None, name: str = "crs"):
@@ -151,8 +157,9 @@ def warn_dropped(path, name: str, srs: Srs) -> None:
     if not srs.dropped or (str(path), name) in _WARNED:
         return
     _WARNED.add((str(path), name))
-    log.warning("%s: srsName %r: %s left out; read in %s with Z as given",
-                path, name, ", ".join(srs.dropped), srs.crs.name)
+    log.warning(
+        "%s: srsName %r: %s left out; read in %s with Z as given", path, name, ", ".join(srs.dropped), srs.crs.name
+    )
 
 
 def _lat_first(crs: pyproj.CRS) -> bool:
@@ -256,11 +263,13 @@ def _missing_grid_note(group, src, dst) -> str | None:
     grids = [g.short_name for g in op.grids if not g.available]
     used = group.transformers[0].description if group.transformers else "none"
     acc = group.transformers[0].accuracy if group.transformers else -1
-    return (f"{src.name} -> {dst.name}: the most accurate transformation needs the grid(s) "
-            f"{', '.join(grids) or op.name}, which are not installed; using '{used}'"
-            f"{f' (accuracy {acc} m)' if acc and acc > 0 else ''}. Get them with `pyproj sync --file "
-            f"{grids[0] if grids else 'NAME'}` (or PROJ_NETWORK=ON, or the system PROJ data directory: "
-            f"Debian's proj-data package in /usr/share/proj)")
+    return (
+        f"{src.name} -> {dst.name}: the most accurate transformation needs the grid(s) "
+        f"{', '.join(grids) or op.name}, which are not installed; using '{used}'"
+        f"{f' (accuracy {acc} m)' if acc and acc > 0 else ''}. Get them with `pyproj sync --file "
+        f"{grids[0] if grids else 'NAME'}` (or PROJ_NETWORK=ON, or the system PROJ data directory: "
+        f"Debian's proj-data package in /usr/share/proj)"
+    )
 
 
 @lru_cache(maxsize=64)
@@ -268,7 +277,7 @@ def _transformer(src_wkt: str, dst_wkt: str) -> pyproj.Transformer:
     _add_system_grids()
     src, dst = pyproj.CRS(src_wkt), pyproj.CRS(dst_wkt)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)   # pyproj's own "best transformation" warning
+        warnings.simplefilter("ignore", UserWarning)  # pyproj's own "best transformation" warning
         group = TransformerGroup(src, dst, always_xy=True)
     note = _missing_grid_note(group, src, dst)
     if note and note not in _WARNED_GRIDS:
@@ -294,8 +303,11 @@ def transform(points: np.ndarray, src: pyproj.CRS, dst: pyproj.CRS) -> np.ndarra
     x, y, z = transformer(src, dst).transform(p[:, 0], p[:, 1], p[:, 2])
     out = np.stack([np.asarray(x), np.asarray(y), np.asarray(z)], axis=1)
     if not np.isfinite(out).all():
-        raise CRSError(None, f"transform from {src.name} to {dst.name} gave non-finite coordinates",
-                       fix="check the CRS and the axis order of the input")
+        raise CRSError(
+            None,
+            f"transform from {src.name} to {dst.name} gave non-finite coordinates",
+            fix="check the CRS and the axis order of the input",
+        )
     return out
 
 
@@ -350,8 +362,11 @@ def to_metric(points: np.ndarray, crs, target_crs=None):
     if target_crs is not None:
         dst = as_crs(target_crs, name="target_crs")
         if horizontal(dst).is_geographic:
-            raise CRSError(None, f"target_crs {dst.name} is geographic",
-                           fix="segmentation needs a metric CRS; give a projected one, e.g. a UTM zone")
+            raise CRSError(
+                None,
+                f"target_crs {dst.name} is geographic",
+                fix="segmentation needs a metric CRS; give a projected one, e.g. a UTM zone",
+            )
         return transform(points, crs, dst), dst
     if not is_geographic(crs):
         return np.asarray(points, dtype=np.float64), crs

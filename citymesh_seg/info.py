@@ -2,6 +2,7 @@
 
 One pass over the file's buildings (streaming: one building in memory at a time).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -57,8 +58,9 @@ def file_info(path, **options) -> dict:
         "truth_classes": dict(sorted(classes.items())),
         "skipped": n_skip,
         "skipped_polygons": [list(s) for s in skipped],
-        "failed": [[str(w), str(m)] for key in ("failed_buildings", "failed_features")
-                   for w, m in (meta.get(key) or ())],
+        "failed": [
+            [str(w), str(m)] for key in ("failed_buildings", "failed_features") for w, m in (meta.get(key) or ())
+        ],
         "skipped_geometries": len(skipped_geoms),
         "skipped_geometry_list": [list(map(str, g)) for g in skipped_geoms[:20]],
     }
@@ -67,7 +69,11 @@ def file_info(path, **options) -> dict:
 def format_info(info: dict) -> str:
     """Human-readable block for one file's summary."""
     crs = info["crs"]
-    crs_s = f"EPSG:{crs['epsg']} ({crs['name']})" if crs and crs["epsg"] else (crs["name"] if crs else "none (not georeferenced)")
+    crs_s = (
+        f"EPSG:{crs['epsg']} ({crs['name']})"
+        if crs and crs["epsg"]
+        else (crs["name"] if crs else "none (not georeferenced)")
+    )
     lines = [
         f"{info['path']}",
         f"  format     {info['format']} {info['version'] or ''}".rstrip(),
@@ -84,8 +90,12 @@ def format_info(info: dict) -> str:
     if info["bbox"]:
         b = info["bbox"]
         digits = 7 if crs and georef_is_degrees(info) else 3
-        lines.append("  bbox       " + " ".join(f"{x:.{digits}f}" for x in b[:3]) + "  ..  "
-                     + " ".join(f"{x:.{digits}f}" for x in b[3:]))
+        lines.append(
+            "  bbox       "
+            + " ".join(f"{x:.{digits}f}" for x in b[:3])
+            + "  ..  "
+            + " ".join(f"{x:.{digits}f}" for x in b[3:])
+        )
     if info["truth_classes"]:
         lines.append("  classes    " + ", ".join(f"{k} {v}" for k, v in info["truth_classes"].items()))
     lines.append(f"  skipped    {info['skipped']} degenerate polygon(s)")
@@ -96,8 +106,10 @@ def format_info(info: dict) -> str:
         for what, why in info["failed"][:5]:
             lines.append(f"             {what}: {why}")
     if info.get("skipped_geometries"):
-        lines.append(f"             {info['skipped_geometries']} duplicate geometr"
-                     f"{'y' if info['skipped_geometries'] == 1 else 'ies'} (same surfaces at the same LoD)")
+        lines.append(
+            f"             {info['skipped_geometries']} duplicate geometr"
+            f"{'y' if info['skipped_geometries'] == 1 else 'ies'} (same surfaces at the same LoD)"
+        )
         for row in info["skipped_geometry_list"][:5]:
             lines.append("             " + ": ".join(row))
     return "\n".join(lines)

@@ -4,12 +4,14 @@ Real coordinates are ``vertices + origin``; all geometry is computed in the loca
 coordinates so that 6-7 digit projected coordinates keep their float64 precision.
 A mesh is immutable: its arrays are read-only and derived quantities are cached.
 """
+
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import pyproj
@@ -81,7 +83,9 @@ class BuildingMesh:
         fp = np.arange(len(f)) if self.face_polygon is None else self.face_polygon
         set_(self, "face_polygon", _frozen(fp, np.int64))
         if len(self.face_polygon) != len(f):
-            raise ValueError(f"face_polygon of building {self.id} has {len(self.face_polygon)} entries for {len(f)} faces")
+            raise ValueError(
+                f"face_polygon of building {self.id} has {len(self.face_polygon)} entries for {len(f)} faces"
+            )
         for name in ("truth", "truth_surface"):
             val = getattr(self, name)
             if val is not None:
@@ -92,7 +96,7 @@ class BuildingMesh:
         set_(self, "polygons", tuple(self.polygons))
         set_(self, "skipped", tuple(self.skipped))
         set_(self, "attributes", MappingProxyType(dict(self.attributes)))
-        for name in ("crs", "source_crs"):      # "EPSG:25832" -> pyproj.CRS
+        for name in ("crs", "source_crs"):  # "EPSG:25832" -> pyproj.CRS
             val = getattr(self, name)
             if val is not None and not isinstance(val, pyproj.CRS):
                 try:
@@ -127,8 +131,18 @@ class BuildingMesh:
 
     # ------------------------------------------------------------------ build
     @classmethod
-    def from_polygons(cls, id: str, polygons: Sequence[SourcePolygon], *, origin=None,
-                      crs=None, source_crs=None, attributes=None, skipped=(), tol=None):
+    def from_polygons(
+        cls,
+        id: str,
+        polygons: Sequence[SourcePolygon],
+        *,
+        origin=None,
+        crs=None,
+        source_crs=None,
+        attributes=None,
+        skipped=(),
+        tol=None,
+    ):
         """Triangulate source polygons (rings in *real* coordinates) into a mesh.
 
         ``origin`` defaults to the minimum corner of the points, rounded to whole
@@ -140,32 +154,45 @@ class BuildingMesh:
         if origin is None:
             origin = np.floor(np.concatenate(allpts).min(axis=0)) if allpts else np.zeros(3)
         origin = np.asarray(origin, dtype=np.float64)
-        local = [replace(p, rings=tuple(_frozen(np.asarray(r, np.float64) - origin) for r in p.rings))
-                 for p in polygons]
+        local = [
+            replace(p, rings=tuple(_frozen(np.asarray(r, np.float64) - origin) for r in p.rings)) for p in polygons
+        ]
         extent = float(np.ptp(np.concatenate(allpts), axis=0).max()) if allpts else 1.0
         tol = max(extent * 1e-9, 1e-9) if tol is None else tol
         vertices, faces, face_polygon, kept, bad = triangulate(local, tol)
         kept_polys = tuple(local[i] for i in kept)
-        skipped = tuple(skipped) + tuple(
-            (local[i].id or f"{id}/polygon{i}", reason) for i, reason in bad)
+        skipped = tuple(skipped) + tuple((local[i].id or f"{id}/polygon{i}", reason) for i, reason in bad)
         truth = truth_surface = None
         if any(p.truth for p in kept_polys):
             pt = np.array([p.truth or "" for p in kept_polys], dtype=object)
             ps = np.array([p.truth_surface or "" for p in kept_polys], dtype=object)
             truth, truth_surface = pt[face_polygon].astype(str), ps[face_polygon].astype(str)
-        return cls(id=id, vertices=vertices, faces=faces, origin=origin, crs=crs,
-                   face_polygon=face_polygon, polygons=kept_polys, truth=truth,
-                   truth_surface=truth_surface, source_crs=source_crs, skipped=skipped,
-                   attributes=attributes or {})
+        return cls(
+            id=id,
+            vertices=vertices,
+            faces=faces,
+            origin=origin,
+            crs=crs,
+            face_polygon=face_polygon,
+            polygons=kept_polys,
+            truth=truth,
+            truth_surface=truth_surface,
+            source_crs=source_crs,
+            skipped=skipped,
+            attributes=attributes or {},
+        )
 
-    def replace(self, **changes) -> "BuildingMesh":
+    def replace(self, **changes) -> BuildingMesh:
         """A new mesh with some fields changed (caches are not carried over)."""
         return replace(self, **changes)
 
-    def without_truth(self) -> "BuildingMesh":
+    def without_truth(self) -> BuildingMesh:
         """The same mesh with ``truth`` and ``truth_surface`` removed."""
-        return self.replace(truth=None, truth_surface=None,
-                            polygons=tuple(replace(p, truth=None, truth_surface=None) for p in self.polygons))
+        return self.replace(
+            truth=None,
+            truth_surface=None,
+            polygons=tuple(replace(p, truth=None, truth_surface=None) for p in self.polygons),
+        )
 
     # ---------------------------------------------------------------- derived
     @property
@@ -252,5 +279,7 @@ class BuildingMesh:
 
     def __repr__(self):
         crs = self.crs.to_string() if self.crs is not None else None
-        return (f"BuildingMesh(id={self.id!r}, vertices={self.n_vertices}, faces={self.n_faces}, "
-                f"polygons={len(self.polygons)}, crs={crs})")
+        return (
+            f"BuildingMesh(id={self.id!r}, vertices={self.n_vertices}, faces={self.n_faces}, "
+            f"polygons={len(self.polygons)}, crs={crs})"
+        )

@@ -10,6 +10,7 @@ Orientation does not change under translation and uniform positive scaling, so
 (``BuildingMesh.face_flip``) to the normalized mesh instead of computing it again:
 ``orient()`` runs once per building across the segmenters and ``classify``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -68,11 +69,16 @@ def normalize(mesh: BuildingMesh, *, with_orientation: bool = False) -> tuple[Bu
         raise ValueError(f"building {mesh.id} has zero extent; it cannot be normalized")
     tf = Normalization(centroid=g, scale=1.0 / r)
     attrs = dict(mesh.attributes)
-    attrs["normalization"] = {"centroid": g.tolist(), "scale": tf.scale,
-                              "origin": mesh.origin.tolist()}
+    attrs["normalization"] = {"centroid": g.tolist(), "scale": tf.scale, "origin": mesh.origin.tolist()}
     polygons = tuple(replace(p, rings=tuple(tf.apply(r) for r in p.rings)) for p in mesh.polygons)
-    out = mesh.replace(vertices=tf.apply(mesh.vertices), origin=np.zeros(3), crs=None,
-                       source_crs=None, polygons=polygons, attributes=attrs)
+    out = mesh.replace(
+        vertices=tf.apply(mesh.vertices),
+        origin=np.zeros(3),
+        crs=None,
+        source_crs=None,
+        polygons=polygons,
+        attributes=attrs,
+    )
     if with_orientation:
         # BuildingMesh caches derived arrays as functools.cached_property values in the
         # instance __dict__ (the frozen dataclass does not block that): seed the cache

@@ -23,6 +23,7 @@ A mesh orients itself once: ``BuildingMesh.face_flip`` caches ``orient()`` and
 hands the flips on to the normalized copy (they do not change under translation and
 uniform scaling), so segmenters and ``classify`` share one ``orient()`` per building.
 """
+
 from __future__ import annotations
 
 import numpy as np

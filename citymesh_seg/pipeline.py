@@ -1,4 +1,5 @@
 """One building from mesh to Segmentation: segment with a registered method, then classify."""
+
 from __future__ import annotations
 
 import logging
@@ -36,8 +37,16 @@ def make_segmenter(method: str = "kmeans++", *, k=None, random_state=None, **par
     return seg
 
 
-def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None = None, per: str = "face",
-                 random_state=None, progress=None, **params) -> Segmentation:
+def segment_mesh(
+    mesh: BuildingMesh,
+    method: str = "kmeans++",
+    *,
+    k: int | None = None,
+    per: str = "face",
+    random_state=None,
+    progress=None,
+    **params,
+) -> Segmentation:
     """Segment ``mesh`` with ``method`` and classify its faces.
 
     Parameters
@@ -57,12 +66,21 @@ def segment_mesh(mesh: BuildingMesh, method: str = "kmeans++", *, k: int | None 
     if k is not None and mesh.n_faces < int(k):
         raise ValueError(f"n_segments={k} exceeds the {mesh.n_faces} faces of building {mesh.id}")
     default_k = seg.get_params().get("n_segments")
-    if k is None and "n_segments" not in params and isinstance(default_k, (int, np.integer)) \
-            and 0 < mesh.n_faces < default_k:
+    if (
+        k is None
+        and "n_segments" not in params
+        and isinstance(default_k, (int, np.integer))
+        and 0 < mesh.n_faces < default_k
+    ):
         # the method's default K on a building smaller than K (a shed of 4 triangles):
         # one segment per face, not a failure; a K the user asked for is not changed
-        log.info("building %s has %d faces, fewer than the default K = %d: K = %d",
-                 mesh.id, mesh.n_faces, default_k, mesh.n_faces)
+        log.info(
+            "building %s has %d faces, fewer than the default K = %d: K = %d",
+            mesh.id,
+            mesh.n_faces,
+            default_k,
+            mesh.n_faces,
+        )
         seg.set_params(n_segments=int(mesh.n_faces))
     labels = seg.fit(mesh, progress=progress).labels_
     return classify(mesh, labels, per=per, method=method, params=seg.get_params())

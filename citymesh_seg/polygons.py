@@ -6,6 +6,7 @@ projected onto the plane of the exterior's Newell normal, earcut triangulates th
 Degenerate polygons (fewer than 3 distinct points, zero area) are not dropped
 silently: they are returned in ``skipped`` with the reason.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -36,7 +37,6 @@ class SourcePolygon:
         """Area with holes subtracted (Newell), squared units."""
         a = [np.linalg.norm(newell(r)) * 0.5 for r in self.rings]
         return float(a[0] - sum(a[1:]))
-
 
     @property
     def planarity(self) -> float:
@@ -97,17 +97,17 @@ def _triangulate_2d(uv: np.ndarray, ends: np.ndarray) -> np.ndarray:
     starts = np.r_[0, ends[:-1]].astype(np.int64)
     rings = [uv[a:b] for a, b in zip(starts, ends.astype(np.int64))]
     poly = shapely.Polygon(rings[0], rings[1:])
-    if not poly.is_valid:           # GEOS needs a valid polygon; earcut copes with more
+    if not poly.is_valid:  # GEOS needs a valid polygon; earcut copes with more
         return np.asarray(mapbox_earcut.triangulate_float64(uv, ends), dtype=np.int64)
     tri = shapely.get_coordinates(shapely.get_parts(shapely.constrained_delaunay_triangles(poly)))
-    tri = tri.reshape(-1, 4, 2)[:, :3].reshape(-1, 2)     # closed triangles: drop the repeat
+    tri = tri.reshape(-1, 4, 2)[:, :3].reshape(-1, 2)  # closed triangles: drop the repeat
     # back to indices: the triangulation adds no points, every corner is a ring vertex;
     # numpy orders complex numbers lexicographically (real, then imaginary part)
     key = uv[:, 0] + 1j * uv[:, 1]
     order = np.argsort(key, kind="stable")
     pos = np.clip(np.searchsorted(key[order], tri[:, 0] + 1j * tri[:, 1]), 0, len(uv) - 1)
     hit = uv[order[pos]]
-    if not ((hit[:, 0] == tri[:, 0]) & (hit[:, 1] == tri[:, 1])).all():   # GEOS moved a point: be safe
+    if not ((hit[:, 0] == tri[:, 0]) & (hit[:, 1] == tri[:, 1])).all():  # GEOS moved a point: be safe
         return np.asarray(mapbox_earcut.triangulate_float64(uv, ends), dtype=np.int64)
     return order[pos].astype(np.int64)
 
@@ -148,10 +148,10 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndar
     if (cnt == 1).all():
         return out
     starts = np.r_[0, np.cumsum(count)[:-1]]
-    for g in np.flatnonzero(cnt > 1):          # only polygons that collide (rare): exact check
-        classes: list[tuple[np.ndarray, list]] = []   # (sorted points, members) of equal polygons
+    for g in np.flatnonzero(cnt > 1):  # only polygons that collide (rare): exact check
+        classes: list[tuple[np.ndarray, list]] = []  # (sorted points, members) of equal polygons
         for j in np.flatnonzero(inv == g):
-            a = q[starts[j]:starts[j] + count[j]]
+            a = q[starts[j] : starts[j] + count[j]]
             a = a[np.lexsort(a.T[::-1])]
             for pts_, mem in classes:
                 if np.array_equal(pts_, a):
@@ -160,7 +160,7 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndar
             else:
                 classes.append((a, [j]))
         for _, mem in classes:
-            keep = next((j for j in mem if polys[j].truth), mem[0])   # keep a labeled copy
+            keep = next((j for j in mem if polys[j].truth), mem[0])  # keep a labeled copy
             for j in mem:
                 if j != keep:
                     out[j] = keep
@@ -194,8 +194,9 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     else:
         distinct = np.zeros(len(polygons), np.int64)
     cand = [i for i in range(len(polygons)) if distinct[i] >= 3]
-    skipped += [(i, f"exterior ring has {distinct[i]} distinct points") for i in range(len(polygons))
-                if distinct[i] < 3]
+    skipped += [
+        (i, f"exterior ring has {distinct[i]} distinct points") for i in range(len(polygons)) if distinct[i] < 3
+    ]
     rings = [r for i in cand for r in polygons[i].rings if len(r) >= 3]
     ring_poly = np.array([j for j, i in enumerate(cand) for r in polygons[i].rings if len(r) >= 3], dtype=np.int64)
     if not rings:
@@ -236,8 +237,9 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
             continue
         if dup_of[j] >= 0:
             o = cand[dup_of[j]]
-            skipped.append((i, f"duplicate of polygon {polygons[o].id or o} (the same points: "
-                               "a double-sided or repeated face)"))
+            skipped.append(
+                (i, f"duplicate of polygon {polygons[o].id or o} (the same points: a double-sided or repeated face)")
+            )
             continue
         r0, r1 = poly_first_ring[j], poly_ring_end[j]
         p0 = ring_start[r0]

@@ -1,4 +1,5 @@
 """Pictures of segmentations: faces coloured by class (matplotlib, off-screen)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -50,8 +51,11 @@ def render_classes(results, path, *, title=None, elev=35.0, azim=-60.0, size=(10
         lo, hi = np.minimum(lo, tri.reshape(-1, 3).min(0)), np.maximum(hi, tri.reshape(-1, 3).max(0))
         seen.update(seg.classes.tolist())
     # one collection, so faces of all buildings are depth-sorted together
-    ax.add_collection3d(Poly3DCollection(np.concatenate(tris), facecolors=np.concatenate(colors),
-                                         edgecolors=(0, 0, 0, 0.15), linewidths=0.2))
+    ax.add_collection3d(
+        Poly3DCollection(
+            np.concatenate(tris), facecolors=np.concatenate(colors), edgecolors=(0, 0, 0, 0.15), linewidths=0.2
+        )
+    )
     ext = np.maximum(hi - lo, 1e-9)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])

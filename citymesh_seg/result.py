@@ -1,4 +1,5 @@
 """Segmentation: the result of segmenting and classifying one building."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
@@ -33,8 +34,12 @@ class Segmentation:
     @classmethod
     def build(cls, mesh, labels, classes, confidence, normals, method=None, params=None):
         _, lab = np.unique(np.asarray(labels, np.int64), return_inverse=True)
-        arrs = [lab.astype(np.int64), np.asarray(classes, dtype=str), np.asarray(confidence, np.float64),
-                np.asarray(normals, np.float64)]
+        arrs = [
+            lab.astype(np.int64),
+            np.asarray(classes, dtype=str),
+            np.asarray(confidence, np.float64),
+            np.asarray(normals, np.float64),
+        ]
         for a in arrs:
             a.setflags(write=False)
         return cls(mesh, *arrs, method=method, params=dict(params or {}))
@@ -69,9 +74,10 @@ class Segmentation:
         """
         mesh = self.mesh
         z = mesh.vertices[mesh.faces][:, :, 2] + mesh.origin[2]
-        out = group_figures(groups, n, mesh.face_areas, self.normals, self.confidence, mesh.face_centroids,
-                            z.min(axis=1), z.max(axis=1))
-        face = np.zeros(n, np.int64)              # the first face of each group
+        out = group_figures(
+            groups, n, mesh.face_areas, self.normals, self.confidence, mesh.face_centroids, z.min(axis=1), z.max(axis=1)
+        )
+        face = np.zeros(n, np.int64)  # the first face of each group
         face[groups[::-1]] = np.arange(len(groups))[::-1]
         out["segment"] = self.labels[face]
         out["class"] = self.classes[face]
@@ -113,9 +119,17 @@ class Segmentation:
         seg_cls = names[tally.argmax(axis=1)] if s else names[:0]
         # a segment of zero area has confidence 1 (the layers' features: the mean of their faces)
         conf = np.divide(f["confidence_sum"], f["area"], out=np.ones(s), where=f["area"] > 0)
-        return {"segment": np.arange(s), "area": f["area"], "mean_normal": f["mean_normal"],
-                "slope": f["slope"], "azimuth": f["azimuth"], "z_min": f["z_min"], "z_max": f["z_max"],
-                "class": seg_cls, "confidence": conf}
+        return {
+            "segment": np.arange(s),
+            "area": f["area"],
+            "mean_normal": f["mean_normal"],
+            "slope": f["slope"],
+            "azimuth": f["azimuth"],
+            "z_min": f["z_min"],
+            "z_max": f["z_max"],
+            "class": seg_cls,
+            "confidence": conf,
+        }
 
     def class_areas(self) -> dict[str, float]:
         """Total face area per class."""

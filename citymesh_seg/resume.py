@@ -11,6 +11,7 @@ A chunk's key is the SHA-256 of its input bytes (the file, or its byte range),
 of the Job (method, parameters, reader options) and of the package version: a
 changed file, option or version recomputes the chunk.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -74,8 +75,10 @@ class Parts:
 
     def save(self, res) -> None:
         data, key = self._paths(res.chunk)
-        for path, write in ((data, lambda f: pickle.dump(res, f, protocol=pickle.HIGHEST_PROTOCOL)),
-                            (key, lambda f: f.write(self.key(res.chunk).encode("ascii")))):
+        for path, write in (
+            (data, lambda f: pickle.dump(res, f, protocol=pickle.HIGHEST_PROTOCOL)),
+            (key, lambda f: f.write(self.key(res.chunk).encode("ascii"))),
+        ):
             tmp = f"{path}.{os.getpid()}.tmp"
             with open(tmp, "wb") as f:
                 write(f)

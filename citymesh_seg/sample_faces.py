@@ -8,6 +8,7 @@ builders of ``sample_houses`` combine. Rings are open (first corner not
 repeated); the outward hint decides their final orientation when
 ``sample_data`` places a building.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,8 +19,16 @@ import numpy as np
 from .classes import SurfaceClass
 
 #: the classes of the sample buildings, as plain str names (``classes.SurfaceClass`` values)
-ROOF, WALL, GROUND, CEILING, CLOSURE = (c.value for c in (
-    SurfaceClass.ROOF, SurfaceClass.WALL, SurfaceClass.GROUND, SurfaceClass.OUTER_CEILING, SurfaceClass.CLOSURE))
+ROOF, WALL, GROUND, CEILING, CLOSURE = (
+    c.value
+    for c in (
+        SurfaceClass.ROOF,
+        SurfaceClass.WALL,
+        SurfaceClass.GROUND,
+        SurfaceClass.OUTER_CEILING,
+        SurfaceClass.CLOSURE,
+    )
+)
 UP, DOWN = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
 
 

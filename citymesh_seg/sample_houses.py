@@ -7,14 +7,30 @@ T-junctions (each polygon corner that another polygon touches is a corner of
 that polygon too), so the triangle mesh shares every edge between exactly two
 triangles. ``sample_data`` places them on the street grid.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from .sample_faces import (CEILING, DOWN, GROUND, ROOF, UP, WALL, Face, hip_roof, horizontal, lift, prism, pts,
-                           rect, wall, walls)
+from .sample_faces import (
+    CEILING,
+    DOWN,
+    GROUND,
+    ROOF,
+    UP,
+    WALL,
+    Face,
+    hip_roof,
+    horizontal,
+    lift,
+    prism,
+    pts,
+    rect,
+    wall,
+    walls,
+)
 
 
 def flat(w, d, h) -> list[Face]:
@@ -97,8 +113,11 @@ def shed(w, d, h, pitch) -> list[Face]:
     """Mono-pitch roof rising from the front (y = 0, eave h metres) to the back."""
     hb = h + d * math.tan(math.radians(pitch))
     fp = rect(0, 0, w, d)
-    return [horizontal(GROUND, fp, 0.0, outward=DOWN), *walls(fp, [h, h, hb, hb]),
-            Face(ROOF, (pts((0, 0, h), (w, 0, h), (w, d, hb), (0, d, hb)),), UP)]
+    return [
+        horizontal(GROUND, fp, 0.0, outward=DOWN),
+        *walls(fp, [h, h, hb, hb]),
+        Face(ROOF, (pts((0, 0, h), (w, 0, h), (w, d, hb), (0, d, hb)),), UP),
+    ]
 
 
 def mansard(w, d, h, lower_pitch, lower_rise, upper_pitch) -> list[Face]:
@@ -123,10 +142,12 @@ def l_gable(a, b, w, h, pitch) -> list[Face]:
     faces = [horizontal(GROUND, fp, 0.0, outward=DOWN)]
     faces += walls(fp, h, {2: [(a - w / 2, b, top)], 5: [(0, w / 2, top)]})
     c = (a - w / 2, w / 2, top)  # where the two ridges meet
-    for ring in [((0, 0, h), (a, 0, h), c, (0, w / 2, top)),           # x wing, south
-                 ((a, 0, h), (a, b, h), (a - w / 2, b, top), c),        # y wing, east
-                 ((0, w / 2, top), c, (a - w, w, h), (0, w, h)),        # x wing, north
-                 ((a - w, w, h), c, (a - w / 2, b, top), (a - w, b, h))]:  # y wing, west
+    for ring in [
+        ((0, 0, h), (a, 0, h), c, (0, w / 2, top)),  # x wing, south
+        ((a, 0, h), (a, b, h), (a - w / 2, b, top), c),  # y wing, east
+        ((0, w / 2, top), c, (a - w, w, h), (0, w, h)),  # x wing, north
+        ((a - w, w, h), c, (a - w / 2, b, top), (a - w, b, h)),
+    ]:  # y wing, west
         faces.append(Face(ROOF, (pts(*ring),), UP))
     return faces
 
@@ -148,6 +169,7 @@ def passage(w, d, h, x0, x1, hp) -> list[Face]:
     """Flat-roofed block w x d x h metres with a passage through the ground floor
     from y = 0 to y = d, between x0 and x1, hp metres high (its ceiling is an
     OuterCeilingSurface)."""
+
     def facade(y, outward):  # the wall with the passage's opening at its foot
         ring = pts((0, y, 0), (x0, y, 0), (x0, y, hp), (x1, y, hp), (x1, y, 0), (w, y, 0), (w, y, h), (0, y, h))
         return Face(WALL, (ring,), outward)
@@ -155,9 +177,12 @@ def passage(w, d, h, x0, x1, hp) -> list[Face]:
     return [
         horizontal(GROUND, rect(0, 0, x0, d), 0.0, outward=DOWN),
         horizontal(GROUND, rect(x1, 0, w, d), 0.0, outward=DOWN),
-        facade(0.0, (0, -1, 0)), facade(d, (0, 1, 0)),
-        wall((w, 0), (w, d), [(w, d, h), (w, 0, h)]), wall((0, d), (0, 0), [(0, 0, h), (0, d, h)]),
-        wall((x0, 0), (x0, d), [(x0, d, hp), (x0, 0, hp)]), wall((x1, d), (x1, 0), [(x1, 0, hp), (x1, d, hp)]),
+        facade(0.0, (0, -1, 0)),
+        facade(d, (0, 1, 0)),
+        wall((w, 0), (w, d), [(w, d, h), (w, 0, h)]),
+        wall((0, d), (0, 0), [(0, 0, h), (0, d, h)]),
+        wall((x0, 0), (x0, d), [(x0, d, hp), (x0, 0, hp)]),
+        wall((x1, d), (x1, 0), [(x1, 0, hp), (x1, d, hp)]),
         horizontal(CEILING, rect(x0, 0, x1, d), hp, outward=DOWN),
         horizontal(ROOF, rect(0, 0, w, d), h),
     ]
@@ -175,11 +200,13 @@ def terrace(widths, d, eaves, pitch) -> list[Face]:
     n, r = len(h), d / 2.0
     front = [(X[n], 0, 0)] + [p for i in range(n - 1, -1, -1) for p in ((X[i + 1], 0, h[i]), (X[i], 0, h[i]))]
     back = [(X[0], d, 0)] + [p for i in range(n) for p in ((X[i], d, h[i]), (X[i + 1], d, h[i]))]
-    faces = [horizontal(GROUND, rect(0, 0, X[n], d), 0.0, outward=DOWN),
-             Face(WALL, (pts((X[0], 0, 0), *front),), (0, -1, 0)),
-             Face(WALL, (pts((X[n], d, 0), *back),), (0, 1, 0)),
-             wall((0, d), (0, 0), [(0, 0, h[0]), (0, r, top[0]), (0, d, h[0])]),
-             wall((X[n], 0), (X[n], d), [(X[n], d, h[-1]), (X[n], r, top[-1]), (X[n], 0, h[-1])])]
+    faces = [
+        horizontal(GROUND, rect(0, 0, X[n], d), 0.0, outward=DOWN),
+        Face(WALL, (pts((X[0], 0, 0), *front),), (0, -1, 0)),
+        Face(WALL, (pts((X[n], d, 0), *back),), (0, 1, 0)),
+        wall((0, d), (0, 0), [(0, 0, h[0]), (0, r, top[0]), (0, d, h[0])]),
+        wall((X[n], 0), (X[n], d), [(X[n], d, h[-1]), (X[n], r, top[-1]), (X[n], 0, h[-1])]),
+    ]
     for i in range(1, n):  # step walls, facing the lower neighbour
         lo, hi = sorted((i - 1, i), key=lambda k: h[k])
         x = X[i]

@@ -1,4 +1,5 @@
 """Shared fixtures: the real third-party data lives in ../shared/data (never copied)."""
+
 from __future__ import annotations
 
 import os
@@ -13,8 +14,10 @@ DATA = SHARED / "data"
 
 #: CI (``.ci/run`` sets CI=1) requires the shared data; a plain clone skips what needs it
 DATA_REQUIRED = bool(os.environ.get("CI"))
-NO_DATA = (f"the shared test data is expected at {DATA} (make test SHARED=/path/to/shared, "
-           f"or CITYMESH_SHARED=/path/to/shared for pytest)")
+NO_DATA = (
+    f"the shared test data is expected at {DATA} (make test SHARED=/path/to/shared, "
+    f"or CITYMESH_SHARED=/path/to/shared for pytest)"
+)
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,7 @@
 """Helpers shared by the tests: the official CityGML schemas, per-class sums over
 buildings, and a reader run in a child process (with a bounded address space, or
 under an audit hook that records the files it opens)."""
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,8 @@ def citygml_schemas(data_dir, folder) -> dict:
             f'<xs:import namespace="http://www.opengis.net/citygml/building/{v}" '
             f'schemaLocation="{(base / "building.xsd").as_uri()}"/>'
             f'<xs:import namespace="http://www.opengis.net/citygml/generics/{v}" '
-            f'schemaLocation="{(base / "generics.xsd").as_uri()}"/></xs:schema>')
+            f'schemaLocation="{(base / "generics.xsd").as_uri()}"/></xs:schema>'
+        )
         out[v] = etree.XMLSchema(etree.parse(str(wrapper)))
     return out
 
@@ -130,7 +132,13 @@ def _child(script: str, *args, timeout: float) -> dict:
     """Run ``script`` in a fresh Python (``sys.argv[1:]`` = ``args`` as strings) from the
     repository root; the JSON object of the last line it prints."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    r = subprocess.run([sys.executable, "-c", script, *map(str, args)],
-                       capture_output=True, text=True, env=env, timeout=timeout, cwd=str(ROOT))
+    r = subprocess.run(
+        [sys.executable, "-c", script, *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        cwd=str(ROOT),
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads(r.stdout.strip().splitlines()[-1])

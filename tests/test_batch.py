@@ -1,5 +1,6 @@
 """Batch runs: pickling across processes, member ranges of large CityGML files, a
 process pool whose output equals the in-process run, failures recorded per building."""
+
 from __future__ import annotations
 
 import multiprocessing
@@ -36,7 +37,7 @@ def _same_mesh(a, b) -> None:
 @pytest.mark.parametrize("name", ["neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"])
 def test_meshes_pickle_to_equal_read_only_objects(sample_dir, name):
     for mesh in list(cms.read(str(sample_dir / name)))[:4]:
-        _ = mesh.face_flip, mesh.face_adjacency          # caches are not shipped
+        _ = mesh.face_flip, mesh.face_adjacency  # caches are not shipped
         back = pickle.loads(pickle.dumps(mesh))
         _same_mesh(mesh, back)
         assert "face_flip" not in back.__dict__ and np.array_equal(back.face_flip, mesh.face_flip)
@@ -63,12 +64,12 @@ def test_small_and_compressed_files_are_one_chunk(sample_dir, tmp_path):
     import gzip
 
     gml = sample_dir / "neighbourhood.gml"
-    assert member_ranges(gml, 1 << 20) is None             # smaller than two chunks
+    assert member_ranges(gml, 1 << 20) is None  # smaller than two chunks
     gz = tmp_path / "n.gml.gz"
     gz.write_bytes(gzip.compress(gml.read_bytes()))
     assert member_ranges(gz, 100) is None
     chunks = batch.plan_chunks([str(gml), str(gz)], jobs=2, chunk_bytes=2_000)
-    assert [c.byte_range is None for c in chunks].count(True) == 1     # the .gz only
+    assert [c.byte_range is None for c in chunks].count(True) == 1  # the .gz only
     assert sum(c.nbytes for c in chunks if c.path == str(gml)) < gml.stat().st_size
 
 
@@ -103,7 +104,7 @@ def test_cli_jobs_output_equals_jobs_1(data_dir, tmp_path):
 def test_failures_are_recorded_per_file_and_building(sample_dir, tmp_path):
     bad = tmp_path / "broken.gml"
     bad.write_text("<core:CityModel xmlns:core='http://www.opengis.net/citygml/2.0'><oops></core:CityModel>")
-    job = batch.Job(method="kmeans++", k=40)          # more segments than a small building's faces
+    job = batch.Job(method="kmeans++", k=40)  # more segments than a small building's faces
     items = list(batch.iter_buildings(batch.run([str(bad), str(sample_dir / "neighbourhood.gml")], job)))
     fails = [i for i in items if isinstance(i, batch.Failure)]
     done = [i for i in items if not isinstance(i, batch.Failure)]
@@ -111,14 +112,17 @@ def test_failures_are_recorded_per_file_and_building(sample_dir, tmp_path):
     assert "not well-formed" in fails[0].message
     seg_fails = [f for f in fails if f.stage == "segment"]
     assert seg_fails and all("n_segments=40" in f.message for f in seg_fails)
-    assert len(done) + len(seg_fails) == 15            # every building: a result or a failure
+    assert len(done) + len(seg_fails) == 15  # every building: a result or a failure
     assert all(r.mesh.n_faces >= 40 for r in done)
 
 
 def test_bad_job_fails_before_reading(tmp_path):
     missing = str(tmp_path / "nope.gml")
-    for job in (batch.Job(method="nope"), batch.Job(params={"w1": None}, method="sharp-vertex"),
-                batch.Job(reader_options={"lodd": 2})):
+    for job in (
+        batch.Job(method="nope"),
+        batch.Job(params={"w1": None}, method="sharp-vertex"),
+        batch.Job(reader_options={"lodd": 2}),
+    ):
         with pytest.raises(ValueError):
             next(batch.run([missing], job))
 
@@ -163,7 +167,7 @@ def test_cli_lists_failures_in_an_errors_layer_or_csv(sample_dir, tmp_path, caps
         n_written = pyogrio.read_dataframe(out, layer=0)["building_id"].nunique()
         assert n_written + len(seg) == 15
         assert f"{len(rows)} failed: listed in {listed}" in capsys.readouterr().err
-        assert main(["segment", good, "-o", str(out)]) == 0            # a clean run: no stale list
+        assert main(["segment", good, "-o", str(out)]) == 0  # a clean run: no stale list
         assert not os.path.exists(f"{out}.errors.csv")
         if name.endswith(".gpkg"):
             assert [n for n, _ in pyogrio.list_layers(out)] == ["segments"]
@@ -179,7 +183,7 @@ def test_geopackage_stream_equals_the_one_shot_layer(data_dir, tmp_path, monkeyp
     cms.save(results, str(one))
     with cms.open_writer(str(many)) as w:
         for i in range(0, len(results), 7):
-            w.write(results[i:i + 7])
+            w.write(results[i : i + 7])
     a, b = pyogrio.read_dataframe(one), pyogrio.read_dataframe(many)
     assert len(a) == len(b) > 300 and list(a.columns) == list(b.columns)
     assert a.drop(columns="geometry").equals(b.drop(columns="geometry"))
@@ -198,8 +202,9 @@ def test_geopackage_stream_abort_leaves_nothing(sample_dir, tmp_path):
 
 
 def test_segmentations_pickle_to_equal_read_only_objects(sample_dir):
-    results = [r for c in batch.run([str(sample_dir / "neighbourhood.gml")], batch.Job(method="planar"))
-               for r in c.results][:3]
+    results = [
+        r for c in batch.run([str(sample_dir / "neighbourhood.gml")], batch.Job(method="planar")) for r in c.results
+    ][:3]
     for seg in results:
         _ = seg.segments
         back = pickle.loads(pickle.dumps(seg))
@@ -215,8 +220,9 @@ def test_segmentations_pickle_to_equal_read_only_objects(sample_dir):
 @pytest.fixture(scope="module")
 def dask_cluster():
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, silence_logs=40)
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None, silence_logs=40
+    )
     yield cluster
     cluster.close()
 
@@ -227,8 +233,13 @@ def test_dask_cluster_gives_the_local_result(dask_cluster, data_dir, tmp_path):
     path = str(data_dir / NRW)
     local = [r for c in batch.run([path], job, jobs=1, chunk_bytes=300_000) for r in c.results]
     parts = tmp_path / "parts"
-    remote = [r for c in batch.run([path], job, jobs=2, chunk_bytes=300_000, scheduler=dask_cluster.scheduler_address,
-                                   parts_dir=parts) for r in c.results]
+    remote = [
+        r
+        for c in batch.run(
+            [path], job, jobs=2, chunk_bytes=300_000, scheduler=dask_cluster.scheduler_address, parts_dir=parts
+        )
+        for r in c.results
+    ]
     assert [r.building_id for r in remote] == [r.building_id for r in local] and len(local) == 113
     for a, b in zip(local, remote):
         assert np.array_equal(a.labels, b.labels) and np.array_equal(a.classes, b.classes)
@@ -258,7 +269,7 @@ def test_resume_skips_the_chunks_done_before_an_interruption(data_dir, tmp_path,
     def counted(chunk, job, progress=None):
         calls.append(chunk.index)
         if len(calls) == 4:
-            raise KeyboardInterrupt            # the run is interrupted in its 4th chunk
+            raise KeyboardInterrupt  # the run is interrupted in its 4th chunk
         return real(chunk, job, progress)
 
     monkeypatch.setattr(batch, "run_chunk", counted)
@@ -269,7 +280,7 @@ def test_resume_skips_the_chunks_done_before_an_interruption(data_dir, tmp_path,
     monkeypatch.setattr(batch, "run_chunk", lambda c, j, p=None: (calls.append(c.index), real(c, j, p))[1])
     again = [r for c in batch.run([path], job, chunk_bytes=200_000, resume=parts) for r in c.results]
     n_chunks = len(batch.plan_chunks([path], chunk_bytes=200_000))
-    assert calls == list(range(3, n_chunks))                   # the first three were loaded
+    assert calls == list(range(3, n_chunks))  # the first three were loaded
     assert [r.building_id for r in again] == [r.building_id for r in ref]
     assert all(np.array_equal(a.labels, b.labels) for a, b in zip(ref, again))
     # another Job (or changed input bytes) does not reuse them

@@ -1,5 +1,6 @@
 """The surface-class table (citymesh_seg/classes.py) is the one place of class names,
 short names, CityGML 2.0 support, LAS codes and colours: every module agrees with it."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -35,10 +36,12 @@ def sample():
 
 def strip(mesh, n):
     """One building of ``n`` unit squares side by side (x = 2 i), real coordinates in EPSG:25832."""
-    rings = [np.array([[2.0 * i, 0, 0], [2.0 * i + 1, 0, 0], [2.0 * i + 1, 1, 0], [2.0 * i, 1, 0]])
-             + [500000.0, 5400000.0, 100.0] for i in range(n)]
-    return BuildingMesh.from_polygons(mesh, [SourcePolygon(f"{mesh}_p{i}", (r,)) for i, r in enumerate(rings)],
-                                      crs=CRS)
+    rings = [
+        np.array([[2.0 * i, 0, 0], [2.0 * i + 1, 0, 0], [2.0 * i + 1, 1, 0], [2.0 * i, 1, 0]])
+        + [500000.0, 5400000.0, 100.0]
+        for i in range(n)
+    ]
+    return BuildingMesh.from_polygons(mesh, [SourcePolygon(f"{mesh}_p{i}", (r,)) for i, r in enumerate(rings)], crs=CRS)
 
 
 def test_members_are_their_names():
@@ -54,20 +57,25 @@ def test_members_are_their_names():
 def test_citygml_reader_takes_exactly_the_table_as_thematic(tmp_path):
     """Every class of the table is a thematic surface to the reader, and nothing else is."""
     assert THEMATIC == set(NAMES)
-    def square(i):      # unit squares side by side
+
+    def square(i):  # unit squares side by side
         return " ".join(f"{2 * i + x} {y} 0" for x, y in ((0, 0), (1, 0), (1, 1), (0, 1), (0, 0)))
 
-    names = [*NAMES, "SolarPanelSurface"]   # the last one is no class
+    names = [*NAMES, "SolarPanelSurface"]  # the last one is no class
     surfaces = "".join(
         f'<bldg:boundedBy><bldg:{c} gml:id="s{i}"><bldg:lod2MultiSurface><gml:MultiSurface><gml:surfaceMember>'
         f'<gml:Polygon gml:id="p{i}"><gml:exterior><gml:LinearRing><gml:posList srsDimension="3">{square(i)}'
-        f'</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>'
-        f'</bldg:lod2MultiSurface></bldg:{c}></bldg:boundedBy>' for i, c in enumerate(names))
+        f"</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>"
+        f"</bldg:lod2MultiSurface></bldg:{c}></bldg:boundedBy>"
+        for i, c in enumerate(names)
+    )
     path = tmp_path / "all.gml"
-    path.write_text('<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
-                    'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">'
-                    f'<core:cityObjectMember><bldg:Building gml:id="b">{surfaces}</bldg:Building>'
-                    '</core:cityObjectMember></core:CityModel>')
+    path.write_text(
+        '<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
+        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">'
+        f'<core:cityObjectMember><bldg:Building gml:id="b">{surfaces}</bldg:Building>'
+        "</core:cityObjectMember></core:CityModel>"
+    )
     (m,) = list(cms.read(path, crs="EPSG:25832"))
     assert [p.truth for p in m.polygons] == [*NAMES, None]
 
@@ -75,8 +83,11 @@ def test_citygml_reader_takes_exactly_the_table_as_thematic(tmp_path):
 def test_real_citygml_classes_are_in_the_table(data_dir):
     """Real files, LoD 2 and 3 (openings, closure surfaces): every class read is a SurfaceClass."""
     seen = set()
-    for name in ("nrw/LoD2_32_280_5657_1_NW.gml", "sig3d/v2/Building_LOD3-EPSG25832.gml",
-                 "berlin/berlin_open_data_sample_data.citygml"):
+    for name in (
+        "nrw/LoD2_32_280_5657_1_NW.gml",
+        "sig3d/v2/Building_LOD3-EPSG25832.gml",
+        "berlin/berlin_open_data_sample_data.citygml",
+    ):
         for m in cms.read(data_dir / "citygml" / name):
             seen.update(m.truth.tolist())
     seen.discard("")
@@ -91,22 +102,29 @@ def test_every_class_classify_gives_has_a_colour(sample):
     assert set(CLASSES) <= set(classes.class_colors())
     for c in CLASSES:
         assert CLASS_COLORS[c] == SurfaceClass(c).color != OTHER_COLOR
-    assert list(CLASS_COLORS) == list(CLASSES)          # the legend's order
-    assert len(set(classes.class_colors().values())) == len(classes.class_colors())   # tell classes apart
+    assert list(CLASS_COLORS) == list(CLASSES)  # the legend's order
+    assert len(set(classes.class_colors().values())) == len(classes.class_colors())  # tell classes apart
     assert classes.color("") == classes.color("+Extension") == classes.color("FloorSurface") == OTHER_COLOR
 
 
 def _load_style(monkeypatch):
     """The plugin's style module with stand-ins for the qgis modules (its palette is pure Python)."""
     qgis, core, pyqt, gui = (types.ModuleType(n) for n in ("qgis", "qgis.core", "qgis.PyQt", "qgis.PyQt.QtGui"))
-    for name in ("QgsCategorizedSymbolRenderer", "QgsFeatureRequest", "QgsFillSymbol",
-                 "QgsProcessingLayerPostProcessorInterface", "QgsRendererCategory", "QgsVectorLayer"):
+    for name in (
+        "QgsCategorizedSymbolRenderer",
+        "QgsFeatureRequest",
+        "QgsFillSymbol",
+        "QgsProcessingLayerPostProcessorInterface",
+        "QgsRendererCategory",
+        "QgsVectorLayer",
+    ):
         setattr(core, name, type(name, (), {}))
     gui.QColor = type("QColor", (), {})
     for mod in (qgis, core, pyqt, gui):
         monkeypatch.setitem(sys.modules, mod.__name__, mod)
     spec = importlib.util.spec_from_file_location(
-        "_style_under_test", ROOT / "qgis_plugin" / "citymesh_seg_qgis" / "style.py")
+        "_style_under_test", ROOT / "qgis_plugin" / "citymesh_seg_qgis" / "style.py"
+    )
     style = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(style)
     return style
@@ -160,9 +178,17 @@ def test_aliases_round_trip():
     for c in SurfaceClass:
         for spelling in (c.alias, c.alias.upper(), c.alias.replace("_", ""), c.value):
             assert from_alias(spelling) is c
-    assert [c.alias for c in list(SurfaceClass)[:8]] == ["roof", "wall", "ground", "closure", "outer_ceiling",
-                                                         "outer_floor", "window", "door"]
-    for bad in ("ceiling", "floor", "roofs", ""):   # ceiling / floor: outer or a room's? Not guessed
+    assert [c.alias for c in list(SurfaceClass)[:8]] == [
+        "roof",
+        "wall",
+        "ground",
+        "closure",
+        "outer_ceiling",
+        "outer_floor",
+        "window",
+        "door",
+    ]
+    for bad in ("ceiling", "floor", "roofs", ""):  # ceiling / floor: outer or a room's? Not guessed
         with pytest.raises(ValueError, match="short name"):
             from_alias(bad)
 

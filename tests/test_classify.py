@@ -1,4 +1,5 @@
 """Roof / wall / ground classification on real labeled files and on the sample neighbourhood."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,8 +13,11 @@ from citymesh_seg.sample_data import neighbourhood
 MAIN = (SurfaceClass.ROOF.value, SurfaceClass.WALL.value, SurfaceClass.GROUND.value)
 # honest exceptions (see issue 3): libcitygml labels two vertical gables RoofSurface;
 # LoD3 reveals of windows and doors are WallSurface by convention although horizontal
-EXCEPTIONS = {"libcitygml/b1_lod2_cs_w_sem.gml": 0.9, "fzk/FZK-Haus-LoD3-KIT-IAI-KHH-B36-V1__v3.gml": 0.98,
-              "sig3d/v2/Building_LOD3-EPSG25832.gml": 0.98}
+EXCEPTIONS = {
+    "libcitygml/b1_lod2_cs_w_sem.gml": 0.9,
+    "fzk/FZK-Haus-LoD3-KIT-IAI-KHH-B36-V1__v3.gml": 0.98,
+    "sig3d/v2/Building_LOD3-EPSG25832.gml": 0.98,
+}
 
 
 def polygon_accuracy(path, **opts):
@@ -47,9 +51,14 @@ def test_polygon_accuracy_on_every_labeled_citygml(data_dir):
     assert seen >= 20
 
 
-LABELED_CITYJSON = ["zurich/zurich_subset_lod2.json", "rotterdam/rotterdam_subset.json",
-                    "citygml4j/lod2_buildings_v2.json", "denhaag/DH_01_subs.city.json",
-                    "3dbag/5870_ext.jsonl", "multilod/multi_lod.json"]
+LABELED_CITYJSON = [
+    "zurich/zurich_subset_lod2.json",
+    "rotterdam/rotterdam_subset.json",
+    "citygml4j/lod2_buildings_v2.json",
+    "denhaag/DH_01_subs.city.json",
+    "3dbag/5870_ext.jsonl",
+    "multilod/multi_lod.json",
+]
 
 
 @pytest.mark.parametrize("name", LABELED_CITYJSON)

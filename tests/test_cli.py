@@ -1,4 +1,5 @@
 """citymesh-seg info on real files (text, --json, folders, errors)."""
+
 from __future__ import annotations
 
 import json
@@ -77,6 +78,7 @@ def test_segment_failures_listed_and_rest_written(sample_dir, tmp_path, capsys):
     import geopandas as gpd
 
     import citymesh_seg as cms
+
     meshes = list(cms.read(sample_dir / "neighbourhood.gml"))
     big = {m.id for m in meshes if m.n_faces >= 13}
     small = {m.id for m in meshes if m.n_faces < 13}
@@ -99,8 +101,9 @@ def test_segment_method_params(sample_dir, tmp_path, capsys):
 
     out = tmp_path / "p.gpkg"
     src = str(sample_dir / "neighbourhood.gml")
-    assert main(["segment", src, "-o", str(out), "--method", "planar", "--param", "min_area=0",
-                 "--level", "polygon"]) == 0
+    assert (
+        main(["segment", src, "-o", str(out), "--method", "planar", "--param", "min_area=0", "--level", "polygon"]) == 0
+    )
     assert len(gpd.read_file(out)) == 143  # every source polygon is its own facet
     assert main(["segment", src, "-o", str(out), "--method", "planar", "--param", "bogus=1"]) == 2
     assert "has no parameter 'bogus'" in capsys.readouterr().err
@@ -115,8 +118,23 @@ def test_segment_sharp_vertex_berlin(data_dir, tmp_path, capsys):
 
     src = data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"
     out = tmp_path / "sv.gpkg"
-    assert main(["segment", str(src), "-o", str(out), "--method", "sharp-vertex", "--level", "face",
-                 "--param", "n_clusters_rule=knee"]) == 0
+    assert (
+        main(
+            [
+                "segment",
+                str(src),
+                "-o",
+                str(out),
+                "--method",
+                "sharp-vertex",
+                "--level",
+                "face",
+                "--param",
+                "n_clusters_rule=knee",
+            ]
+        )
+        == 0
+    )
     assert "(sharp-vertex)" in capsys.readouterr().out
     g = gpd.read_file(out)
     meshes = list(cms.read(src))
@@ -136,15 +154,22 @@ def test_segment_sharp_vertex_berlin(data_dir, tmp_path, capsys):
 
 def test_info_lists_the_parts_left_out(tmp_path, capsys):
     """A building with a dangling xlink is left out and shown by info (text and --json)."""
-    head = ('<CityModel xmlns="http://www.opengis.net/citygml/2.0" xmlns:bldg="http://www.opengis.net/citygml/building/2.0" '
-            'xmlns:gml="http://www.opengis.net/gml" xmlns:xlink="http://www.w3.org/1999/xlink">')
-    good = ('<cityObjectMember><bldg:Building gml:id="G"><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
-            '<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>0 0 0 1 0 0 1 1 0 0 0 0'
-            '</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>'
-            '</bldg:lod2MultiSurface></bldg:Building></cityObjectMember>')
-    bad = ('<cityObjectMember><bldg:Building gml:id="X"><bldg:lod2MultiSurface><gml:MultiSurface>'
-           '<gml:surfaceMember xlink:href="#gone"/></gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building>'
-           '</cityObjectMember>')
+    head = (
+        '<CityModel xmlns="http://www.opengis.net/citygml/2.0" '
+        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" '
+        'xmlns:gml="http://www.opengis.net/gml" xmlns:xlink="http://www.w3.org/1999/xlink">'
+    )
+    good = (
+        '<cityObjectMember><bldg:Building gml:id="G"><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
+        "<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>0 0 0 1 0 0 1 1 0 0 0 0"
+        "</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>"
+        "</bldg:lod2MultiSurface></bldg:Building></cityObjectMember>"
+    )
+    bad = (
+        '<cityObjectMember><bldg:Building gml:id="X"><bldg:lod2MultiSurface><gml:MultiSurface>'
+        '<gml:surfaceMember xlink:href="#gone"/></gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building>'
+        "</cityObjectMember>"
+    )
     p = tmp_path / "x.gml"
     p.write_text(f"<?xml version='1.0'?>{head}{good}{bad}</CityModel>")
     assert main(["info", "--json", str(p)]) == 0
@@ -158,7 +183,10 @@ def test_sample_data_command_writes_the_committed_samples(tmp_path, sample_dir, 
     """`citymesh-seg sample-data DIR` (for users who installed a wheel) writes what sample_data/ holds."""
     assert main(["sample-data", str(tmp_path)]) == 0
     written = capsys.readouterr().out.split()
-    assert sorted(p.rsplit("/", 1)[1] for p in written) == ["neighbourhood.city.json", "neighbourhood.dae",
-                                                            "neighbourhood.gml"]
+    assert sorted(p.rsplit("/", 1)[1] for p in written) == [
+        "neighbourhood.city.json",
+        "neighbourhood.dae",
+        "neighbourhood.gml",
+    ]
     for name in ("neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"):
         assert (tmp_path / name).read_bytes() == (sample_dir / name).read_bytes(), name

@@ -1,4 +1,5 @@
 """Normal-cycle principal curvatures on shapes with known curvature."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,12 +12,48 @@ from citymesh_seg.curvature import face_curvatures, vertex_curvatures
 # ------------------------------------------------------------ test shapes
 def icosphere(level: int = 4, r: float = 1.0, center=(0.0, 0.0, 0.0)):
     """Subdivided icosahedron on a sphere of radius r: (vertices, faces), outward winding."""
-    t = (1 + 5 ** 0.5) / 2
-    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    t = (1 + 5**0.5) / 2
+    v = np.array(
+        [
+            [-1, t, 0],
+            [1, t, 0],
+            [-1, -t, 0],
+            [1, -t, 0],
+            [0, -1, t],
+            [0, 1, t],
+            [0, -1, -t],
+            [0, 1, -t],
+            [t, 0, -1],
+            [t, 0, 1],
+            [-t, 0, -1],
+            [-t, 0, 1],
+        ],
+        float,
+    )
+    f = np.array(
+        [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ]
+    )
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     for _ in range(level):
         e = np.sort(np.r_[f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1)
@@ -24,10 +61,9 @@ def icosphere(level: int = 4, r: float = 1.0, center=(0.0, 0.0, 0.0)):
         mid = v[uniq].mean(axis=1)
         mid /= np.linalg.norm(mid, axis=1, keepdims=True)
         k = len(f)
-        m01, m12, m20 = (inv.ravel()[i * k:(i + 1) * k] + len(v) for i in range(3))
+        m01, m12, m20 = (inv.ravel()[i * k : (i + 1) * k] + len(v) for i in range(3))
         v = np.r_[v, mid]
-        f = np.r_[np.c_[f[:, 0], m01, m20], np.c_[f[:, 1], m12, m01],
-                  np.c_[f[:, 2], m20, m12], np.c_[m01, m12, m20]]
+        f = np.r_[np.c_[f[:, 0], m01, m20], np.c_[f[:, 1], m12, m01], np.c_[f[:, 2], m20, m12], np.c_[m01, m12, m20]]
     return v * r + np.asarray(center, float), f
 
 
@@ -36,11 +72,10 @@ def cylinder(r: float = 1.0, n: int = 64, rows: int = 20, height: float | None =
 
     ``inward``: faces wound so that the normals point to the axis (the inside of a
     pipe seen from within: concave)."""
-    height = 2 * np.pi * r * rows / n if height is None else height   # square-ish quads
+    height = 2 * np.pi * r * rows / n if height is None else height  # square-ish quads
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
     z = np.linspace(0, height, rows + 1)
-    v = np.stack([np.tile(r * np.cos(t), rows + 1), np.tile(r * np.sin(t), rows + 1),
-                  np.repeat(z, n)], axis=1)
+    v = np.stack([np.tile(r * np.cos(t), rows + 1), np.tile(r * np.sin(t), rows + 1), np.repeat(z, n)], axis=1)
     i = np.arange(n)
     j = (i + 1) % n
     row = np.arange(rows)[:, None] * n
@@ -74,9 +109,9 @@ def voxel_mesh(occupied, h: float = 1.0):
         ea, eb, ec = np.eye(3, dtype=np.int64)[[a, b, c]]
         for sign in (1, -1):
             nb = np.roll(occ, -sign, axis=a)
-            p = np.argwhere(occ & ~nb) - 1                  # voxel index in the unpadded grid
+            p = np.argwhere(occ & ~nb) - 1  # voxel index in the unpadded grid
             q0 = p + (ea if sign > 0 else 0)
-            quad = np.stack([q0, q0 + eb, q0 + eb + ec, q0 + ec], axis=1)   # (k, 4, 3)
+            quad = np.stack([q0, q0 + eb, q0 + eb + ec, q0 + ec], axis=1)  # (k, 4, 3)
             if sign < 0:
                 quad = quad[:, [0, 3, 2, 1]]
             base = sum(len(x) for x in corners)
@@ -108,9 +143,9 @@ def dumbbell(n: int = 4, neck: int = 1, neck_len: int = 2):
     L = 2 * n + neck_len
     occ = np.zeros((L, n, n), bool)
     occ[:n] = True
-    occ[n + neck_len:] = True
+    occ[n + neck_len :] = True
     lo = (n - neck) // 2
-    occ[n:n + neck_len, lo:lo + neck, lo:lo + neck] = True
+    occ[n : n + neck_len, lo : lo + neck, lo : lo + neck] = True
     return voxel_mesh(occ, 1.0 / n) + ((n + neck_len / 2) / n,)
 
 
@@ -182,7 +217,7 @@ def test_inward_cylinder_is_concave_sign_flips():
     ok = away_from_boundary(v, f, 1)
     np.testing.assert_allclose(kmin[ok] * r, -1.0, rtol=0.02)
     assert np.abs(kmax[ok] * r).max() < 0.02
-    assert np.abs(dmin[ok, 2]).max() < 0.05                   # the concave direction is around
+    assert np.abs(dmin[ok, 2]).max() < 0.05  # the concave direction is around
     out = vertex_curvatures(*cylinder(r))
     np.testing.assert_allclose(kmin, -out[1], atol=1e-12)
     np.testing.assert_allclose(kmax, -out[0], atol=1e-12)
@@ -210,6 +245,7 @@ def test_curvature_times_radius_is_scale_free():
     m1 = cms.BuildingMesh("a", v * 3.0, f)
     m2 = cms.BuildingMesh("b", v * 300.0 + 5e5, f)
     from citymesh_seg.normalize import normalize
+
     k1 = face_curvatures(normalize(m1)[0].vertices, f)[0]
     k2 = face_curvatures(normalize(m2)[0].vertices, f)[0]
     np.testing.assert_allclose(k1, k2, rtol=1e-6)
@@ -219,7 +255,7 @@ def test_rings_parameter_and_bad_input():
     v, f = icosphere(3)
     k0 = vertex_curvatures(v, f, rings=0)[0]
     k2 = vertex_curvatures(v, f, rings=2)[0]
-    np.testing.assert_allclose(k0, 1.0, rtol=0.15)       # valence-5 vertices: own cell is too small
+    np.testing.assert_allclose(k0, 1.0, rtol=0.15)  # valence-5 vertices: own cell is too small
     np.testing.assert_allclose(k2, 1.0, rtol=0.05)
     with pytest.raises(ValueError, match="rings"):
         vertex_curvatures(v, f, rings=-1)

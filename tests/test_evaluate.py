@@ -1,4 +1,5 @@
 """Rand Index of the Princeton segmentation benchmark."""
+
 from __future__ import annotations
 
 import itertools
@@ -6,8 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from citymesh_seg.evaluate import (psb_category, psb_human_rand_index, psb_meshes, psb_rand_index,
-                                   rand_index_error)
+from citymesh_seg.evaluate import psb_category, psb_human_rand_index, psb_meshes, psb_rand_index, rand_index_error
 from citymesh_seg.io.segfile import read_seg
 
 
@@ -67,7 +67,7 @@ def test_benchmark_baselines(data_dir):
     """Human-vs-human about 0.096 and a single segment about 0.67 on these 19 meshes,
     with the benchmark's face-count Rand Index (the area-weighted one gives 0.100 and 0.654)."""
     human, single = [], []
-    for mid, off, segs in psb_meshes(data_dir):
+    for _mid, _off, segs in psb_meshes(data_dir):
         labs = [read_seg(s) for s in segs]
         human.append(psb_human_rand_index(labs))
         single.append(psb_rand_index(np.zeros(len(labs[0]), int), segs))

@@ -7,6 +7,7 @@
   back by another tool (pyogrio for GIS layers, the official schemas and the
   package's own reader for models), carries the same area, classes and CRS.
 """
+
 from __future__ import annotations
 
 import json
@@ -39,8 +40,7 @@ def _distinct_polygon_area(mesh) -> tuple[float, int]:
     for p in mesh.polygons:
         key = tuple(sorted(map(tuple, np.round(np.concatenate(p.rings) / step).astype(np.int64))))
         if key not in seen:
-            seen[key] = 0.5 * (np.linalg.norm(newell(p.rings[0]))
-                               - sum(np.linalg.norm(newell(h)) for h in p.rings[1:]))
+            seen[key] = 0.5 * (np.linalg.norm(newell(p.rings[0])) - sum(np.linalg.norm(newell(h)) for h in p.rings[1:]))
     return float(sum(seen.values())), len(mesh.polygons) - len(seen)
 
 
@@ -64,8 +64,9 @@ def test_every_model_file_reads_without_counting_a_surface_twice(data_dir):
     finally:
         logging.disable(logging.NOTSET)
     assert buildings > 1000
-    assert not bad, "\n".join(f"{p}: triangles {t:.3f} m2, distinct polygons {d:.3f} m2, {r} repeated"
-                              for p, t, d, r in bad)
+    assert not bad, "\n".join(
+        f"{p}: triangles {t:.3f} m2, distinct polygons {d:.3f} m2, {r} repeated" for p, t, d, r in bad
+    )
 
 
 def test_a_double_sided_face_is_read_once(tmp_path):
@@ -75,8 +76,12 @@ def test_a_double_sided_face_is_read_once(tmp_path):
 
     sq = np.array([[0, 0, 0], [4, 0, 0], [4, 3, 0], [0, 3, 0]], float)
     wall = np.array([[0, 0, 0], [4, 0, 0], [4, 0, 2.5], [0, 0, 2.5]], float)
-    polys = [SourcePolygon("a", (sq,)), SourcePolygon("a_back", (sq[::-1],)),
-             SourcePolygon("w", (wall,)), SourcePolygon("w2", (np.roll(wall, 2, axis=0),), truth="WallSurface")]
+    polys = [
+        SourcePolygon("a", (sq,)),
+        SourcePolygon("a_back", (sq[::-1],)),
+        SourcePolygon("w", (wall,)),
+        SourcePolygon("w2", (np.roll(wall, 2, axis=0),), truth="WallSurface"),
+    ]
     m = BuildingMesh.from_polygons("b", polys)
     assert len(m.polygons) == 2 and m.face_areas.sum() == pytest.approx(12 + 10)
     assert sorted(s[0] for s in m.skipped) == ["a_back", "w"]
@@ -104,10 +109,11 @@ def segmented(data_dir, sample_dir):
         if reader not in cache:
             where, _, name = READERS[reader].partition(":")
             path = (sample_dir if where == "sample" else data_dir) / name
-            results, failures = segment_files([path])        # the defaults a user gets
+            results, failures = segment_files([path])  # the defaults a user gets
             assert results and not failures
             cache[reader] = (path, results)
         return cache[reader]
+
     return get
 
 
@@ -131,7 +137,7 @@ def test_reader_writer_pair(reader, suffix, segmented, tmp_path, gml_schema):
         assert info["geometry_type"] in ("MultiPolygon Z", "3D MultiPolygon")
         if crs is not None:
             assert info["crs"] == crs_string(crs)
-        else:    # GeoJSON without a crs member is WGS84 by definition (RFC 7946): what GDAL reports
+        else:  # GeoJSON without a crs member is WGS84 by definition (RFC 7946): what GDAL reports
             assert info["crs"] in ((None, "EPSG:4979", "OGC:CRS84") if suffix == ".geojson" else (None,))
         assert g["area"].sum() == pytest.approx(area, rel=1e-6)
         # the layer's class areas are the classification's (default level and per)
@@ -155,7 +161,7 @@ def test_reader_writer_pair(reader, suffix, segmented, tmp_path, gml_schema):
         assert abs(sum(float(m.face_areas.sum()) for m in back) - area) <= 5e-4 * perimeter + 1e-9 * area
         if crs is not None:
             assert all(m.crs is not None for m in back)
-        if suffix != ".dae":        # the model writers keep the classes found (per polygon)
+        if suffix != ".dae":  # the model writers keep the classes found (per polygon)
             got: dict = {}
             for m in back:
                 for c in np.unique(m.truth):

@@ -1,4 +1,5 @@
 """srsName spellings, axis order, metric conversion, ENU placement."""
+
 from __future__ import annotations
 
 import os
@@ -86,12 +87,15 @@ def test_enu_placement():
 
 
 # ---------------------------------------------------------------- real files are messy
-@pytest.mark.parametrize("name, dropped", [
-    ("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::5215", "EPSG:5215"),          # a vertical *datum* code
-    ("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::99999", "EPSG:99999"),        # no such code
-    ("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::25833", "EPSG:25833"),        # a second horizontal CRS
-    ("urn:adv:crs:ETRS89_UTM32*DE_NOSUCH_NH", "DE_NOSUCH_NH"),
-])
+@pytest.mark.parametrize(
+    "name, dropped",
+    [
+        ("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::5215", "EPSG:5215"),  # a vertical *datum* code
+        ("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::99999", "EPSG:99999"),  # no such code
+        ("urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::25833", "EPSG:25833"),  # a second horizontal CRS
+        ("urn:adv:crs:ETRS89_UTM32*DE_NOSUCH_NH", "DE_NOSUCH_NH"),
+    ],
+)
 def test_compound_with_unresolvable_part_reads_in_the_horizontal_crs(name, dropped):
     srs = georef.parse_srs(name)
     assert srs.crs.to_epsg() == 25832 and not srs.crs.is_compound
@@ -105,15 +109,25 @@ def test_dropped_part_is_warned_once_per_file(tmp_path, caplog):
 
     name = "urn:ogc:def:crs,crs:EPSG::25832,crs:EPSG::5215"
     ring = "0 0 10 4 0 10 4 3 10 0 3 10 0 0 10"
-    polys = "".join(f'<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>'
-                    f'{" ".join(str(float(v) + 500000 * (k % 3 == 0) + 5700000 * (k % 3 == 1)) for k, v in enumerate(ring.split()))}'
-                    f'</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>'
-                    for _ in range(1))
-    member = (f'<cityObjectMember><bldg:Building gml:id="B{{i}}"><bldg:lod2MultiSurface><gml:MultiSurface srsName="{name}">'
-              f'{polys}</gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building></cityObjectMember>')
-    text = ('<?xml version="1.0"?><CityModel xmlns="http://www.opengis.net/citygml/2.0" '
-            'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">'
-            + "".join(member.format(i=i) for i in range(3)) + "</CityModel>")
+    shifted = " ".join(
+        str(float(v) + 500000 * (k % 3 == 0) + 5700000 * (k % 3 == 1)) for k, v in enumerate(ring.split())
+    )
+    polys = "".join(
+        f"<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>"
+        f"{shifted}"
+        f"</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>"
+        for _ in range(1)
+    )
+    member = (
+        f'<cityObjectMember><bldg:Building gml:id="B{{i}}"><bldg:lod2MultiSurface><gml:MultiSurface srsName="{name}">'
+        f"{polys}</gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building></cityObjectMember>"
+    )
+    text = (
+        '<?xml version="1.0"?><CityModel xmlns="http://www.opengis.net/citygml/2.0" '
+        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">'
+        + "".join(member.format(i=i) for i in range(3))
+        + "</CityModel>"
+    )
     p = tmp_path / "datum.gml"
     p.write_text(text)
     with caplog.at_level("WARNING", logger="citymesh_seg.georef"):
@@ -145,7 +159,7 @@ def test_missing_grid_is_named(caplog):
 
     for a, b in pairs:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)    # pyproj's own note on the missing grid
+            warnings.simplefilter("ignore", UserWarning)  # pyproj's own note on the missing grid
             group = TransformerGroup(pyproj.CRS.from_epsg(a), pyproj.CRS.from_epsg(b), always_xy=True)
         if not group.best_available:
             break
@@ -168,22 +182,27 @@ def test_dhdn_to_etrs89_matches_the_system_proj(tmp_path):
     import subprocess
 
     cs2cs = shutil.which("cs2cs")
-    grids = [d for d in georef.SYSTEM_PROJ_DIRS
-             if any(os.path.exists(os.path.join(d, g)) for g in ("BETA2007.gsb", "de_adv_BETA2007.tif"))]
+    grids = [
+        d
+        for d in georef.SYSTEM_PROJ_DIRS
+        if any(os.path.exists(os.path.join(d, g)) for g in ("BETA2007.gsb", "de_adv_BETA2007.tif"))
+    ]
     if cs2cs is None or not grids:
         pytest.skip("no system PROJ with the BeTA2007 grid (Debian: apt-get install proj-bin proj-data)")
     pts = np.array([[3500000.0, 5400000.0, 100.0], [3565000.0, 5930000.0, 30.0]])
     got = georef.transform(pts, pyproj.CRS.from_epsg(31467), pyproj.CRS.from_epsg(25832))
     # cs2cs in the authority axis order: DHDN / 3-degree GK zone 3 is northing, easting
     text = "\n".join(f"{n} {e} {z}" for e, n, z in pts)
-    out = subprocess.run([cs2cs, "-f", "%.4f", "EPSG:31467", "EPSG:25832"], input=text,
-                         capture_output=True, text=True, check=True).stdout.split()
+    out = subprocess.run(
+        [cs2cs, "-f", "%.4f", "EPSG:31467", "EPSG:25832"], input=text, capture_output=True, text=True, check=True
+    ).stdout.split()
     ref = np.array(out, dtype=float).reshape(-1, 3)
     assert np.abs(got[:, :2] - ref[:, :2]).max() < 0.01
     ballpark = pyproj.Transformer.from_pipeline(
         "+proj=pipeline +step +inv +proj=tmerc +lat_0=0 +lon_0=9 +k=1 +x_0=3500000 +y_0=0 +ellps=bessel "
-        "+step +proj=utm +zone=32 +ellps=GRS80").transform(pts[:, 0], pts[:, 1])
-    assert np.hypot(got[:, 0] - ballpark[0], got[:, 1] - ballpark[1]).min() > 0.3   # the grid matters
+        "+step +proj=utm +zone=32 +ellps=GRS80"
+    ).transform(pts[:, 0], pts[:, 1])
+    assert np.hypot(got[:, 0] - ballpark[0], got[:, 1] - ballpark[1]).min() > 0.3  # the grid matters
 
 
 def test_as_crs_is_the_one_coercion():

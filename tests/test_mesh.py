@@ -1,5 +1,8 @@
 """BuildingMesh: immutability, cached derived quantities, adjacency and dihedral angles."""
+
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -12,8 +15,11 @@ from citymesh_seg.features import face_adjacency
 def box_polygons(w=10.0, d=6.0, h=4.0, origin=(500000.0, 5400000.0, 100.0)):
     o = np.array(origin)
     c = np.array([[0, 0, 0], [w, 0, 0], [w, d, 0], [0, d, 0], [0, 0, h], [w, 0, h], [w, d, h], [0, d, h]]) + o
-    quads = {"GroundSurface": [[0, 3, 2, 1]], "RoofSurface": [[4, 5, 6, 7]],
-             "WallSurface": [[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]}
+    quads = {
+        "GroundSurface": [[0, 3, 2, 1]],
+        "RoofSurface": [[4, 5, 6, 7]],
+        "WallSurface": [[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]],
+    }
     return [SourcePolygon(f"{k}{i}", (c[q],), k, f"{k}{i}") for k, qs in quads.items() for i, q in enumerate(qs)]
 
 
@@ -40,7 +46,7 @@ def test_immutable_and_cached():
     for arr in (m.vertices, m.faces, m.face_polygon, m.truth, m.face_normals, m.face_areas):
         with pytest.raises(ValueError):
             arr[0] = 0
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         m.id = "other"
     assert m.face_normals is m.face_normals  # cached
 
@@ -62,8 +68,10 @@ def test_non_manifold_edge_gives_all_pairs():
 
 def test_degenerate_polygons_reported_not_dropped_silently():
     o = np.array([500000.0, 5400000.0, 100.0])
-    polys = box_polygons() + [SourcePolygon("line", (o + np.array([[0, 0, 0], [1, 1, 1], [2, 2, 2.0]]),)),
-                              SourcePolygon("dup", (o + np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0.0]]),))]
+    polys = box_polygons() + [
+        SourcePolygon("line", (o + np.array([[0, 0, 0], [1, 1, 1], [2, 2, 2.0]]),)),
+        SourcePolygon("dup", (o + np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0.0]]),)),
+    ]
     m = BuildingMesh.from_polygons("box", polys)
     assert len(m.polygons) == 6
     assert {s[0] for s in m.skipped} == {"line", "dup"}
@@ -100,7 +108,7 @@ def test_orientation_is_computed_once_and_cached(sample_dir):
     import citymesh_seg as cms
     from citymesh_seg.classify import classify
 
-    m = next(cms.read(sample_dir / "neighbourhood.dae"))     # some faces flipped on purpose
+    m = next(cms.read(sample_dir / "neighbourhood.dae"))  # some faces flipped on purpose
     assert m.face_flip.any() and m.outward_normals is m.outward_normals
     seg = classify(m)
     assert (seg.normals == m.outward_normals).all()

@@ -1,4 +1,5 @@
 """Normalization by area-weighted centroid and max radius (kmeans++ paper §3.2.1)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,6 +26,7 @@ def test_round_trip_and_unit_ball_on_real_buildings(data_dir):
 def test_centroid_is_area_weighted_not_vertex_mean():
     # a big square and a tiny far triangle: the vertex mean moves, the area-weighted one barely
     from citymesh_seg import BuildingMesh
+
     v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0], [100, 0, 0], [100.1, 0, 0], [100, 0.1, 0]], float)
     f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6]])
     g = area_weighted_centroid(BuildingMesh("t", v, f))
@@ -35,9 +37,24 @@ def test_centroid_is_area_weighted_not_vertex_mean():
 def _flipped_box():
     """A 4 × 2 × 3 box far from the origin, with every other triangle wound inward."""
     from citymesh_seg import BuildingMesh
+
     v = np.array([[x, y, z] for x in (0, 4) for y in (0, 2) for z in (0, 3)], float) + [1e5, 2e5, 50]
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     f[::2] = f[::2][:, [0, 2, 1]]
     return BuildingMesh("box", v, f)
 
@@ -48,7 +65,7 @@ def test_with_orientation_carries_the_inputs_face_flip(monkeypatch):
 
     m = _flipped_box()
     n, _ = cms.normalize(m, with_orientation=True)
-    assert "face_flip" in vars(m)                     # computed once, on the input
+    assert "face_flip" in vars(m)  # computed once, on the input
     monkeypatch.setattr(orient_mod, "orient", None)  # the normalized mesh must not orient again
     assert n.face_flip is m.face_flip and m.face_flip.any()
     np.testing.assert_array_equal(n.outward_normals, oriented_normals(n.vertices, n.faces, m.face_flip))

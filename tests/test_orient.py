@@ -1,4 +1,5 @@
 """Orientation repair: flipped, double-sided and open meshes come out consistent and outward."""
+
 from __future__ import annotations
 
 import numpy as np

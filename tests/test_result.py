@@ -1,6 +1,7 @@
 """Segmentation.parts and .segments: the per-(segment, class) and per-segment figures
 that the GIS layers read, on real buildings (Berlin sample, planar segments with a
 class per face, so that some segments hold faces of several classes)."""
+
 from __future__ import annotations
 
 import logging
@@ -32,8 +33,7 @@ def test_parts_partition_the_faces_by_segment_and_class(berlin):
         assert np.array_equal(np.sort(p["faces"]), np.arange(m))
         assert np.array_equal(p["part"][p["faces"]], np.repeat(np.arange(k), p["n_faces"]))
         assert np.array_equal(p["starts"], np.r_[0, np.cumsum(p["n_faces"])[:-1]])
-        assert all(np.all(np.diff(p["faces"][a:b]) > 0)
-                   for a, b in zip(p["starts"], np.r_[p["starts"][1:], m]))
+        assert all(np.all(np.diff(p["faces"][a:b]) > 0) for a, b in zip(p["starts"], np.r_[p["starts"][1:], m]))
         # every face lies in the part of its segment and class; parts in (segment, class) order
         assert np.array_equal(p["segment"][p["part"]], s.labels)
         assert np.array_equal(p["class"][p["part"]], s.classes)
@@ -42,7 +42,7 @@ def test_parts_partition_the_faces_by_segment_and_class(berlin):
         np.testing.assert_array_equal(p["area"], np.bincount(p["part"], s.mesh.face_areas, k))
         n_mixed += k - s.n_segments
         assert all(not a.flags.writeable for a in p.values())
-    assert n_mixed > 0            # some segments hold faces of two classes
+    assert n_mixed > 0  # some segments hold faces of two classes
 
 
 def test_part_figures_are_those_of_their_faces(berlin):
@@ -69,8 +69,17 @@ def test_part_figures_are_those_of_their_faces(berlin):
 def test_segments_are_their_parts_taken_together(berlin):
     for s in berlin:
         p, g = s.parts, s.segments
-        assert list(g) == ["segment", "area", "mean_normal", "slope", "azimuth", "z_min", "z_max", "class",
-                           "confidence"]
+        assert list(g) == [
+            "segment",
+            "area",
+            "mean_normal",
+            "slope",
+            "azimuth",
+            "z_min",
+            "z_max",
+            "class",
+            "confidence",
+        ]
         seg = p["segment"]
         np.testing.assert_allclose(g["area"], np.bincount(seg, p["area"]), rtol=1e-12)
         for col, red in (("z_min", np.minimum), ("z_max", np.maximum)):

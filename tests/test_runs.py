@@ -1,4 +1,5 @@
 """Runs over real deliveries: folders with non-city-model files, inputs in several CRSs."""
+
 from __future__ import annotations
 
 import json
@@ -20,11 +21,14 @@ def delivery(data_dir, tmp_path):
     (d / "codelists").mkdir(parents=True)
     shutil.copy(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml", d / "bldg.gml")
     shutil.copy(data_dir / "cityjson/denhaag/DH_01_subs.city.json", d / "dh.city.json")
-    (d / "metadata.xml").write_text('<?xml version="1.0"?><gmd:MD_Metadata xmlns:gmd="http://www.isotc211.org/2005/gmd">'
-                                    '<gmd:fileIdentifier/></gmd:MD_Metadata>')
+    (d / "metadata.xml").write_text(
+        '<?xml version="1.0"?><gmd:MD_Metadata xmlns:gmd="http://www.isotc211.org/2005/gmd">'
+        "<gmd:fileIdentifier/></gmd:MD_Metadata>"
+    )
     (d / "codelists" / "Building_usage.xml").write_text(
         '<?xml version="1.0"?><gml:Dictionary xmlns:gml="http://www.opengis.net/gml" gml:id="usage">'
-        '<gml:name>usage</gml:name></gml:Dictionary>')
+        "<gml:name>usage</gml:name></gml:Dictionary>"
+    )
     (d / "catalog.json").write_text(json.dumps({"datasets": [{"name": "bldg", "file": "bldg.gml"}]}))
     return d
 
@@ -42,8 +46,20 @@ def test_folder_skips_files_that_are_not_city_models(delivery, capsys):
 def test_folder_segment_exits_0_and_named_non_model_fails(delivery, tmp_path, capsys, caplog):
     out = tmp_path / "o.gpkg"
     with caplog.at_level("WARNING", logger="citymesh_seg.api"):
-        assert main(["segment", str(delivery / "bldg.gml"), str(delivery / "codelists"), "-o", str(out),
-                     "--to-crs", "EPSG:25832"]) == 0
+        assert (
+            main(
+                [
+                    "segment",
+                    str(delivery / "bldg.gml"),
+                    str(delivery / "codelists"),
+                    "-o",
+                    str(out),
+                    "--to-crs",
+                    "EPSG:25832",
+                ]
+            )
+            == 0
+        )
     assert [r.getMessage() for r in caplog.records if "not a city model" in r.getMessage()]
     assert "failed" not in capsys.readouterr().err
     # a file the user names is not skipped silently: it is an error
@@ -61,7 +77,7 @@ def test_inputs_in_different_crss_are_reprojected_to_the_first(data_dir, tmp_pat
     with caplog.at_level("WARNING", logger="citymesh_seg.api"):
         assert main(["segment", str(a), str(b), "-o", str(both)]) == 0
     warn = [r.getMessage() for r in caplog.records if "different CRSs" in r.getMessage()]
-    first = crs_string(next(read(a)).source_crs)         # EPSG:5555 (UTM 32N + DHHN92)
+    first = crs_string(next(read(a)).source_crs)  # EPSG:5555 (UTM 32N + DHHN92)
     assert len(warn) == 1 and first in warn[0] and "EPSG:25833" in warn[0]
     assert main(["segment", str(b), "-o", str(alone), "--to-crs", first]) == 0
     assert pyogrio.read_info(both)["crs"] == first
@@ -80,8 +96,17 @@ def test_georeferenced_and_local_inputs_are_not_merged(data_dir, sample_dir, tmp
     local = tmp_path / "local.off"
     local.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
     out = tmp_path / "o.gpkg"
-    rc = main(["segment", str(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml"), str(local),
-               "-o", str(out), "--k", "2"])
+    rc = main(
+        [
+            "segment",
+            str(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml"),
+            str(local),
+            "-o",
+            str(out),
+            "--k",
+            "2",
+        ]
+    )
     assert rc == 1 and not out.exists()
     err = capsys.readouterr().err
     assert str(local) in err and "has no CRS" in err and "--crs" in err
@@ -96,8 +121,12 @@ def test_cli_attributes_become_columns(data_dir, tmp_path):
     g, p = pyogrio.read_dataframe(out), pyogrio.read_dataframe(plain)
     assert "oorspronkelijkbouwjaar" in g.columns and "oorspronkelijkbouwjaar" not in p.columns
     # the year is the Building's: its parts carry it through parent_attributes
-    years = {m.id: {**(m.attributes.get("parent_attributes") or {}), **m.attributes["attributes"]}
-             .get("oorspronkelijkbouwjaar") for m in read(src)}
+    years = {
+        m.id: {**(m.attributes.get("parent_attributes") or {}), **m.attributes["attributes"]}.get(
+            "oorspronkelijkbouwjaar"
+        )
+        for m in read(src)
+    }
     got = g.groupby("building_id")["oorspronkelijkbouwjaar"].first()
     assert len(got) == len(years) and all(isinstance(y, int) and y > 1000 for y in years.values())
     assert all(got[bid] == y for bid, y in years.items())

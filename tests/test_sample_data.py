@@ -1,15 +1,15 @@
 """Facts about the sample neighbourhood (the geometry, not the files)."""
+
 from __future__ import annotations
 
 import itertools
 import math
 
 import numpy as np
-
-import citymesh_seg as cms
 import pyproj
 import pytest
 
+import citymesh_seg as cms
 from citymesh_seg import sample_data
 from citymesh_seg.polygons import newell
 from citymesh_seg.sample_data import neighbourhood
@@ -80,15 +80,18 @@ def test_watertight_and_outward(hood):
         assert m.face_areas.min() > 1e-3, f"{m.id} has a sliver triangle"
 
 
-@pytest.mark.parametrize("name, volume", [
-    ("Apartment block", 24 * 12 * 12.5),
-    ("Garage", 3.5 * 6.5 * 2.8),
-    ("Courtyard block", (30 * 26 - 14 * 12) * 10.5),
-    ("Block with passage", 22 * 12 * 13 - 4 * 12 * 4.2),
-    ("Office with overhang", 16 * 12 * 3.2 + 16 * 14 * (10.4 - 3.2)),
-    ("Detached house", 12 * 9 * 6.2 + 12 * 0.5 * 9 * 4.5 * math.tan(math.radians(38))),
-    ("Tower", 7 * 7 * 15 + 7 * 7 * 3.5 / 3),
-])
+@pytest.mark.parametrize(
+    "name, volume",
+    [
+        ("Apartment block", 24 * 12 * 12.5),
+        ("Garage", 3.5 * 6.5 * 2.8),
+        ("Courtyard block", (30 * 26 - 14 * 12) * 10.5),
+        ("Block with passage", 22 * 12 * 13 - 4 * 12 * 4.2),
+        ("Office with overhang", 16 * 12 * 3.2 + 16 * 14 * (10.4 - 3.2)),
+        ("Detached house", 12 * 9 * 6.2 + 12 * 0.5 * 9 * 4.5 * math.tan(math.radians(38))),
+        ("Tower", 7 * 7 * 15 + 7 * 7 * 3.5 / 3),
+    ],
+)
 def test_volumes(by_name, name, volume):
     assert _volume(by_name[name]) == pytest.approx(volume, rel=1e-9)
 
@@ -123,8 +126,7 @@ def test_roofs_face_up(hood):
 
 
 def test_pitches_realistic(by_name):
-    for name in ("Detached house", "Villa", "Studio", "L-shaped farmhouse", "House with eaves",
-                 "Terrace row", "Tower"):
+    for name in ("Detached house", "Villa", "Studio", "L-shaped farmhouse", "House with eaves", "Terrace row", "Tower"):
         n = by_name[name].face_normals[_faces_of(by_name[name], "RoofSurface")]
         pitch = np.degrees(np.arccos(n[:, 2]))
         assert ((pitch >= 20 - 1e-6) & (pitch <= 45 + 1e-6)).all(), (name, np.unique(pitch.round(3)))

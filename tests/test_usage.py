@@ -1,4 +1,5 @@
 """Usage errors are reported once, before anything is read (exit 2)."""
+
 from __future__ import annotations
 
 import pytest
@@ -7,12 +8,15 @@ from citymesh_seg.api import segment_files
 from citymesh_seg.cli import main
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--k", "0"], "k must be an integer >= 1"),
-    (["--k", "-1"], "k must be an integer >= 1"),
-    (["--param", "n_segments=0"], "n_segments"),
-    (["--method", "planar", "--k", "3"], "does not take a number of segments"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--k", "0"], "k must be an integer >= 1"),
+        (["--k", "-1"], "k must be an integer >= 1"),
+        (["--param", "n_segments=0"], "n_segments"),
+        (["--method", "planar", "--k", "3"], "does not take a number of segments"),
+    ],
+)
 def test_cli_usage_errors_before_reading(sample_dir, tmp_path, capsys, args, words):
     # a missing input beside the good one: if anything were read first, it would be reported
     missing = tmp_path / "missing.gml"

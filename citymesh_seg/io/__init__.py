@@ -8,23 +8,23 @@ the file, filled in by the reader as it goes.
 A reader is a function ``reader(path, meta: dict, **options) -> Iterator[BuildingMesh]``
 registered with ``@register_reader("CityGML", ".gml", ".citygml", ...)``.
 """
+
 from __future__ import annotations
 
 import importlib
 import inspect
 import logging
 import os
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Callable, Iterator
-
 
 from .. import georef
 from ..errors import CRSError, InputError, UnknownFormatError
 
 log = logging.getLogger(__name__)
 
-_READERS: dict[str, "Reader"] = {}
-_WRITERS: dict[str, "Writer"] = {}
+_READERS: dict[str, Reader] = {}
+_WRITERS: dict[str, Writer] = {}
 _MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "vector", "vector_stream", "segfile")
 _loaded = False
 
@@ -34,7 +34,7 @@ class Reader:
     format: str
     suffixes: tuple
     func: Callable
-    options: tuple = ()   # the keyword options the reader takes
+    options: tuple = ()  # the keyword options the reader takes
 
 
 @dataclass(frozen=True)
@@ -42,8 +42,8 @@ class Writer:
     format: str
     suffixes: tuple
     func: Callable
-    options: tuple = ()   # the keyword options the writer takes
-    stream: Callable | None = None   # ``stream(path, **options)`` -> a StreamWriter, or None
+    options: tuple = ()  # the keyword options the writer takes
+    stream: Callable | None = None  # ``stream(path, **options)`` -> a StreamWriter, or None
 
 
 class StreamWriter:
@@ -61,7 +61,7 @@ class StreamWriter:
     ``close`` (memory grows with the run).
     """
 
-    def __init__(self, path, writer: "Writer | None" = None, **options):
+    def __init__(self, path, writer: Writer | None = None, **options):
         self.path, self._writer, self._options, self._items = str(path), writer, options, []
 
     def write(self, items) -> None:
@@ -71,7 +71,7 @@ class StreamWriter:
         items, self._items = self._items, []
         opts = dict(self._options)
         if "to_crs" in self._writer.options and opts.get("to_crs") is None:
-            from ..api import common_crs      # inputs in several CRSs: the first file's, a warning
+            from ..api import common_crs  # inputs in several CRSs: the first file's, a warning
 
             crs = common_crs(items)
             if crs is not None:
@@ -105,12 +105,14 @@ def register_reader(format: str, *suffixes: str, options: tuple | None = None):
     ``options``: the keyword options the reader takes (default: the named keyword
     parameters of ``func``); an option no reader takes is refused by ``open_stream``.
     """
+
     def deco(func):
         opts = tuple(options) if options is not None else _keyword_names(func)
         r = Reader(format, tuple(s.lower() for s in suffixes), func, opts)
         for s in r.suffixes:
             _READERS[s] = r
         return func
+
     return deco
 
 
@@ -129,11 +131,13 @@ def register_writer(format: str, *suffixes: str):
     The writer's options are its named keyword parameters; ``save`` refuses any
     other (a typo, or an option of another format) before anything is written.
     """
+
     def deco(func):
         w = Writer(format, tuple(s.lower() for s in suffixes), func, _keyword_names(func))
         for s in w.suffixes:
             _WRITERS[s] = w
         return func
+
     return deco
 
 
@@ -175,8 +179,10 @@ def check_reader_options(options: dict, path=None) -> None:
     """ValueError naming an option no reader takes, and the ones that exist."""
     unknown = sorted(set(options) - reader_options())
     if unknown:
-        raise ValueError(f"unknown reader option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
-                         f"{f' for {path}' if path else ''}; the readers take: {', '.join(sorted(reader_options()))}")
+        raise ValueError(
+            f"unknown reader option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
+            f"{f' for {path}' if path else ''}; the readers take: {', '.join(sorted(reader_options()))}"
+        )
 
 
 def writers() -> tuple[Writer, ...]:
@@ -220,17 +226,22 @@ class MeshStream:
         for mesh in it:
             if mesh.crs is None and crs is not None:
                 if georef.is_geographic(crs):
-                    raise CRSError(self.path, f"crs={crs.name} is geographic, but the file's "
-                                   "coordinates are not read as degrees",
-                                   fix="give the metric CRS the coordinates are in, e.g. EPSG:25832")
+                    raise CRSError(
+                        self.path,
+                        f"crs={crs.name} is geographic, but the file's coordinates are not read as degrees",
+                        fix="give the metric CRS the coordinates are in, e.g. EPSG:25832",
+                    )
                 mesh = mesh.replace(crs=crs, source_crs=crs)
                 if self.meta.get("crs") is None:
                     self.meta["crs"] = crs
             elif mesh.crs is None and not warned:
                 warned = True
-                log.warning("%s: no CRS in the file (no srsName, referenceSystem or geolocation): "
-                            "read with crs=None; give the CRS with --crs EPSG:XXXX (Python: crs=, "
-                            "QGIS: the CRS parameter) to georeference the output", self.path)
+                log.warning(
+                    "%s: no CRS in the file (no srsName, referenceSystem or geolocation): "
+                    "read with crs=None; give the CRS with --crs EPSG:XXXX (Python: crs=, "
+                    "QGIS: the CRS parameter) to georeference the output",
+                    self.path,
+                )
             yield mesh
 
     def __iter__(self) -> Iterator:
@@ -257,8 +268,10 @@ def check_writer_options(path, options) -> Writer:
     writer = writer_for(path)
     unknown = sorted(k for k, v in dict(options).items() if v is not None and k not in writer.options)
     if unknown:
-        raise ValueError(f"the {writer.format} writer ({path}) takes no option "
-                         f"{', '.join(unknown)}; its options: {', '.join(writer.options) or 'none'}")
+        raise ValueError(
+            f"the {writer.format} writer ({path}) takes no option "
+            f"{', '.join(unknown)}; its options: {', '.join(writer.options) or 'none'}"
+        )
     return writer
 
 

@@ -18,6 +18,7 @@ Every writer of the package writes through :func:`atomic_output`::
   naming left by runs that were killed (their process is gone) are removed by
   the next write to the same output.
 """
+
 from __future__ import annotations
 
 import contextlib

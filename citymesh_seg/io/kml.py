@@ -47,6 +47,7 @@ how many are missing; ``missing="skip"`` logs them, lists them in
 Building id: the Placemark's ``id``, else its ``<name>``, else ``<kml stem>/<index>``
 (made unique with a ``/<k>`` suffix).
 """
+
 from __future__ import annotations
 
 import logging
@@ -64,8 +65,14 @@ from ..errors import InputError
 from . import register_reader
 from .collada.model import load_model
 from .collada.reader import _unique_ids, build_mesh
-from .kml_files import (KMZ_MAX_EXPANSION_RATIO, KMZ_MAX_MEMBER_MB, KMZ_RATIO_FREE_MB, _MB,  # noqa: F401
-                        _Files, _Loc, _root_kml)
+from .kml_files import (
+    _MB,  # noqa: F401
+    KMZ_MAX_EXPANSION_RATIO,
+    KMZ_MAX_MEMBER_MB,
+    _Files,
+    _Loc,
+    _root_kml,
+)
 from .xmlsafe import PARSER_OPTIONS, _local, _ns, check_doctype, check_prolog, doctype_error, is_entity_error
 
 log = logging.getLogger(__name__)
@@ -90,13 +97,17 @@ def _parse_kml(data: bytes, label):
     except etree.XMLSyntaxError as exc:
         if is_entity_error(str(exc)):
             raise doctype_error(label) from None
-        raise InputError(label, f"not well-formed XML ({exc})",
-                         where=f"line {exc.lineno}" if exc.lineno else None,
-                         fix="the file may be truncated; check that it is KML") from None
+        raise InputError(
+            label,
+            f"not well-formed XML ({exc})",
+            where=f"line {exc.lineno}" if exc.lineno else None,
+            fix="the file may be truncated; check that it is KML",
+        ) from None
     check_doctype(root, label)
     if _local(root.tag) != "kml":
-        raise InputError(label, f"the root element is <{_local(root.tag)}>, not <kml>",
-                         fix="this is not a KML document")
+        raise InputError(
+            label, f"the root element is <{_local(root.tag)}>, not <kml>", fix="this is not a KML document"
+        )
     return root
 
 
@@ -177,8 +188,11 @@ def _collect(files: _Files, start: _Loc, follow: bool) -> tuple:
             where = f"line {el.sourceline}"
             target = files.resolve(loc, href, "<NetworkLink>", where)
             if not files.exists(target):
-                raise InputError(loc.label, f"<NetworkLink> href {href!r} names a file that does not exist "
-                                 f"({target.label})", where=where)
+                raise InputError(
+                    loc.label,
+                    f"<NetworkLink> href {href!r} names a file that does not exist ({target.label})",
+                    where=where,
+                )
             if target.path.lower().endswith(".kmz") and not target.zip:
                 target = _root_kml(files, target.path)
             if target in visited:
@@ -205,8 +219,9 @@ def _placement(files: _Files, loc: _Loc, model) -> _Placement:
     target = files.resolve(loc, href, "<Model>", where)
     location = _child(model, "Location")
     if location is None:
-        raise InputError(label, "<Model> has no <Location>", where=where,
-                         fix="a KML model needs <Location><longitude>/<latitude>")
+        raise InputError(
+            label, "<Model> has no <Location>", where=where, fix="a KML model needs <Location><longitude>/<latitude>"
+        )
     lon = _num(location, "longitude", None, label, where)
     lat = _num(location, "latitude", None, label, where)
     if lon is None or lat is None:
@@ -219,11 +234,21 @@ def _placement(files: _Files, loc: _Loc, model) -> _Placement:
     orient = _child(model, "Orientation")
     scale_el = _child(model, "Scale")
     scale = np.array([_num(scale_el, k, 1.0, label, where) for k in ("x", "y", "z")])
-    return _Placement(id=pid or pname, href=href, loc=target, kml=label, where=where,
-                      lon=lon, lat=lat, alt=alt, altitude_mode=mode,
-                      heading=_num(orient, "heading", 0.0, label, where),
-                      tilt=_num(orient, "tilt", 0.0, label, where),
-                      roll=_num(orient, "roll", 0.0, label, where), scale=scale)
+    return _Placement(
+        id=pid or pname,
+        href=href,
+        loc=target,
+        kml=label,
+        where=where,
+        lon=lon,
+        lat=lat,
+        alt=alt,
+        altitude_mode=mode,
+        heading=_num(orient, "heading", 0.0, label, where),
+        tilt=_num(orient, "tilt", 0.0, label, where),
+        roll=_num(orient, "roll", 0.0, label, where),
+        scale=scale,
+    )
 
 
 # --------------------------------------------------------------- placement
@@ -257,9 +282,17 @@ def _file_crs(p: _Placement):
 
 
 @register_reader("KML", ".kml", ".kmz")
-def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: bool = True,
-             truth_from_material: bool = True, link_root=None, max_member_mb: float = KMZ_MAX_MEMBER_MB,
-             max_expansion_ratio: float = KMZ_MAX_EXPANSION_RATIO):
+def read_kml(
+    path,
+    meta: dict,
+    *,
+    missing: str = "raise",
+    follow_network_links: bool = True,
+    truth_from_material: bool = True,
+    link_root=None,
+    max_member_mb: float = KMZ_MAX_MEMBER_MB,
+    max_expansion_ratio: float = KMZ_MAX_EXPANSION_RATIO,
+):
     """Yield one BuildingMesh per KML ``<Model>`` (see the module docstring).
 
     Parameters
@@ -297,11 +330,17 @@ def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: 
         meta["missing"] = [p.href for p in absent]
         if absent:
             first = absent[0]
-            msg = (f"{len(absent)} of {len(placements)} models link to a .dae that is missing; "
-                   f"the first: href {first.href!r} ({first.loc.label})")
+            msg = (
+                f"{len(absent)} of {len(placements)} models link to a .dae that is missing; "
+                f"the first: href {first.href!r} ({first.loc.label})"
+            )
             if missing == "raise":
-                raise InputError(first.kml, msg, where=first.where,
-                                 fix="put the .dae files where the hrefs point, or read with missing='skip' (--skip-missing)")
+                raise InputError(
+                    first.kml,
+                    msg,
+                    where=first.where,
+                    fix="put the .dae files where the hrefs point, or read with missing='skip' (--skip-missing)",
+                )
             log.warning("%s: %s; those are skipped", path, msg)
         gone = {id(p) for p in absent}
         todo = [p for p in placements if id(p) not in gone]
@@ -325,21 +364,36 @@ def read_kml(path, meta: dict, *, missing: str = "raise", follow_network_links: 
                     cache.popitem(last=False)
             model = cache[p.loc]
             if model.geographic_location is not None:
-                log.info("%s: the <geographic_location> of %s is ignored; the KML <Location> places it",
-                         path, p.loc.label)
+                log.info(
+                    "%s: the <geographic_location> of %s is ignored; the KML <Location> places it", path, p.loc.label
+                )
             part = model.merged(bid)
             if part.n_polygons == 0:
                 log.warning("%s: model %s (%s) has no polygons; skipped", path, bid, p.href)
                 continue
             enu = model_to_enu(part.points, p.scale, p.heading, p.tilt, p.roll)
             pts, _ = georef.enu_to_crs(enu, p.lon, p.lat, p.alt, dst=place_crs)
-            attrs = {"format": "KML", "version": meta["version"], "source_path": os.path.abspath(path), "kml": p.kml,
-                     "href": p.href, "dae": p.loc.label, "collada_version": model.version,
-                     "unit_meter": model.unit_meter, "up_axis": model.up_axis, "georef": "kml_location",
-                     "location": (p.lon, p.lat, p.alt), "altitude_mode": p.altitude_mode,
-                     "orientation": (p.heading, p.tilt, p.roll), "scale": tuple(p.scale.tolist()),
-                     "height_reference": ("sea level (EGM96)" if p.altitude_mode == "absolute"
-                                          else f"{p.altitude_mode}: relative to the terrain, not applied")}
+            attrs = {
+                "format": "KML",
+                "version": meta["version"],
+                "source_path": os.path.abspath(path),
+                "kml": p.kml,
+                "href": p.href,
+                "dae": p.loc.label,
+                "collada_version": model.version,
+                "unit_meter": model.unit_meter,
+                "up_axis": model.up_axis,
+                "georef": "kml_location",
+                "location": (p.lon, p.lat, p.alt),
+                "altitude_mode": p.altitude_mode,
+                "orientation": (p.heading, p.tilt, p.roll),
+                "scale": tuple(p.scale.tolist()),
+                "height_reference": (
+                    "sea level (EGM96)"
+                    if p.altitude_mode == "absolute"
+                    else f"{p.altitude_mode}: relative to the terrain, not applied"
+                ),
+            }
             yield build_mesh(part, pts, crs=crs, attributes=attrs, truth_from_material=truth_from_material)
     finally:
         files.close()

@@ -33,6 +33,7 @@ which zipfile would decompress without a bound, are refused); a corrupt or
 encrypted member is an InputError "cannot be read". Files on disk are read as
 they are (their size is their real content).
 """
+
 from __future__ import annotations
 
 import io
@@ -45,7 +46,6 @@ from dataclasses import dataclass
 from urllib.parse import unquote, urlsplit
 
 from ..errors import InputError
-
 
 # ------------------------------------------------------------------- limits
 #: absolute cap, in MB (2**20 bytes), on the expanded size of one KMZ member (the
@@ -116,8 +116,11 @@ class _Files:
             try:
                 self._zips[path] = zipfile.ZipFile(path)
             except (zipfile.BadZipFile, OSError) as exc:
-                raise InputError(path, f"not a readable KMZ (zip) archive ({exc})",
-                                 fix="a .kmz is a zip file holding doc.kml; check that it is complete") from None
+                raise InputError(
+                    path,
+                    f"not a readable KMZ (zip) archive ({exc})",
+                    fix="a .kmz is a zip file holding doc.kml; check that it is complete",
+                ) from None
             self._names[path] = set(self._zips[path].namelist())
         return self._zips[path]
 
@@ -146,9 +149,11 @@ class _Files:
         info = z.getinfo(loc.path)
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
             method = _METHODS.get(info.compress_type, "an unknown method")
-            raise InputError(loc.zip, f"KMZ member {loc.path} is compressed with {method} "
-                             f"(method {info.compress_type}), not deflate",
-                             fix="KMZ archives use deflate (or no) compression; zip it again")
+            raise InputError(
+                loc.zip,
+                f"KMZ member {loc.path} is compressed with {method} (method {info.compress_type}), not deflate",
+                fix="KMZ archives use deflate (or no) compression; zip it again",
+            )
         limit, compressed = self.member_limit(loc.zip, info)
         buf = io.BytesIO()  # (getvalue() hands over its buffer: no second copy)
         n = 0
@@ -160,12 +165,18 @@ class _Files:
                         break
                     n += buf.write(chunk)
         if info.file_size > limit or n > limit:
-            ratio = "" if limit == self.max_member else f", more than {self.max_ratio:g} times its {compressed} " \
-                                                        "compressed bytes"
-            raise InputError(loc.zip, f"KMZ member {loc.path} expands beyond {_mb(limit)} MB{ratio}",
-                             fix="a genuine archive can be read with larger limits: max_member_mb= "
-                                 f"(default {KMZ_MAX_MEMBER_MB}) and max_expansion_ratio= "
-                                 f"(default {KMZ_MAX_EXPANSION_RATIO})")
+            ratio = (
+                ""
+                if limit == self.max_member
+                else f", more than {self.max_ratio:g} times its {compressed} compressed bytes"
+            )
+            raise InputError(
+                loc.zip,
+                f"KMZ member {loc.path} expands beyond {_mb(limit)} MB{ratio}",
+                fix="a genuine archive can be read with larger limits: max_member_mb= "
+                f"(default {KMZ_MAX_MEMBER_MB}) and max_expansion_ratio= "
+                f"(default {KMZ_MAX_EXPANSION_RATIO})",
+            )
         return buf.getvalue()
 
     def read(self, loc: _Loc) -> bytes:
@@ -174,8 +185,15 @@ class _Files:
                 return self._read_member(loc)
             with open(loc.path, "rb") as f:
                 return f.read()
-        except (OSError, KeyError, EOFError, zlib.error, zipfile.BadZipFile, RuntimeError,
-                NotImplementedError) as exc:  # unreadable, corrupt, encrypted
+        except (
+            OSError,
+            KeyError,
+            EOFError,
+            zlib.error,
+            zipfile.BadZipFile,
+            RuntimeError,
+            NotImplementedError,
+        ) as exc:  # unreadable, corrupt, encrypted
             raise InputError(loc.label, f"cannot be read ({exc})") from None
 
     def resolve(self, base: _Loc, href: str, element: str, where: str) -> _Loc:
@@ -216,17 +234,24 @@ class _Files:
         return _Loc(disk)
 
     def _refuse_outside(self, base, href, element, where):
-        raise InputError(base.label, f"{element} href {href!r} is outside the folder {self.root}: linked files "
-                         "are read only from inside the input's folder or its KMZ archive (symbolic links "
-                         "included), never elsewhere", where=where,
-                         fix="put the file in the input's folder and link it by a relative path, or read "
-                             "with link_root= a folder that holds both")
+        raise InputError(
+            base.label,
+            f"{element} href {href!r} is outside the folder {self.root}: linked files "
+            "are read only from inside the input's folder or its KMZ archive (symbolic links "
+            "included), never elsewhere",
+            where=where,
+            fix="put the file in the input's folder and link it by a relative path, or read "
+            "with link_root= a folder that holds both",
+        )
 
     def _refuse_web(self, base, href, element, where, what):
-        raise InputError(base.label, f"{element} href {href!r} is {what}: nothing is fetched from the network",
-                         where=where, fix="download the file into the input's folder and link it by a relative "
-                                          "path" + (", or read with follow_network_links=False"
-                                                    if element == "<NetworkLink>" else ""))
+        raise InputError(
+            base.label,
+            f"{element} href {href!r} is {what}: nothing is fetched from the network",
+            where=where,
+            fix="download the file into the input's folder and link it by a relative "
+            "path" + (", or read with follow_network_links=False" if element == "<NetworkLink>" else ""),
+        )
 
     def close(self):
         for z in self._zips.values():

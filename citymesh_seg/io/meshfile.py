@@ -39,6 +39,7 @@ triangle (ASCII STL, "solid ...", has no count). OBJ has no counts: it is read
 whole and parsed with numpy, memory about 8 times the file size (a 77 MB OBJ of
 10^6 vertices and 2*10^6 faces: 0.62 GB for the arrays).
 """
+
 from __future__ import annotations
 
 import logging
@@ -64,9 +65,24 @@ _SUFFIXES = (".obj", ".ply", ".off", ".stl")
 OFF_MIN_VERTEX_BYTES = {"OFF": 6, "NOFF": 12, "COFF": 14, "CNOFF": 20}
 OFF_MIN_FACE_BYTES = 8
 #: Bytes of the PLY scalar types (binary formats).
-PLY_TYPE_BYTES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2,
-                  "uint16": 2, "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4,
-                  "double": 8, "float64": 8}
+PLY_TYPE_BYTES = {
+    "char": 1,
+    "int8": 1,
+    "uchar": 1,
+    "uint8": 1,
+    "short": 2,
+    "int16": 2,
+    "ushort": 2,
+    "uint16": 2,
+    "int": 4,
+    "int32": 4,
+    "uint": 4,
+    "uint32": 4,
+    "float": 4,
+    "float32": 4,
+    "double": 8,
+    "float64": 8,
+}
 _PLY_FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
 #: Header lines are read in pieces of this many bytes (memory stays flat on a file
 #: without line breaks); a longer line is judged by its first piece.
@@ -95,16 +111,21 @@ def _count(tok: bytes, path, what: str, where: str) -> int:
     except ValueError:
         n = -1
     if n < 0:
-        raise InputError(path, f"{what} {tok.decode('latin-1')[:40]!r} is not a count (a non-negative integer)",
-                         where=where, fix="the header is malformed")
+        raise InputError(
+            path,
+            f"{what} {tok.decode('latin-1')[:40]!r} is not a count (a non-negative integer)",
+            where=where,
+            fix="the header is malformed",
+        )
     return n
 
 
 def _too_small(path, what: str, need: int, have: int, size: int):
-    raise InputError(path, f"{what}, which need at least {need} bytes; the file has {size} bytes "
-                     f"({have} after its header)",
-                     fix="the file is truncated or its header announces more than it holds; "
-                         "nothing was allocated for it")
+    raise InputError(
+        path,
+        f"{what}, which need at least {need} bytes; the file has {size} bytes ({have} after its header)",
+        fix="the file is truncated or its header announces more than it holds; nothing was allocated for it",
+    )
 
 
 def _off_header(path: str, size: int):
@@ -125,15 +146,25 @@ def _off_header(path: str, size: int):
         raise InputError(path, "the file is empty (no OFF header)", fix="check that this is an OFF mesh")
     kw = found[0][0].decode("latin-1")
     if kw not in OFF_MIN_VERTEX_BYTES:
-        raise InputError(path, f"header keyword {kw[:40]!r} is not one of {', '.join(OFF_MIN_VERTEX_BYTES)}",
-                         where="line 1", fix="check that this is an ASCII OFF mesh (binary OFF is not read)")
+        raise InputError(
+            path,
+            f"header keyword {kw[:40]!r} is not one of {', '.join(OFF_MIN_VERTEX_BYTES)}",
+            where="line 1",
+            fix="check that this is an ASCII OFF mesh (binary OFF is not read)",
+        )
     if len(found) < 2:
-        raise InputError(path, "no counts line ('vertices faces edges') after the OFF keyword",
-                         fix="the file is truncated or malformed")
+        raise InputError(
+            path,
+            "no counts line ('vertices faces edges') after the OFF keyword",
+            fix="the file is truncated or malformed",
+        )
     toks = found[1][0].split()
     if len(toks) < 3:
-        raise InputError(path, f"counts line {found[1][0].decode('latin-1')[:60]!r} is not 'vertices faces edges'",
-                         fix="the OFF header is malformed")
+        raise InputError(
+            path,
+            f"counts line {found[1][0].decode('latin-1')[:60]!r} is not 'vertices faces edges'",
+            fix="the OFF header is malformed",
+        )
     nv = _count(toks[0], path, "vertex count", "OFF header")
     nf = _count(toks[1], path, "face count", "OFF header")
     body = size - found[1][1]
@@ -169,8 +200,12 @@ def _ply_header(path: str, size: int):
             if p[0] == b"format":
                 fmt = p[1].decode("latin-1") if len(p) > 1 else ""
                 if fmt not in _PLY_FORMATS:
-                    raise InputError(path, f"format {fmt[:40]!r} is not one of {', '.join(_PLY_FORMATS)}",
-                                     where=where, fix="the PLY header is malformed")
+                    raise InputError(
+                        path,
+                        f"format {fmt[:40]!r} is not one of {', '.join(_PLY_FORMATS)}",
+                        where=where,
+                        fix="the PLY header is malformed",
+                    )
             elif p[0] == b"element" and len(p) == 3:
                 name = p[1].decode("latin-1")
                 elements.append([name, _count(p[2], path, f"element {name!r} count", where), 0])
@@ -184,14 +219,25 @@ def _ply_header(path: str, size: int):
                 elif len(ty) == 2 and ty[0] in PLY_TYPE_BYTES:
                     el[2] += PLY_TYPE_BYTES[ty[0]] if binary else 2
                 else:
-                    raise InputError(path, f"{line.decode('latin-1')[:60]!r} is not a PLY property", where=where,
-                                     fix="the PLY header is malformed")
+                    raise InputError(
+                        path,
+                        f"{line.decode('latin-1')[:60]!r} is not a PLY property",
+                        where=where,
+                        fix="the PLY header is malformed",
+                    )
             else:
-                raise InputError(path, f"{line.decode('latin-1')[:60]!r} is not a PLY header line", where=where,
-                                 fix="the PLY header is malformed")
+                raise InputError(
+                    path,
+                    f"{line.decode('latin-1')[:60]!r} is not a PLY header line",
+                    where=where,
+                    fix="the PLY header is malformed",
+                )
     if end is None or fmt is None:
-        raise InputError(path, "the PLY header has no " + ("format line" if fmt is None else "end_header"),
-                         fix="the file is truncated or malformed")
+        raise InputError(
+            path,
+            "the PLY header has no " + ("format line" if fmt is None else "end_header"),
+            fix="the file is truncated or malformed",
+        )
     counts = {name: n for name, n, _ in elements}
     nv, nf = counts.get("vertex"), counts.get("face")
     body = size - end
@@ -213,21 +259,45 @@ def _stl_check(path: str, size: int):
     if head.lstrip()[:5].lower() == b"solid":
         return  # ASCII STL
     if n is None:
-        raise InputError(path, f"the file has {size} bytes: too small for a binary STL (84-byte header) "
-                         "and not an ASCII STL ('solid ...')", fix="check that this is an STL mesh")
+        raise InputError(
+            path,
+            f"the file has {size} bytes: too small for a binary STL (84-byte header) "
+            "and not an ASCII STL ('solid ...')",
+            fix="check that this is an STL mesh",
+        )
     if size < 84 + 50 * n:
-        _too_small(path, f"the binary STL header announces {n} triangles (84 + 50 bytes each)", 84 + 50 * n,
-                   size - 84, size)
+        _too_small(
+            path, f"the binary STL header announces {n} triangles (84 + 50 bytes each)", 84 + 50 * n, size - 84, size
+        )
 
 
-_STRUCT = {"char": "b", "int8": "b", "uchar": "B", "uint8": "B", "short": "h", "int16": "h", "ushort": "H",
-           "uint16": "H", "int": "i", "int32": "i", "uint": "I", "uint32": "I", "float": "f", "float32": "f",
-           "double": "d", "float64": "d"}
+_STRUCT = {
+    "char": "b",
+    "int8": "b",
+    "uchar": "B",
+    "uint8": "B",
+    "short": "h",
+    "int16": "h",
+    "ushort": "H",
+    "uint16": "H",
+    "int": "i",
+    "int32": "i",
+    "uint": "I",
+    "uint32": "I",
+    "float": "f",
+    "float32": "f",
+    "double": "d",
+    "float64": "d",
+}
 
 
 def _bad_face(path, k, what):
-    return InputError(path, f"face {k}: {what}", fix="the faces of the file are malformed (or it is truncated); "
-                      "every face needs 3 or more vertex indices within the vertex count")
+    return InputError(
+        path,
+        f"face {k}: {what}",
+        fix="the faces of the file are malformed (or it is truncated); "
+        "every face needs 3 or more vertex indices within the vertex count",
+    )
 
 
 def _check_index_lists(path, counts, indices, nv: int) -> None:
@@ -263,7 +333,7 @@ def _text_faces(path, lines, nv: int) -> None:
             n = int(tok[0])
             if n < 3 or len(tok) < n + 1:
                 raise _bad_face(path, k, f"{tok[0].decode('latin-1')!r} corners and {len(tok) - 1} indices")
-            indices.extend(int(t) for t in tok[1:n + 1])
+            indices.extend(int(t) for t in tok[1 : n + 1])
         except (ValueError, IndexError):
             raise _bad_face(path, k, f"{line[:60].decode('latin-1')!r} is not 'n i j k ...'") from None
         counts.append(n)
@@ -284,7 +354,7 @@ def _check_faces(path: str, suffix: str, counts) -> None:
         data = fh.read()
     if suffix == ".off":
         lines = _data_lines(data)
-        _text_faces(path, lines[2 + nv:2 + nv + nf], nv)   # keyword, counts, vertices, faces
+        _text_faces(path, lines[2 + nv : 2 + nv + nf], nv)  # keyword, counts, vertices, faces
         return
     end = data.find(b"end_header")
     end = data.find(b"\n", end) + 1
@@ -303,14 +373,14 @@ def _check_faces(path: str, suffix: str, counts) -> None:
         return
     if fmt == "ascii":
         lines = _data_lines(data[end:])
-        start = sum(n for name, n, _ in elements[:names.index("face")])
-        _text_faces(path, lines[start:start + nf], nv)
+        start = sum(n for name, n, _ in elements[: names.index("face")])
+        _text_faces(path, lines[start : start + nf], nv)
         return
     order = "<" if fmt == "binary_little_endian" else ">"
     off = end
-    for name, n, props in elements[:names.index("face")]:
+    for _name, n, props in elements[: names.index("face")]:
         if any(q[0] == "list" for q in props):
-            return                    # lists before the faces: offsets unknown without parsing them
+            return  # lists before the faces: offsets unknown without parsing them
         off += n * struct.calcsize(order + "".join(_STRUCT[q[0]] for q in props))
     props = elements[names.index("face")][2]
     ct, it = _STRUCT[props[0][1]], _STRUCT[props[0][2]]
@@ -322,7 +392,7 @@ def _check_faces(path: str, suffix: str, counts) -> None:
     if nf and off + csz <= len(data):
         # the usual case, every face with the first face's corner count: one numpy view
         (c0,) = struct.unpack_from(order + ct, data, off)
-        rec = np.dtype([("c", order + ct), ("i", order + it, (max(int(c0), 1),)), ("r", "V%d" % rest_size)])
+        rec = np.dtype([("c", order + ct), ("i", order + it, (max(int(c0), 1),)), ("r", f"V{rest_size}")])
         if c0 >= 3 and off + nf * rec.itemsize <= len(data):
             arr = np.frombuffer(data, rec, count=nf, offset=off)
             if (arr["c"] == c0).all():
@@ -448,7 +518,7 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None):
         return
     o3d = require("open3d", "pointcloud", f"reading {suffix} files")
     counts = _header_counts(path, suffix)  # before Open3D reserves what the header announces
-    _check_faces(path, suffix, counts)     # before Open3D crashes on a malformed face
+    _check_faces(path, suffix, counts)  # before Open3D crashes on a malformed face
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         m = o3d.io.read_triangle_mesh(path, enable_post_processing=False, print_progress=False)
     v = np.asarray(m.vertices, dtype=np.float64)
@@ -461,8 +531,11 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None):
     if counts is not None:
         nv, nf = counts
         if len(v) != nv or len(f) < nf:
-            raise InputError(path, f"the header announces {nv} vertices and {nf} faces, "
-                             f"{len(v)} and {len(f)} were read", fix="the file is truncated or malformed")
+            raise InputError(
+                path,
+                f"the header announces {nv} vertices and {nf} faces, {len(v)} and {len(f)} were read",
+                fix="the file is truncated or malformed",
+            )
     if f.min() < 0 or f.max() >= len(v):
         raise InputError(path, f"a face refers to vertex {int(f.max())}, the file has {len(v)} vertices")
     if not np.isfinite(v).all():
@@ -473,10 +546,21 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None):
     origin = np.floor(v.min(axis=0))
     local = v - origin
     stem = os.path.splitext(os.path.basename(path))[0]
-    yield BuildingMesh(id=stem, vertices=local, faces=f, origin=origin, crs=None,
-                       face_polygon=np.arange(len(f)), polygons=triangle_polygons(local, f),
-                       attributes={"format": "Mesh", "subformat": suffix[1:].upper(), "source_path": os.path.abspath(path),
-                                   "georef": "none"})
+    yield BuildingMesh(
+        id=stem,
+        vertices=local,
+        faces=f,
+        origin=origin,
+        crs=None,
+        face_polygon=np.arange(len(f)),
+        polygons=triangle_polygons(local, f),
+        attributes={
+            "format": "Mesh",
+            "subformat": suffix[1:].upper(),
+            "source_path": os.path.abspath(path),
+            "georef": "none",
+        },
+    )
 
 
 def _obj_mesh(path: str) -> BuildingMesh:
@@ -492,6 +576,13 @@ def _obj_mesh(path: str) -> BuildingMesh:
         pts.setflags(write=False)
         polys = tuple(SourcePolygon(None, (r,)) for r in np.split(pts, np.cumsum(counts)[:-1]))
     stem = os.path.splitext(os.path.basename(path))[0]
-    return BuildingMesh(id=stem, vertices=local, faces=f, origin=origin, crs=None, face_polygon=tri_face,
-                        polygons=polys, attributes={"format": "Mesh", "subformat": "OBJ", "source_path": os.path.abspath(path),
-                                                    "georef": "none"})
+    return BuildingMesh(
+        id=stem,
+        vertices=local,
+        faces=f,
+        origin=origin,
+        crs=None,
+        face_polygon=tri_face,
+        polygons=polys,
+        attributes={"format": "Mesh", "subformat": "OBJ", "source_path": os.path.abspath(path), "georef": "none"},
+    )

@@ -5,6 +5,7 @@ Segmentation results: then each source polygon gets the area-weighted majority
 class of its faces, and the polygons of one segment and class form one
 thematic surface with the id ``<building>_<class>_<segment>``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -32,7 +33,7 @@ def unique_ids(items):
     items = list(items)
     meshes = [getattr(it, "mesh", it) for it in items]
     used: set = set()
-    claims: dict = {}         # (source, original id) -> [new id of the 1st, 2nd, ... occurrence]
+    claims: dict = {}  # (source, original id) -> [new id of the 1st, 2nd, ... occurrence]
 
     def source(m):
         return m.attributes.get("source_path")
@@ -46,7 +47,7 @@ def unique_ids(items):
         claims.setdefault(key, []).append(new)
         return new
 
-    copy_no = []              # which occurrence of its (source, id) each mesh is: 0, 1, ...
+    copy_no = []  # which occurrence of its (source, id) each mesh is: 0, 1, ...
     new_ids = []
     for m in meshes:
         key = (source(m), str(m.id))
@@ -88,14 +89,20 @@ def unique_ids(items):
             attrs["children"] = ch
         if changed:
             nm = m.replace(id=new, attributes=attrs)
-            it = nm if isinstance(it, BuildingMesh) else Segmentation(
-                nm, it.labels, it.classes, it.confidence, it.normals, it.method, it.params)
+            it = (
+                nm
+                if isinstance(it, BuildingMesh)
+                else Segmentation(nm, it.labels, it.classes, it.confidence, it.normals, it.method, it.params)
+            )
         out.append(it)
     if n_renamed:
         first = next(m.id for m, n in zip(meshes, new_ids) if n != m.id)
-        log.warning("%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
-                    "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
-                    n_renamed, first)
+        log.warning(
+            "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
+            "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
+            n_renamed,
+            first,
+        )
     return out
 
 

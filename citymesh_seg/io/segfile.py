@@ -6,6 +6,7 @@ they stay distinct across buildings). For a generic mesh file (OBJ/PLY/OFF/STL)
 there is one building whose faces are exactly the file's, degenerate ones
 included, so the output has one line per face of the input file.
 """
+
 from __future__ import annotations
 
 import os

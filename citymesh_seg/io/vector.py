@@ -83,6 +83,7 @@ write a string such as 3D BAG's ``"[]"`` as a JSON array).
 Files are written to a temporary name beside the output and renamed into place
 (removed again on failure); an input is never overwritten.
 """
+
 from __future__ import annotations
 
 import json
@@ -102,8 +103,23 @@ from .vector_geometry import _multipolygons, _piece_geometry
 log = logging.getLogger(__name__)
 
 LEVELS = ("segment", "polygon", "face")
-COLUMNS = ["building_id", "surface_id", "segment", "class", "confidence", "area", "slope", "azimuth",
-           "z_min", "z_max", "method", "type", "parent_id", "lod", "polygon_id"]
+COLUMNS = [
+    "building_id",
+    "surface_id",
+    "segment",
+    "class",
+    "confidence",
+    "area",
+    "slope",
+    "azimuth",
+    "z_min",
+    "z_max",
+    "method",
+    "type",
+    "parent_id",
+    "lod",
+    "polygon_id",
+]
 #: GeoPackage versions GDAL can write (dataset creation option VERSION)
 GPKG_VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4")
 #: names an attribute column may not take as they are (case-insensitive): the package's
@@ -154,8 +170,11 @@ def layer_crs(crs):
             return cand
         except (pyproj.exceptions.CRSError, TypeError):  # TypeError: to_2d of a CompoundCRS
             continue
-    raise CRSError(None, f"GIS layers cannot store the CRS {crs.name!r}",
-                   fix="write the layer in a CRS with an EPSG code (--to-crs, Python to_crs=)")
+    raise CRSError(
+        None,
+        f"GIS layers cannot store the CRS {crs.name!r}",
+        fix="write the layer in a CRS with an EPSG code (--to-crs, Python to_crs=)",
+    )
 
 
 def _polygon_ids(mesh) -> np.ndarray:
@@ -185,10 +204,9 @@ def _building(seg, level, dst):
     lab = seg.labels
     fp = mesh.face_polygon
     have_polys = len(mesh.polygons) > (int(fp.max()) if m else -1)
-    if not have_polys:       # a mesh without source polygons: every face is its own polygon
+    if not have_polys:  # a mesh without source polygons: every face is its own polygon
         fp = np.arange(m)
-    pids = _polygon_ids(mesh) if have_polys else \
-        np.char.add(f"{mesh.id}/", np.arange(m).astype(str)).astype(object)
+    pids = _polygon_ids(mesh) if have_polys else np.char.add(f"{mesh.id}/", np.arange(m).astype(str)).astype(object)
     if level == "face":
         fig = seg.figures_of(np.arange(m), m)
         sid = np.char.add(f"{mesh.id}/face", np.arange(m).astype(str)).astype(object)
@@ -211,17 +229,22 @@ def _building(seg, level, dst):
             multi_seg = np.bincount(fp[ps_order[ps_starts]], minlength=len(pids))[p_of] > 1
             multi_cls = np.bincount(ps[pfirst])[ps[pfirst]] > 1
             poly_id = pids[p_of]
-            sid = (poly_id + _suffix(multi_seg, np.char.add("/segment", lab[pfirst].astype(str)))
-                   + _suffix(multi_cls, np.char.add("/", names[ci[pfirst]])))
-        else:                # the Segmentation's (segment, class) parts
+            sid = (
+                poly_id
+                + _suffix(multi_seg, np.char.add("/segment", lab[pfirst].astype(str)))
+                + _suffix(multi_cls, np.char.add("/", names[ci[pfirst]]))
+            )
+        else:  # the Segmentation's (segment, class) parts
             fig = seg.parts
             fid, f_seg = fig["part"], fig["segment"]
             multi_cls = np.bincount(f_seg)[f_seg] > 1
-            sid = (np.char.add(f"{mesh.id}/segment", f_seg.astype(str)).astype(object)
-                   + _suffix(multi_cls, np.char.add("/", fig["class"])))
+            sid = np.char.add(f"{mesh.id}/segment", f_seg.astype(str)).astype(object) + _suffix(
+                multi_cls, np.char.add("/", fig["class"])
+            )
             poly_id = np.full(len(f_seg), None, dtype=object)
         pts, ring_sizes, part_rings, feat_parts = _piece_geometry(
-            mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(fig["area"]))
+            mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(fig["area"])
+        )
     n = len(fig["area"])
     at = mesh.attributes
     lod = at.get("lod")
@@ -313,7 +336,7 @@ def attribute_columns(per_building, taken=RESERVED):
         kinds = {_kind(v) for v in present}
         if kinds and kinds <= {"bool"}:
             col = pd.array(vals, dtype="boolean")
-        elif kinds and kinds <= {"int"} and all(-2**63 <= int(v) < 2**63 for v in present):
+        elif kinds and kinds <= {"int"} and all(-(2**63) <= int(v) < 2**63 for v in present):
             col = pd.array([None if v is None else int(v) for v in vals], dtype="Int64")
         elif kinds and kinds <= {"int", "float"}:
             col = np.array([np.nan if v is None else float(v) for v in vals], dtype=np.float64)
@@ -339,11 +362,13 @@ def as_segmentations(items) -> list:
     for it in items:
         if isinstance(it, BuildingMesh):
             cls = it.truth if it.truth is not None else np.full(it.n_faces, "", dtype=str)
-            it = Segmentation.build(it, it.face_polygon, cls, np.ones(it.n_faces), it.face_normals,
-                                    method="none (as read)")
+            it = Segmentation.build(
+                it, it.face_polygon, cls, np.ones(it.n_faces), it.face_normals, method="none (as read)"
+            )
         elif not isinstance(it, Segmentation):
-            raise TypeError(f"a GIS layer is written from Segmentation or BuildingMesh objects, "
-                            f"got {type(it).__name__}")
+            raise TypeError(
+                f"a GIS layer is written from Segmentation or BuildingMesh objects, got {type(it).__name__}"
+            )
         out.append(it)
     return out
 
@@ -374,13 +399,17 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         # one layer, one CRS: to_crs, else the first building's output CRS for all
         dst = _target_crs(mesh, to_crs) if first else crs
         if to_crs is not None and mesh.crs is None:
-            raise ValueError(f"building {mesh.id} has no CRS, so it cannot be written in to_crs={to_crs}; "
-                             f"give the input's CRS (--crs, Python crs=)")
+            raise ValueError(
+                f"building {mesh.id} has no CRS, so it cannot be written in to_crs={to_crs}; "
+                f"give the input's CRS (--crs, Python crs=)"
+            )
         if first:
             crs, first = dst, False
         elif (dst is None) != (mesh.crs is None):
-            raise ValueError(f"building {mesh.id} is {'not ' if mesh.crs is None else ''}georeferenced, "
-                             f"unlike the first building of the layer; write them to separate layers")
+            raise ValueError(
+                f"building {mesh.id} is {'not ' if mesh.crs is None else ''}georeferenced, "
+                f"unlike the first building of the layer; write them to separate layers"
+            )
         if mesh.n_faces == 0:
             continue
         cols, (pts, ring_sizes, part_rings, feat_parts) = _building(seg, level, dst)
@@ -427,8 +456,7 @@ def is_rfc7946_crs(crs) -> bool:
         return False
 
 
-def _write(results, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None,
-           **_ignored):
+def _write(results, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None, **_ignored):
     """Write a GeoPackage / GeoJSON / FlatGeobuf layer (see the module docstring).
 
     gpkg_version : "1.0" .. "1.4", GeoPackage only; None = "1.3"
@@ -445,7 +473,7 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
     results = as_segmentations(results)
     check_output_path(path, input_paths(results))
     gdf = to_geodataframe(results, level=level, to_crs=to_crs, attributes=attributes)
-    stem = os.path.basename(path)[:-len(suffix)]
+    stem = os.path.basename(path)[: -len(suffix)]
     dataset_options, layer_options = {}, {}
     if driver == "GPKG":
         dataset_options["VERSION"] = version
@@ -463,16 +491,26 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
     if keep:
         log.info("%s: layer %r replaced, the other layers (%s) kept", path, name, ", ".join(keep))
     if gdf.crs is None and len(gdf):
-        log.warning("%s: written without a CRS (the input has none)%s; give the input's CRS "
-                    "(--crs, Python crs=) to georeference the layer", path,
-                    ", and GeoJSON readers take a layer without CRS for WGS 84 longitude/latitude"
-                    if driver == "GeoJSON" else "")
+        log.warning(
+            "%s: written without a CRS (the input has none)%s; give the input's CRS "
+            "(--crs, Python crs=) to georeference the layer",
+            path,
+            ", and GeoJSON readers take a layer without CRS for WGS 84 longitude/latitude"
+            if driver == "GeoJSON"
+            else "",
+        )
     with atomic_output(path, input_paths(results), keep_existing=bool(keep)) as tmp:
-        with warnings.catch_warnings():   # pyogrio's own no-CRS warning: said above, once
+        with warnings.catch_warnings():  # pyogrio's own no-CRS warning: said above, once
             warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
-            pyogrio.write_dataframe(gdf, tmp, layer=name, driver=driver, geometry_type="MultiPolygon Z",
-                                    dataset_options=dataset_options or None,
-                                    layer_options=layer_options or None)
+            pyogrio.write_dataframe(
+                gdf,
+                tmp,
+                layer=name,
+                driver=driver,
+                geometry_type="MultiPolygon Z",
+                dataset_options=dataset_options or None,
+                layer_options=layer_options or None,
+            )
     log.info("%s: %d features (%s level) in layer %r", path, len(gdf), level, name)
     return path
 
@@ -485,7 +523,7 @@ def _other_layers(path, name) -> list[str]:
         return []
     try:
         layers = pyogrio.list_layers(path)
-    except Exception:        # not a GeoPackage (or unreadable): it is replaced as a whole
+    except Exception:  # not a GeoPackage (or unreadable): it is replaced as a whole
         return []
     return [str(n) for n, _ in layers if str(n) != name]
 

@@ -5,6 +5,7 @@ segment and class, into rings: a polygon whole where all its triangles are in on
 feature, else the union of its triangles in the polygon's plane (``_union_in_plane``),
 assembled into shapely MultiPolygons in one vectorized call (``_multipolygons``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,9 @@ def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     lengths = np.asarray(lengths, np.int64)
     if not len(lengths):
         return np.zeros(0, np.int64)
-    return np.repeat(np.asarray(starts, np.int64) - np.r_[0, np.cumsum(lengths)[:-1]], lengths) + \
-        np.arange(int(lengths.sum()))
+    return np.repeat(np.asarray(starts, np.int64) - np.r_[0, np.cumsum(lengths)[:-1]], lengths) + np.arange(
+        int(lengths.sum())
+    )
 
 
 def _ring_table(mesh, have_polys: bool):
@@ -75,8 +77,7 @@ def _union_in_plane(tri, uv, area, origin, u, w, rtol: float = 1e-3):
     merged = shapely.buffer(shapely.union_all(shapely.polygons(uv), grid_size=None), 0)
     if not area > 0 or abs(merged.area - area) > rtol * area:
         return None
-    polys = [orient(g, 1.0) for g in getattr(merged, "geoms", [merged])
-             if g.geom_type == "Polygon" and not g.is_empty]
+    polys = [orient(g, 1.0) for g in getattr(merged, "geoms", [merged]) if g.geom_type == "Polygon" and not g.is_empty]
     rings2 = [np.asarray(r.coords)[:-1] for g in polys for r in [g.exterior, *g.interiors]]
     if not rings2:
         return None
@@ -86,14 +87,15 @@ def _union_in_plane(tri, uv, area, origin, u, w, rtol: float = 1e-3):
     _, inv = np.unique(np.concatenate([cand, flat]), axis=0, return_inverse=True)
     inv = inv.reshape(-1)
     src = np.full(int(inv.max()) + 1, -1, np.int64)
-    src[inv[:len(cand)][::-1]] = np.arange(len(cand))[::-1]
-    hit = src[inv[len(cand):]]
-    pts = np.where((hit >= 0)[:, None], tri.reshape(-1, 3)[np.maximum(hit, 0)],
-                   origin + flat[:, :1] * u + flat[:, 1:2] * w)
+    src[inv[: len(cand)][::-1]] = np.arange(len(cand))[::-1]
+    hit = src[inv[len(cand) :]]
+    pts = np.where(
+        (hit >= 0)[:, None], tri.reshape(-1, 3)[np.maximum(hit, 0)], origin + flat[:, :1] * u + flat[:, 1:2] * w
+    )
     rings = np.split(pts, np.cumsum([len(r) for r in rings2])[:-1])
     out, k = [], 0
     for g in polys:
-        out.append(rings[k:k + 1 + len(g.interiors)])
+        out.append(rings[k : k + 1 + len(g.interiors)])
         k += 1 + len(g.interiors)
     return out
 
@@ -114,13 +116,13 @@ def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piec
     split = np.flatnonzero(~whole)
     extra, e_piece, e_part = [], [], []
     if len(split):
-        faces = np.concatenate([order[starts[j]:starts[j] + n_in[j]] for j in split])
+        faces = np.concatenate([order[starts[j] : starts[j] + n_in[j]] for j in split])
         polys = np.unique(fp[faces])
         origin, u, w = (np.zeros((len(poly_nr), 3)) for _ in range(3))
         origin[polys], u[polys], w[polys] = _planes(t_pts, t_start, t_size, poly_ring0[polys])
         area = mesh.face_areas
         for j in split:
-            g = order[starts[j]:starts[j] + n_in[j]]
+            g = order[starts[j] : starts[j] + n_in[j]]
             p = p_of[j]
             tri = mesh.vertices[mesh.faces[g]]
             rel = tri - origin[p]
@@ -145,8 +147,9 @@ def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piec
     all_size = np.r_[t_size, e_sizes]
     ring_sizes = all_size[r_id]
     pts = all_pts[_ranges(all_start[r_id], ring_sizes)]
-    new_part = np.r_[True, (r_piece[1:] != r_piece[:-1]) | (r_part[1:] != r_part[:-1])] if len(r_id) else \
-        np.zeros(0, bool)
+    new_part = (
+        np.r_[True, (r_piece[1:] != r_piece[:-1]) | (r_part[1:] != r_part[:-1])] if len(r_id) else np.zeros(0, bool)
+    )
     part_at = np.flatnonzero(new_part)
     part_rings = np.diff(np.r_[part_at, len(r_id)])
     feat_parts = np.bincount(piece_feat[r_piece[part_at]], minlength=n_feat)
@@ -157,6 +160,5 @@ def _multipolygons(pts, ring_sizes, part_rings, feat_parts):
     """MultiPolygon Z array (F,) from open rings back to back (see ``_building``)."""
     ends = np.cumsum(ring_sizes)
     closed = np.insert(pts, ends, pts[ends - ring_sizes], axis=0)
-    offsets = (np.r_[0, np.cumsum(ring_sizes + 1)], np.r_[0, np.cumsum(part_rings)],
-               np.r_[0, np.cumsum(feat_parts)])
+    offsets = (np.r_[0, np.cumsum(ring_sizes + 1)], np.r_[0, np.cumsum(part_rings)], np.r_[0, np.cumsum(feat_parts)])
     return shapely.from_ragged_array(shapely.GeometryType.MULTIPOLYGON, closed, offsets)

@@ -19,6 +19,7 @@ where every building gives numbers, else strings) depends on every building, so
 such a layer is made in one piece on close, like GeoJSON and FlatGeobuf layers
 (whose drivers cannot append) — memory then grows with the run.
 """
+
 from __future__ import annotations
 
 import logging
@@ -44,10 +45,9 @@ class GeoPackageStream(StreamWriter):
 
     def __init__(self, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
         self.path = os.fspath(path)
-        self._opts = dict(level=level, to_crs=to_crs, layer=layer, attributes=attributes,
-                          gpkg_version=gpkg_version)
+        self._opts = dict(level=level, to_crs=to_crs, layer=layer, attributes=attributes, gpkg_version=gpkg_version)
         self._failures = []
-        if attributes:                      # see the module docstring: made on close
+        if attributes:  # see the module docstring: made on close
             super().__init__(path, writer_for(self.path), **self._opts)
             self._streaming = False
             return
@@ -86,16 +86,16 @@ class GeoPackageStream(StreamWriter):
             path = super().close()
             self._write_errors_to(path)
             return path
-        if self._ctx is None:                   # nothing written: a valid, empty layer
+        if self._ctx is None:  # nothing written: a valid, empty layer
             _write([], self.path, **{**self._opts, "to_crs": self._to_crs})
             self._write_errors_to(self.path)
             return self.path
         self._flush(final=True)
         self._write_errors_to(self._tmp)
         if not self._failures:
-            _drop_table(self._tmp, ERRORS_LAYER)      # an earlier run's list, copied with the kept layers
+            _drop_table(self._tmp, ERRORS_LAYER)  # an earlier run's list, copied with the kept layers
         ctx, self._ctx = self._ctx, None
-        ctx.__exit__(None, None, None)          # the atomic rename
+        ctx.__exit__(None, None, None)  # the atomic rename
         log.info("%s: %d features (%s level) in layer %r", self.path, self._n_features, self._level, self._name)
         return self.path
 
@@ -108,7 +108,7 @@ class GeoPackageStream(StreamWriter):
             try:
                 raise RuntimeError("aborted")
             except RuntimeError as exc:
-                ctx.__exit__(type(exc), exc, exc.__traceback__)   # removes the temporary file
+                ctx.__exit__(type(exc), exc, exc.__traceback__)  # removes the temporary file
 
     # -- internals ------------------------------------------------------------------
     def _open(self, first) -> None:
@@ -124,25 +124,36 @@ class GeoPackageStream(StreamWriter):
         self._first = first.mesh
         self._crs = self._to_crs if self._to_crs is not None else _target_crs(first.mesh, None)
         if self._crs is None:
-            log.warning("%s: written without a CRS (the input has none); give the input's CRS "
-                        "(--crs, Python crs=) to georeference the layer", self.path)
+            log.warning(
+                "%s: written without a CRS (the input has none); give the input's CRS "
+                "(--crs, Python crs=) to georeference the layer",
+                self.path,
+            )
 
     def _check_crs(self, seg) -> None:
         mesh = seg.mesh
         if (self._crs is None) != (mesh.crs is None):
             none, other = (mesh, self._first) if mesh.crs is None else (self._first, mesh)
-            raise CRSError(none.attributes.get("source_path") or none.id,
-                           f"building {none.id} has no CRS, unlike building {other.id} of "
-                           f"{other.attributes.get('source_path') or 'this run'}, written to the same layer {self.path}",
-                           fix="give its CRS with --crs (Python crs=), or write it to another output")
+            raise CRSError(
+                none.attributes.get("source_path") or none.id,
+                f"building {none.id} has no CRS, unlike building {other.id} of "
+                f"{other.attributes.get('source_path') or 'this run'}, written to the same layer {self.path}",
+                fix="give its CRS with --crs (Python crs=), or write it to another output",
+            )
         own = mesh.source_crs or mesh.crs
         if self._to_crs is None and own is not None and not self._warned_crs and own != self._crs:
             self._warned_crs = True
             from ..api import crs_string
 
-            log.warning("inputs in different CRSs (%s: %s; %s: %s): all written in %s, the first "
-                        "building's; --to-crs chooses another", self._first.id, crs_string(self._crs),
-                        mesh.id, crs_string(own), crs_string(self._crs))
+            log.warning(
+                "inputs in different CRSs (%s: %s; %s: %s): all written in %s, the first "
+                "building's; --to-crs chooses another",
+                self._first.id,
+                crs_string(self._crs),
+                mesh.id,
+                crs_string(own),
+                crs_string(self._crs),
+            )
 
     def _flush(self, final: bool = False) -> None:
         import pyogrio
@@ -154,10 +165,15 @@ class GeoPackageStream(StreamWriter):
         first_batch = self._n_features == 0 and not getattr(self, "_created", False)
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
-            pyogrio.write_dataframe(gdf, self._tmp, layer=self._name, driver="GPKG", geometry_type="MultiPolygon Z",
-                                    append=not first_batch,
-                                    dataset_options={"VERSION": self._version}
-                                    if first_batch and not self._keep else None)
+            pyogrio.write_dataframe(
+                gdf,
+                self._tmp,
+                layer=self._name,
+                driver="GPKG",
+                geometry_type="MultiPolygon Z",
+                append=not first_batch,
+                dataset_options={"VERSION": self._version} if first_batch and not self._keep else None,
+            )
         self._created = True
         self._n_features += len(gdf)
 
@@ -170,8 +186,9 @@ class GeoPackageStream(StreamWriter):
 
         from ..batch import ERROR_COLUMNS
 
-        df = pd.DataFrame([(f.file, f.building_id or "", f.stage, f.message) for f in self._failures],
-                          columns=list(ERROR_COLUMNS))
+        df = pd.DataFrame(
+            [(f.file, f.building_id or "", f.stage, f.message) for f in self._failures], columns=list(ERROR_COLUMNS)
+        )
         pyogrio.write_dataframe(df, target, layer=ERRORS_LAYER, driver="GPKG", append=False)
 
 

@@ -7,6 +7,7 @@ must be unique in a document, and two different inputs can give the same id
 (``"a b"`` and ``"a_b"``, a building given twice): ``XmlIds.take`` gives a later
 one the suffix ``_2``, ``_3``, ... as ``io.results.unique_ids`` does for building ids.
 """
+
 from __future__ import annotations
 
 import re

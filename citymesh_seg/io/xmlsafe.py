@@ -36,6 +36,7 @@ start rather than after a strict attempt: libxml2's strict parser reads on past
 namespace errors and refuses the file only at its end, so a strict first pass
 would parse such a file twice.
 """
+
 from __future__ import annotations
 
 import gzip
@@ -49,8 +50,9 @@ from lxml import etree
 from ..errors import InputError
 
 #: keyword arguments for ``lxml.etree.iterparse`` / ``XMLParser``
-PARSER_OPTIONS = dict(resolve_entities=False, no_network=True, load_dtd=False,
-                      huge_tree=True, remove_comments=True, remove_pis=True)
+PARSER_OPTIONS = dict(
+    resolve_entities=False, no_network=True, load_dtd=False, huge_tree=True, remove_comments=True, remove_pis=True
+)
 #: a gzip stream may expand to this many times its compressed size (``max_gzip_ratio=``)
 GZIP_MAX_RATIO = 200
 #: ... and always to this many bytes (small files)
@@ -69,13 +71,17 @@ def _local(tag) -> str:
 def _ns(el) -> str:
     """Namespace URI of an element ('' when it has none, e.g. an undeclared prefix)."""
     tag = el.tag
-    return tag[1:tag.index("}")] if isinstance(tag, str) and tag.startswith("{") else ""
+    return tag[1 : tag.index("}")] if isinstance(tag, str) and tag.startswith("{") else ""
 
 
 def not_well_formed(path, message: str, line) -> InputError:
     """The InputError of a file that is not well-formed XML."""
-    return InputError(path, f"not well-formed XML: {message.strip()}", where=f"line {line}",
-                      fix="the file may be truncated or not XML")
+    return InputError(
+        path,
+        f"not well-formed XML: {message.strip()}",
+        where=f"line {line}",
+        fix="the file may be truncated or not XML",
+    )
 
 
 class XMLErrors:
@@ -110,9 +116,15 @@ class XMLErrors:
             prefix = m.group(1) if m else None
             self.first_namespace_error = (first_ns.line, prefix, first_ns.message.strip())
             what = f"namespace prefix {prefix!r} is not declared" if prefix else "namespace error"
-            self._log.warning("%s: line %d: %s (%s); read with the recovering XML parser: elements "
-                              "and attributes with an undeclared prefix have no namespace and are ignored",
-                              self.path, first_ns.line, what, first_ns.message.strip())
+            self._log.warning(
+                "%s: line %d: %s (%s); read with the recovering XML parser: elements "
+                "and attributes with an undeclared prefix have no namespace and are ignored",
+                self.path,
+                first_ns.line,
+                what,
+                first_ns.message.strip(),
+            )
+
 
 _PROLOG_BYTES = 1 << 20
 _ENTITY = re.compile(rb"<!ENTITY", re.IGNORECASE)
@@ -129,9 +141,13 @@ def check_prolog(head: bytes, path) -> None:
 
 
 def _doctype_error(path) -> InputError:
-    return InputError(path, "the XML has a document type declaration (<!DOCTYPE ...>: a DTD, or entities "
-                      "declared), which is refused (XXE / entity-expansion protection)", where="DOCTYPE",
-                      fix="remove the DOCTYPE; city models do not need one")
+    return InputError(
+        path,
+        "the XML has a document type declaration (<!DOCTYPE ...>: a DTD, or entities "
+        "declared), which is refused (XXE / entity-expansion protection)",
+        where="DOCTYPE",
+        fix="remove the DOCTYPE; city models do not need one",
+    )
 
 
 def is_entity_error(message: str) -> bool:
@@ -168,7 +184,7 @@ def open_xml(path, max_gzip_ratio: float | None = None):
         magic = raw.read(2)
         raw.seek(0)
         if magic != b"\x1f\x8b":
-            check_prolog(raw.read(_PROLOG_BYTES), p)     # the quick refusal; check_doctype is the rule
+            check_prolog(raw.read(_PROLOG_BYTES), p)  # the quick refusal; check_doctype is the rule
             raw.seek(0)
             return raw
         ratio = GZIP_MAX_RATIO if max_gzip_ratio is None else float(max_gzip_ratio)
@@ -204,17 +220,20 @@ class _Closing(io.RawIOBase):
     def _count(self, k):
         self._n += k
         if self._n > self._limit:
-            raise InputError(self._path, f"the gzip stream expands beyond {self._limit >> 20} MB "
-                             f"({self._ratio:g} times its compressed size)",
-                             fix="a city model compresses 5-30 fold; if this one is real, raise the "
-                                 "limit with max_gzip_ratio= or decompress it first")
+            raise InputError(
+                self._path,
+                f"the gzip stream expands beyond {self._limit >> 20} MB ({self._ratio:g} times its compressed size)",
+                fix="a city model compresses 5-30 fold; if this one is real, raise the "
+                "limit with max_gzip_ratio= or decompress it first",
+            )
 
     def read(self, n=-1):
         try:
             data = self._gz.read(n)
         except (OSError, EOFError, zlib.error) as exc:
-            raise InputError(self._path, f"cannot decompress ({exc})",
-                             fix="check that the .gz file is complete") from None
+            raise InputError(
+                self._path, f"cannot decompress ({exc})", fix="check that the .gz file is complete"
+            ) from None
         self._count(len(data))
         return data
 

@@ -30,6 +30,7 @@ Progress: a callable ``progress(fraction: float, message: str) -> bool`` with
 ``fraction`` in [0, 1]; returning ``False`` (not merely a falsy ``None``) asks
 the segmenter to stop, which it does by raising :class:`Cancelled`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -37,7 +38,8 @@ import inspect
 import logging
 import math
 import numbers
-from typing import Callable, ClassVar, Protocol, TypeVar
+from collections.abc import Callable
+from typing import ClassVar, Protocol, TypeVar
 
 import numpy as np
 
@@ -46,9 +48,26 @@ from ..mesh import BuildingMesh
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Segmenter", "Progress", "Cancelled", "report", "reporter", "contiguous_labels", "check_count",
-           "Param", "Int", "Real", "Choice", "Bool", "Seed", "check_params",
-           "SEGMENTERS", "register", "get_segmenter", "available_methods"]
+__all__ = [
+    "Segmenter",
+    "Progress",
+    "Cancelled",
+    "report",
+    "reporter",
+    "contiguous_labels",
+    "check_count",
+    "Param",
+    "Int",
+    "Real",
+    "Choice",
+    "Bool",
+    "Seed",
+    "check_params",
+    "SEGMENTERS",
+    "register",
+    "get_segmenter",
+    "available_methods",
+]
 
 
 class Cancelled(CityMeshError):
@@ -118,8 +137,9 @@ def _bounds(low, high, low_open: bool, high_open: bool) -> str:
 
 
 def _within(v, low, high, low_open: bool, high_open: bool) -> bool:
-    return ((low is None or (v > low if low_open else v >= low))
-            and (high is None or (v < high if high_open else v <= high)))
+    return (low is None or (v > low if low_open else v >= low)) and (
+        high is None or (v < high if high_open else v <= high)
+    )
 
 
 class Int(Param):
@@ -129,8 +149,11 @@ class Int(Param):
         self.low, self.high, self.none = low, high, none
 
     def accepts(self, value) -> bool:
-        return (isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
-                and _within(value, self.low, self.high, False, False))
+        return (
+            isinstance(value, numbers.Integral)
+            and not isinstance(value, (bool, np.bool_))
+            and _within(value, self.low, self.high, False, False)
+        )
 
     def allowed(self) -> str:
         return self._or_none(" ".join(filter(None, ["an integer", _bounds(self.low, self.high, False, False)])))
@@ -140,8 +163,17 @@ class Real(Param):
     """A real number (not a bool, never NaN; finite unless ``finite=False``) within the bounds;
     ``unit`` is named after the range (e.g. ``"degrees"``)."""
 
-    def __init__(self, low: float | None = None, high: float | None = None, *, low_open: bool = False,
-                 high_open: bool = False, finite: bool = True, unit: str = "", none: str | None = None):
+    def __init__(
+        self,
+        low: float | None = None,
+        high: float | None = None,
+        *,
+        low_open: bool = False,
+        high_open: bool = False,
+        finite: bool = True,
+        unit: str = "",
+        none: str | None = None,
+    ):
         self.low, self.high, self.low_open, self.high_open = low, high, low_open, high_open
         self.finite, self.unit, self.none = finite, unit, none
 
@@ -150,10 +182,13 @@ class Real(Param):
             return False
         try:
             v = float(value)
-        except OverflowError:                          # an int beyond float's range
+        except OverflowError:  # an int beyond float's range
             return False
-        return (v == v and (math.isfinite(v) or not self.finite)
-                and _within(v, self.low, self.high, self.low_open, self.high_open))
+        return (
+            v == v
+            and (math.isfinite(v) or not self.finite)
+            and _within(v, self.low, self.high, self.low_open, self.high_open)
+        )
 
     def allowed(self) -> str:
         bounded = self.low is not None and self.high is not None
@@ -230,7 +265,7 @@ def contiguous_labels(labels: np.ndarray) -> np.ndarray:
     lab = lab.astype(np.int64, copy=False)
     if lab.size == 0:
         return lab.copy()
-    if lab.min() >= 0 and lab.max() < 4 * lab.size + 1024:       # cheap path, no sort
+    if lab.min() >= 0 and lab.max() < 4 * lab.size + 1024:  # cheap path, no sort
         present = np.bincount(lab) > 0
         if present.all():
             return lab.copy()
@@ -260,24 +295,26 @@ class Segmenter:
         init = cls.__init__
         if init is object.__init__:
             return []
-        params = list(inspect.signature(init).parameters.values())[1:]   # drop self
+        params = list(inspect.signature(init).parameters.values())[1:]  # drop self
         for p in params:
             if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-                raise TypeError(f"{cls.__name__}.__init__ must list its parameters explicitly "
-                                f"(no *args / **kwargs), found {p}")
+                raise TypeError(
+                    f"{cls.__name__}.__init__ must list its parameters explicitly (no *args / **kwargs), found {p}"
+                )
         return sorted(p.name for p in params)
 
     def get_params(self, deep: bool = True) -> dict:
         """The ``__init__`` parameters and their current values (``deep`` is accepted for sklearn)."""
         return {name: getattr(self, name) for name in self._get_param_names()}
 
-    def set_params(self, **params) -> "Segmenter":
+    def set_params(self, **params) -> Segmenter:
         """Set parameters by name; unknown names raise ValueError listing the valid ones."""
         valid = self._get_param_names()
         for key, value in params.items():
             if key not in valid:
-                raise ValueError(f"invalid parameter {key!r} for {type(self).__name__}; "
-                                 f"valid parameters: {', '.join(valid)}")
+                raise ValueError(
+                    f"invalid parameter {key!r} for {type(self).__name__}; valid parameters: {', '.join(valid)}"
+                )
             setattr(self, key, value)
         return self
 
@@ -288,14 +325,14 @@ class Segmenter:
             default = sig[name].default
             try:
                 same = value is default or bool(value == default)
-            except Exception:   # e.g. arrays
+            except Exception:  # e.g. arrays
                 same = False
             if not same:
                 shown.append(f"{name}={value!r}")
         return f"{type(self).__name__}({', '.join(shown)})"
 
     # ------------------------------------------------------------------ fit
-    def fit(self, mesh: BuildingMesh, progress: Progress | None = None) -> "Segmenter":
+    def fit(self, mesh: BuildingMesh, progress: Progress | None = None) -> Segmenter:
         """Validate parameters and input, segment, set ``labels_``; returns self.
 
         Raises :class:`Cancelled` when ``progress`` returns False.
@@ -304,11 +341,13 @@ class Segmenter:
         self._check_input(mesh)
         labels = np.asarray(self._fit(mesh, progress))
         if labels.shape != (mesh.n_faces,):
-            raise RuntimeError(f"{type(self).__name__}._fit returned labels of shape {labels.shape} "
-                               f"for the {mesh.n_faces} faces of building {mesh.id}")
+            raise RuntimeError(
+                f"{type(self).__name__}._fit returned labels of shape {labels.shape} "
+                f"for the {mesh.n_faces} faces of building {mesh.id}"
+            )
         self.labels_ = contiguous_labels(labels)
         self.n_segments_ = int(self.labels_.max()) + 1
-        if progress is not None:            # done: a late "cancel" no longer matters
+        if progress is not None:  # done: a late "cancel" no longer matters
             progress(1.0, f"{self.name or type(self).__name__}: {self.n_segments_} segments")
         return self
 
@@ -336,15 +375,19 @@ class Segmenter:
                 raise TypeError(f"{type(self).__name__} does not take meshes; it accepts {self.accepts}")
             self._check_mesh(mesh)
             return
-        raise TypeError(f"{type(self).__name__}.fit takes {' or '.join(self.accepts)} input "
-                        f"(BuildingMesh), got {type(mesh).__name__}")
+        raise TypeError(
+            f"{type(self).__name__}.fit takes {' or '.join(self.accepts)} input "
+            f"(BuildingMesh), got {type(mesh).__name__}"
+        )
 
     @staticmethod
     def _check_mesh(mesh: BuildingMesh) -> None:
         """ValueError naming the building when it has no faces."""
         if mesh.n_faces == 0:
-            raise ValueError(f"building {mesh.id} has no faces; there is nothing to segment "
-                             f"(check the reader's skipped polygons: {len(mesh.skipped)} skipped)")
+            raise ValueError(
+                f"building {mesh.id} has no faces; there is nothing to segment "
+                f"(check the reader's skipped polygons: {len(mesh.skipped)} skipped)"
+            )
 
 
 # ---------------------------------------------------------------- registry
@@ -359,19 +402,25 @@ def register(name: str) -> Callable[[S], S]:
 
     Raises TypeError unless ``cls.parameters`` declares exactly its ``__init__`` parameters.
     """
+
     def deco(cls):
         if not (isinstance(cls, type) and issubclass(cls, Segmenter)):
             raise TypeError(f"@register({name!r}) needs a Segmenter subclass, got {cls!r}")
         other = SEGMENTERS.get(name)
         if other is not None and other.__qualname__ != cls.__qualname__:
-            raise ValueError(f"segmentation method {name!r} is already registered by {other.__module__}.{other.__qualname__}")
+            raise ValueError(
+                f"segmentation method {name!r} is already registered by {other.__module__}.{other.__qualname__}"
+            )
         names, declared = set(cls._get_param_names()), set(cls.parameters)
         if names != declared:
-            raise TypeError(f"{cls.__name__}.parameters must declare exactly the __init__ parameters; "
-                            f"undeclared: {sorted(names - declared)}, not in __init__: {sorted(declared - names)}")
+            raise TypeError(
+                f"{cls.__name__}.parameters must declare exactly the __init__ parameters; "
+                f"undeclared: {sorted(names - declared)}, not in __init__: {sorted(declared - names)}"
+            )
         cls.name = name
         SEGMENTERS[name] = cls
         return cls
+
     return deco
 
 
@@ -388,10 +437,14 @@ def get_segmenter(name: str, **params) -> Segmenter:
     """
     cls = SEGMENTERS.get(name)
     if cls is None:
-        raise ValueError(f"unknown segmentation method {name!r}; known methods: "
-                         f"{', '.join(available_methods()) or '(none registered)'}")
+        raise ValueError(
+            f"unknown segmentation method {name!r}; known methods: "
+            f"{', '.join(available_methods()) or '(none registered)'}"
+        )
     unknown = sorted(set(params) - set(cls._get_param_names()))
     if unknown:
-        raise ValueError(f"method {name!r} has no parameter {', '.join(map(repr, unknown))}; "
-                         f"its parameters: {', '.join(cls._get_param_names())}")
+        raise ValueError(
+            f"method {name!r} has no parameter {', '.join(map(repr, unknown))}; "
+            f"its parameters: {', '.join(cls._get_param_names())}"
+        )
     return cls(**params)

@@ -12,6 +12,7 @@ paper's steps say, not to D² as the cited Arthur & Vassilvitskii do
 is drawn, empty clusters, fewer distinct points than K) and the options beyond
 the paper: ``docs/methods/kmeans.md``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -27,8 +28,17 @@ from .kmeans_lloyd import _as_features, _as_weights, _inertia, _lloyd, _Workspac
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["KMeansPP", "kmeans_pp", "seed_centers", "assign_labels", "update_centers",
-           "KMeansResult", "ConvergenceWarning", "SEEDINGS", "FEATURES"]
+__all__ = [
+    "KMeansPP",
+    "kmeans_pp",
+    "seed_centers",
+    "assign_labels",
+    "update_centers",
+    "KMeansResult",
+    "ConvergenceWarning",
+    "SEEDINGS",
+    "FEATURES",
+]
 
 #: seeding rules: "paper" = P ∝ D (Steps 2–3 as written), "d2" = P ∝ D² (Arthur & Vassilvitskii)
 SEEDINGS = ("paper", "d2")
@@ -84,7 +94,7 @@ def _sq_dist_to(XT: np.ndarray, c: np.ndarray, out: np.ndarray, tmp: np.ndarray)
 
 def _draw(cum: np.ndarray, rng: np.random.Generator) -> int:
     """Index i with probability (cum[i] − cum[i−1]) / cum[−1] (Step 3's walk V −= D until V ≤ 0)."""
-    v = (1.0 - rng.random()) * cum[-1]              # V in (0, ΣD]
+    v = (1.0 - rng.random()) * cum[-1]  # V in (0, ΣD]
     return min(int(np.searchsorted(cum, v, side="left")), len(cum) - 1)
 
 
@@ -129,8 +139,12 @@ def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -
             p *= w
         cum = np.cumsum(p, out=p)
         if not cum[-1] > 0:
-            logger.warning("k-means++ seeding: only %d distinct points (with positive weight); "
-                           "%d centres instead of %d", len(chosen), len(chosen), k)
+            logger.warning(
+                "k-means++ seeding: only %d distinct points (with positive weight); %d centres instead of %d",
+                len(chosen),
+                len(chosen),
+                k,
+            )
             break
         # Step 3: V uniform in (0, ΣD], walk down by D until V <= 0
         i = _draw(cum, rng)
@@ -140,9 +154,19 @@ def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -
     return np.asarray(chosen, dtype=np.int64)
 
 
-def kmeans_pp(X, k: int, *, seeding: str = "paper", weights=None, max_iter: int = 300,
-              rng=None, tol: float = 0.0, init=None, progress: Progress | None = None,
-              warn: bool = True) -> KMeansResult:
+def kmeans_pp(
+    X,
+    k: int,
+    *,
+    seeding: str = "paper",
+    weights=None,
+    max_iter: int = 300,
+    rng=None,
+    tol: float = 0.0,
+    init=None,
+    progress: Progress | None = None,
+    warn: bool = True,
+) -> KMeansResult:
     """K-means++ on any (n, d) array: seeding (Steps 1–4) and Lloyd (Steps 5–7).
 
     Parameters
@@ -180,16 +204,19 @@ def kmeans_pp(X, k: int, *, seeding: str = "paper", weights=None, max_iter: int 
     else:
         centers = np.array(init, dtype=np.float64)
         if centers.shape != (k, X.shape[1]) or not np.isfinite(centers).all():
-            raise ValueError(f"init of shape {centers.shape} does not fit k={k} and features of "
-                             f"shape {X.shape}: need finite ({k}, {X.shape[1]}) centres")
+            raise ValueError(
+                f"init of shape {centers.shape} does not fit k={k} and features of "
+                f"shape {X.shape}: need finite ({k}, {X.shape[1]}) centres"
+            )
     report(progress, 0.05, f"k-means++: {len(centers)} seeds")
     ws = _Workspace(X, w)
     labels, centers, n_iter, converged = _lloyd(
-        ws, centers, max_iter=int(max_iter), tol=float(tol), progress=progress,
-        frac=lambda f: 0.05 + 0.95 * f)
+        ws, centers, max_iter=int(max_iter), tol=float(tol), progress=progress, frac=lambda f: 0.05 + 0.95 * f
+    )
     if not converged:
-        msg = (f"k-means stopped at max_iter={max_iter} with assignments still changing; "
-               f"raise max_iter for a fixed point")
+        msg = (
+            f"k-means stopped at max_iter={max_iter} with assignments still changing; raise max_iter for a fixed point"
+        )
         logger.warning(msg)
         if warn:
             warnings.warn(msg, ConvergenceWarning, stacklevel=2)
@@ -230,12 +257,31 @@ class KMeansPP(Segmenter):
     normalization_ : Normalization   the §3.2.1 transform that gave the features
     """
 
-    parameters = {"n_segments": Int(1), "seeding": Choice(*SEEDINGS), "n_init": Int(1), "max_iter": Int(1),
-                  "tol": Real(0), "random_state": Seed(), "area_weighted": Bool(),
-                  "features": Choice(*FEATURES), "normal_weight": Real(0)}
+    parameters = {
+        "n_segments": Int(1),
+        "seeding": Choice(*SEEDINGS),
+        "n_init": Int(1),
+        "max_iter": Int(1),
+        "tol": Real(0),
+        "random_state": Seed(),
+        "area_weighted": Bool(),
+        "features": Choice(*FEATURES),
+        "normal_weight": Real(0),
+    }
 
-    def __init__(self, *, n_segments=5, seeding="paper", n_init=1, max_iter=300, tol=0.0,
-                 random_state=None, area_weighted=False, features="centroid", normal_weight=1.0):
+    def __init__(
+        self,
+        *,
+        n_segments=5,
+        seeding="paper",
+        n_init=1,
+        max_iter=300,
+        tol=0.0,
+        random_state=None,
+        area_weighted=False,
+        features="centroid",
+        normal_weight=1.0,
+    ):
         self.n_segments = n_segments
         self.seeding = seeding
         self.n_init = n_init
@@ -269,22 +315,37 @@ class KMeansPP(Segmenter):
         rng = np.random.default_rng(self.random_state)
         best = None
         for r in range(self.n_init):
+
             def sub(f, msg, r=r):
                 return None if progress is None else progress((r + f) / self.n_init, msg)
-            res = kmeans_pp(X, k, seeding=self.seeding, weights=w, max_iter=self.max_iter,
-                            rng=rng, tol=self.tol, progress=sub if progress else None, warn=False)
-            logger.debug("kmeans++ building %s run %d: inertia %.6g, %d iterations",
-                         mesh.id, r, res.inertia, res.n_iter)
+
+            res = kmeans_pp(
+                X,
+                k,
+                seeding=self.seeding,
+                weights=w,
+                max_iter=self.max_iter,
+                rng=rng,
+                tol=self.tol,
+                progress=sub if progress else None,
+                warn=False,
+            )
+            logger.debug(
+                "kmeans++ building %s run %d: inertia %.6g, %d iterations", mesh.id, r, res.inertia, res.n_iter
+            )
             if best is None or res.inertia < best.inertia:
                 best = res
         if not best.converged:
-            msg = (f"kmeans++ on building {mesh.id} stopped at max_iter={self.max_iter} "
-                   f"before the assignments stopped changing; raise max_iter")
+            msg = (
+                f"kmeans++ on building {mesh.id} stopped at max_iter={self.max_iter} "
+                f"before the assignments stopped changing; raise max_iter"
+            )
             logger.warning(msg)
             warnings.warn(msg, ConvergenceWarning, stacklevel=3)
         if len(best.centers) < k:
-            logger.warning("building %s has fewer than %d distinct face centroids: %d segments",
-                           mesh.id, k, len(best.centers))
+            logger.warning(
+                "building %s has fewer than %d distinct face centroids: %d segments", mesh.id, k, len(best.centers)
+            )
         self.cluster_centers_ = best.centers
         self.inertia_ = best.inertia
         self.n_iter_ = best.n_iter

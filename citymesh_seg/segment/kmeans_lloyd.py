@@ -9,6 +9,7 @@ convergence is accepted. Empty clusters are re-seeded at the farthest point.
 The derivation and its precision: ``docs/methods/kmeans.md``, "Implementation".
 No Python loop over rows, never an (n, n) array; float64 throughout.
 """
+
 from __future__ import annotations
 
 import logging
@@ -62,7 +63,7 @@ class _Workspace:
     def __init__(self, X: np.ndarray, weights: np.ndarray | None):
         n, d = X.shape
         self.X, self.n, self.d, self.w = X, n, d, weights
-        self.XA = np.empty((d + 1, n))                 # [Xᵀ; 1], rows contiguous
+        self.XA = np.empty((d + 1, n))  # [Xᵀ; 1], rows contiguous
         self.XA[:d] = X.T
         self.XA[d] = 1.0
         self.max_sq = float(np.einsum("ij,ij->i", X, X).max())
@@ -91,7 +92,7 @@ class _Workspace:
             return None if prev is None else np.flatnonzero(prev != 0)
         cc = np.einsum("ij,ij->i", centers, centers)
         margin = 1e-8 * (self.max_sq + float(cc.max())) or 1.0
-        shift = self.max_sq + margin                    # D + shift − ‖x‖² > 0
+        shift = self.max_sq + margin  # D + shift − ‖x‖² > 0
         CA = np.empty((k, d + 1))
         CA[:, :d] = -2.0 * centers
         CA[:, d] = cc + shift
@@ -128,7 +129,7 @@ class _Workspace:
     def sums(self, labels: np.ndarray, k: int):
         """Full Step 6 sums: (k, d) Σ w·x and (k,) Σ w per cluster."""
         S = np.empty((k, self.d))
-        for j in range(self.d):                          # loop over coordinates, not faces
+        for j in range(self.d):  # loop over coordinates, not faces
             S[:, j] = np.bincount(labels, weights=self.XW[j], minlength=k)
         W = np.bincount(labels, weights=self.w, minlength=k).astype(np.float64)
         return S, W
@@ -182,12 +183,12 @@ def _relocate_empty(ws: _Workspace, centers, labels, S, W, empty: np.ndarray) ->
     diff = X - centers[labels]
     d2 = np.einsum("ij,ij->i", diff, diff)
     if w is not None:
-        d2[w <= 0] = -1.0                                # would leave the cluster empty
+        d2[w <= 0] = -1.0  # would leave the cluster empty
     n_far = min(len(empty), len(d2))
-    far = np.argpartition(d2, len(d2) - n_far)[len(d2) - n_far:]
+    far = np.argpartition(d2, len(d2) - n_far)[len(d2) - n_far :]
     far = far[np.argsort(-d2[far], kind="stable")]
     moved = 0
-    for j, p in zip(empty, far):                         # loop over empty clusters only
+    for j, p in zip(empty, far):  # loop over empty clusters only
         if not d2[p] > 0:
             break
         old = labels[p]
@@ -214,10 +215,10 @@ def _lloyd(ws: _Workspace, centers: np.ndarray, *, max_iter: int, tol: float, pr
     k = len(centers)
     centers = centers.copy()
     labels = np.empty(n, np.int64)
-    ws.assign(centers, labels)                           # Step 5 on the seeds
+    ws.assign(centers, labels)  # Step 5 on the seeds
     S, W = ws.sums(labels, k)
-    exact = True                                         # S, W from a full bincount of labels
-    tol_abs = tol * float(ws.XA[:-1].var(axis=1).mean()) if tol > 0 else 0.0   # sklearn's scale
+    exact = True  # S, W from a full bincount of labels
+    tol_abs = tol * float(ws.XA[:-1].var(axis=1).mean()) if tol > 0 else 0.0  # sklearn's scale
     new = np.empty(n, np.int64)
     converged = False
     it = 0
@@ -252,7 +253,7 @@ def _lloyd(ws: _Workspace, centers: np.ndarray, *, max_iter: int, tol: float, pr
             exact = False
         labels, new = new, labels
         if tol_abs and shift <= tol_abs:
-            converged = True                             # labels are nearest to centers
+            converged = True  # labels are nearest to centers
             break
         report(progress, frac(it / max_iter), f"k-means iteration {it}: {len(changed)} faces moved")
     return labels, centers, it, converged

@@ -24,6 +24,7 @@ Units: ``distance_tol`` and ``min_area`` are in the mesh's units (metres for
 georeferenced input); ``relative=True`` makes them fractions of the building's
 maximum radius (and its square), for unitless meshes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -64,9 +65,13 @@ class PlanarRegions(Segmenter):
     relative : bool, ``distance_tol`` and ``min_area`` as fractions of the max radius
     """
 
-    parameters = {"angle_tol": Real(0, 90, low_open=True, high_open=True, unit="degrees"),
-                  "distance_tol": Real(0, low_open=True, finite=False), "min_area": Real(0, finite=False),
-                  "max_refine": Int(0), "relative": Bool()}
+    parameters = {
+        "angle_tol": Real(0, 90, low_open=True, high_open=True, unit="degrees"),
+        "distance_tol": Real(0, low_open=True, finite=False),
+        "min_area": Real(0, finite=False),
+        "max_refine": Int(0),
+        "relative": Bool(),
+    }
 
     def __init__(self, *, angle_tol=5.0, distance_tol=0.1, min_area=1.0, max_refine=3, relative=False):
         self.angle_tol = angle_tol
@@ -80,21 +85,23 @@ class PlanarRegions(Segmenter):
         m = len(f)
         areas = mesh.face_areas
         cent = mesh.face_centroids
-        normals = mesh.outward_normals          # the orientation repair, cached on the mesh
+        normals = mesh.outward_normals  # the orientation repair, cached on the mesh
         scale = 1.0
         if self.relative:
             g = (cent * areas[:, None]).sum(axis=0) / max(areas.sum(), 1e-300)
             scale = float(np.linalg.norm(v - g, axis=1).max())
         dtol = float(self.distance_tol) * scale
-        amin = float(self.min_area) * scale ** 2
+        amin = float(self.min_area) * scale**2
         cos_tol = np.cos(np.radians(float(self.angle_tol)))
         pairs = mesh.face_adjacency
         i, j = pairs[:, 0], pairs[:, 1]
         ni, nj = normals[i], normals[j]
         dc = cent[j] - cent[i]
-        keep = ((np.einsum("ij,ij->i", ni, nj) >= cos_tol)
-                & (np.abs(np.einsum("ij,ij->i", ni, dc)) <= dtol)
-                & (np.abs(np.einsum("ij,ij->i", nj, dc)) <= dtol))
+        keep = (
+            (np.einsum("ij,ij->i", ni, nj) >= cos_tol)
+            & (np.abs(np.einsum("ij,ij->i", ni, dc)) <= dtol)
+            & (np.abs(np.einsum("ij,ij->i", nj, dc)) <= dtol)
+        )
         labels = _components(pairs, keep, m)
         report(progress, 0.3, "regions grown")
         corners = v[f]  # (m, 3, 3)

@@ -7,6 +7,7 @@ The readings of eqs. 2-4 and of §4's rule for k (``"jump"`` / ``"knee"``), and
 the curvature unit of eq. 4: ``docs/methods/sharp_vertex.md``, "Steps 5-9".
 Python loops run over clusters, merges and Dijkstra chunks, never over vertices.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,15 @@ from scipy.spatial.distance import cdist
 from ..features import dijkstra_chunks
 from .base import Choice
 
-__all__ = ["medoids", "merge_curve", "choose_n_clusters", "cut_tree", "curvature_unit",
-           "nearest_member_distances", "N_CLUSTERS_RULES"]
+__all__ = [
+    "medoids",
+    "merge_curve",
+    "choose_n_clusters",
+    "cut_tree",
+    "curvature_unit",
+    "nearest_member_distances",
+    "N_CLUSTERS_RULES",
+]
 
 #: rules of :func:`choose_n_clusters`, the preset first
 N_CLUSTERS_RULES = ("jump", "knee")
@@ -32,7 +40,7 @@ def medoids(D: np.ndarray, labels: np.ndarray, n_clusters: int, ids=None) -> np.
     """
     ids = np.arange(len(labels)) if ids is None else np.asarray(ids)
     out = np.empty(n_clusters, np.int64)
-    for c in range(n_clusters):                        # loop over clusters
+    for c in range(n_clusters):  # loop over clusters
         mem = np.flatnonzero(labels == c)
         tot = D[np.ix_(mem, mem)].sum(axis=1)
         best = mem[tot <= tot.min()]
@@ -70,9 +78,9 @@ def merge_curve(D: np.ndarray, Z: np.ndarray) -> np.ndarray:
     nnd = np.full(2 * s - 1, np.inf)
     nni = np.full(2 * s - 1, -1, np.int64)
     nnd[:s] = Dm.min(axis=1)
-    nni[:s] = Dm.argmin(axis=1)                       # leaf id == position
+    nni[:s] = Dm.argmin(axis=1)  # leaf id == position
     G[s] = nnd[:s].min()
-    for j in range(s - 1):                             # loop over merges (clusters), not vertices
+    for j in range(s - 1):  # loop over merges (clusters), not vertices
         a, b, c = int(Z[j, 0]), int(Z[j, 1]), s + j
         ma, mb = members.pop(a), members.pop(b)
         sa, sb = sums.pop(a), sums.pop(b)
@@ -124,14 +132,14 @@ def choose_n_clusters(G: np.ndarray, rule: str = "jump") -> int:
     if s <= 2:
         return max(s, 0)
     Choice(*N_CLUSTERS_RULES).check("rule", rule)
-    g = np.asarray(G[2:s + 1], dtype=np.float64)          # g[h - 2] = G(h), h = 2..s
+    g = np.asarray(G[2 : s + 1], dtype=np.float64)  # g[h - 2] = G(h), h = 2..s
     if rule == "knee" and np.isfinite(g).all() and g.max() > g.min():
         x = np.arange(len(g)) / (len(g) - 1.0)
         y = (g - g.min()) / (g.max() - g.min())
         below = (y[0] + (y[-1] - y[0]) * x) - y
         if below.max() > 1e-12:
             return int(np.flatnonzero(below >= below.max() - 1e-12).max()) + 2
-    jump = g[:-1] - g[1:]                                  # jump[h - 2] = G(h) − G(h + 1), h = 2..s-1
+    jump = g[:-1] - g[1:]  # jump[h - 2] = G(h) − G(h + 1), h = 2..s-1
     jump = np.where(np.isfinite(jump), jump, -np.inf)
     best = np.flatnonzero(jump >= jump.max())
     return int(best.max()) + 2
@@ -141,7 +149,7 @@ def cut_tree(Z: np.ndarray, s: int, k: int) -> np.ndarray:
     """Leaf labels (s,) int64 after the first s − k merges of ``Z``: exactly k clusters, 0..k-1
     numbered by their smallest leaf."""
     parent = np.arange(2 * s - 1)
-    for j in range(s - k):                             # loop over merges
+    for j in range(s - k):  # loop over merges
         parent[int(Z[j, 0])] = parent[int(Z[j, 1])] = s + j
     root = parent.copy()
     while True:
@@ -151,7 +159,7 @@ def cut_tree(Z: np.ndarray, s: int, k: int) -> np.ndarray:
         root = nxt
     lab = root[:s]
     _, first = np.unique(lab, return_index=True)
-    order = np.argsort(first)                          # number clusters by smallest leaf
+    order = np.argsort(first)  # number clusters by smallest leaf
     rank = np.empty(len(order), np.int64)
     rank[order] = np.arange(len(order))
     return rank[np.unique(lab, return_inverse=True)[1].reshape(-1)]
@@ -172,9 +180,18 @@ def curvature_unit(C: np.ndarray, quantile) -> float:
     return q if q > 0 else 1.0
 
 
-def nearest_member_distances(graph: sp.csr_matrix, members, member_labels, n_clusters: int,
-                             C: np.ndarray, w1: float, w2: float, vertices=None,
-                             callback=None, fraction=(0.0, 1.0)) -> np.ndarray:
+def nearest_member_distances(
+    graph: sp.csr_matrix,
+    members,
+    member_labels,
+    n_clusters: int,
+    C: np.ndarray,
+    w1: float,
+    w2: float,
+    vertices=None,
+    callback=None,
+    fraction=(0.0, 1.0),
+) -> np.ndarray:
     """Eq. 4 from every vertex to its nearest member of each cluster: (k, n) float64.
 
     ``d[c, v] = min over members q of cluster c of w1·gd(v, q) + w2·|C_v − C_q|``.
@@ -200,7 +217,7 @@ def nearest_member_distances(graph: sp.csr_matrix, members, member_labels, n_clu
     src_all, lab_all = members[order], member_labels[order]
     out = np.full((n_clusters, n), np.inf)
     for i, d in dijkstra_chunks(graph, src_all, callback, fraction, "assignment"):
-        src, lab = src_all[i:i + len(d)], lab_all[i:i + len(d)]
+        src, lab = src_all[i : i + len(d)], lab_all[i : i + len(d)]
         blk = w1 * d
         blk += w2 * np.abs(C[None, :] - C[src][:, None])
         starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
@@ -209,10 +226,10 @@ def nearest_member_distances(graph: sp.csr_matrix, members, member_labels, n_clu
         out[cl] = np.minimum(out[cl], red)
     if vertices is not None:
         lost = ~np.isfinite(out).any(axis=0)
-        if lost.any():                                  # shells without a member: Euclidean
+        if lost.any():  # shells without a member: Euclidean
             c = np.flatnonzero(lost)
             e = w1 * cdist(vertices[members], vertices[c]) + w2 * np.abs(C[c][None, :] - C[members][:, None])
-            for j in range(n_clusters):                 # loop over clusters
+            for j in range(n_clusters):  # loop over clusters
                 sel = member_labels == j
                 if sel.any():
                     out[j, c] = e[sel].min(axis=0)

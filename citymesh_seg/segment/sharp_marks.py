@@ -11,6 +11,7 @@ Shapes: ``vertices (n, 3) float64``, ``faces (m, 3) int64`` wound consistently
 with outward normals. Python loops run over ACPs (one qhull call each), never
 over faces or vertices.
 """
+
 from __future__ import annotations
 
 import enum
@@ -38,17 +39,17 @@ _ANGLE_ATOL = 1e-6
 class Mark(enum.IntFlag):
     """Vertex marks of Table 1 (bits of ``marks_``)."""
 
-    EXTREME = 1           #: an extreme point of the convex hull of an ACP
-    IN_POCKET_FACE = 2    #: a vertex of an ACP face that is not on the ACP's hull
-    IN_HULL_FACE = 4      #: a vertex of an ACP face that is on the ACP's hull
-    IN_LID_FACE = 8       #: on the part of the hull surface the ACP does not cover
+    EXTREME = 1  #: an extreme point of the convex hull of an ACP
+    IN_POCKET_FACE = 2  #: a vertex of an ACP face that is not on the ACP's hull
+    IN_HULL_FACE = 4  #: a vertex of an ACP face that is on the ACP's hull
+    IN_LID_FACE = 8  #: on the part of the hull surface the ACP does not cover
     IN_BOUNDARY_EDGE = 16  #: on an edge of an ACP's boundary
 
 
 # ------------------------------------------------------------------ geometry
 def _corner_angles(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     """Interior angle at each corner of each triangle, (t, 3) float64 radians (0 when degenerate)."""
-    p = points[tris]                                   # (t, 3, d)
+    p = points[tris]  # (t, 3, d)
     out = np.zeros(tris.shape, dtype=np.float64)
     for i in range(3):
         u = p[:, (i + 1) % 3] - p[:, i]
@@ -62,8 +63,9 @@ def _corner_angles(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 
 # -------------------------------------------------------------- 1. convexity
-def convex_edges(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, shared: np.ndarray,
-                 tolerance_angle: float = 10.0) -> np.ndarray:
+def convex_edges(
+    vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, shared: np.ndarray, tolerance_angle: float = 10.0
+) -> np.ndarray:
     """Convexity of each pair of adjacent faces (step 1).
 
     Parameters
@@ -83,7 +85,7 @@ def convex_edges(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray, sha
         return np.zeros(0, bool)
     f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
     a, b = shared[:, 0], shared[:, 1]
-    o1 = f1.sum(axis=1) - a - b                         # the vertex of f1 not on the edge
+    o1 = f1.sum(axis=1) - a - b  # the vertex of f1 not on the edge
     o2 = f2.sum(axis=1) - a - b
     normals = face_normals(vertices, faces)
     n1, n2 = normals[pairs[:, 0]], normals[pairs[:, 1]]
@@ -115,7 +117,7 @@ def _acp_boundary(faces: np.ndarray, acp: np.ndarray, n: int, eoc=None) -> np.nd
     n_acp = int(acp.max()) + 1
     key = eoc.ravel() * n_acp + np.repeat(acp, 3)
     _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    lonely = (cnt[inv.ravel()] == 1).reshape(m, 3)     # corner edge (f[i], f[i+1]) is on the boundary
+    lonely = (cnt[inv.ravel()] == 1).reshape(m, 3)  # corner edge (f[i], f[i+1]) is on the boundary
     out = np.zeros(n, bool)
     out[faces[lonely]] = True
     out[np.roll(faces, -1, axis=1)[lonely]] = True
@@ -141,7 +143,7 @@ def _hull_3d(P: np.ndarray, loc: np.ndarray, angles: np.ndarray, extent: float):
     cols = np.r_[np.repeat(np.arange(nf), 3), cop[:, 1]] if len(cop) else np.repeat(np.arange(nf), 3)
     inc = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(npts, nf))
     fp = sp.csr_matrix((np.ones(3 * k), (np.repeat(np.arange(k), 3), loc.ravel())), shape=(k, npts))
-    cand = (fp @ inc).tocoo()                          # (ACP face, hull facet) sharing a point
+    cand = (fp @ inc).tocoo()  # (ACP face, hull facet) sharing a point
     on_hull = np.zeros(k, bool)
     if cand.nnz:
         fi, hi = cand.row, cand.col
@@ -162,18 +164,19 @@ def _hull_2d(P: np.ndarray, loc: np.ndarray, angles: np.ndarray, basis: np.ndarr
 
     Returns (extreme, on_hull, lid) like :func:`_hull_3d`, or None when the points are collinear.
     """
-    Q = (P - P.mean(axis=0)) @ basis                  # (np, 2)
+    Q = (P - P.mean(axis=0)) @ basis  # (np, 2)
     try:
         hull = ConvexHull(Q, qhull_options="Qc")
     except QhullError:
         return None
     npts = len(P)
-    ring = hull.vertices                              # counter-clockwise
+    ring = hull.vertices  # counter-clockwise
     extreme = np.zeros(npts, bool)
     extreme[ring] = True
     prev, nxt = Q[np.roll(ring, 1)] - Q[ring], Q[np.roll(ring, -1)] - Q[ring]
     cos = np.einsum("ij,ij->i", prev, nxt) / np.maximum(
-        np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1), 1e-300)
+        np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1), 1e-300
+    )
     hull_angle = np.full(npts, 2 * np.pi)
     if len(hull.coplanar):
         hull_angle[hull.coplanar[:, 0]] = np.pi
@@ -186,8 +189,9 @@ def _hull_2d(P: np.ndarray, loc: np.ndarray, angles: np.ndarray, basis: np.ndarr
     return extreme, on_hull, lid
 
 
-def vertex_marks(vertices: np.ndarray, faces: np.ndarray, acp: np.ndarray, progress=None,
-                 fraction=(0.0, 1.0), eoc=None):
+def vertex_marks(
+    vertices: np.ndarray, faces: np.ndarray, acp: np.ndarray, progress=None, fraction=(0.0, 1.0), eoc=None
+):
     """VERTEX MARKING (step 3): the marks of Table 1 for every vertex.
 
     Parameters
@@ -224,10 +228,10 @@ def vertex_marks(vertices: np.ndarray, faces: np.ndarray, acp: np.ndarray, progr
     collinear = int((~good).sum())
     big = np.flatnonzero(counts > 1)
     f0, f1 = fraction
-    for i, p in enumerate(big):                        # loop over ACPs, not faces
+    for i, p in enumerate(big):  # loop over ACPs, not faces
         if progress is not None and i % 256 == 0:
             report(progress, f0 + (f1 - f0) * i / max(len(big), 1), f"convex hulls {i}/{len(big)}")
-        idx = order[starts[p]:starts[p] + counts[p]]
+        idx = order[starts[p] : starts[p] + counts[p]]
         vids, loc = np.unique(faces[idx], return_inverse=True)
         loc = loc.reshape(-1, 3)
         P = vertices[vids]
@@ -254,8 +258,9 @@ def vertex_marks(vertices: np.ndarray, faces: np.ndarray, acp: np.ndarray, progr
         lid[vids[ld]] = True
         on_hull[idx[oh]] = True
     if collinear:
-        logger.warning("%d approximate convex patches have no area (collinear points); "
-                       "they get no hull marks", collinear)
+        logger.warning(
+            "%d approximate convex patches have no area (collinear points); they get no hull marks", collinear
+        )
     inner = ~boundary
     hull_v = np.zeros(n, bool)
     hull_v[faces[on_hull].ravel()] = True

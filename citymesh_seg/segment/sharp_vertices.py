@@ -21,6 +21,7 @@ benchmark figures behind the preset: ``docs/methods/sharp_vertex.md``.
 The names of the step modules and of ``features`` used here are re-exported,
 so ``from citymesh_seg.segment.sharp_vertices import vertex_marks`` keeps working.
 """
+
 from __future__ import annotations
 
 import logging
@@ -35,16 +36,37 @@ from ..features import adjacent_pairs as face_pairs
 from ..features import edge_face_incidence as edge_table
 from ..features import edge_graph, geodesic_distances, vertex_graph
 from .base import Choice, Int, Real, Segmenter, register, report, reporter
-from .sharp_clusters import (N_CLUSTERS_RULES, choose_n_clusters, curvature_unit, cut_tree, medoids,
-                             merge_curve, nearest_member_distances)
+from .sharp_clusters import (
+    N_CLUSTERS_RULES,
+    choose_n_clusters,
+    curvature_unit,
+    cut_tree,
+    medoids,
+    merge_curve,
+    nearest_member_distances,
+)
 from .sharp_marks import Mark, approximate_convex_patches, convex_edges, sharp_priorities, vertex_marks
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Mark", "SharpVertexHierarchical", "convex_edges", "approximate_convex_patches",
-           "vertex_marks", "sharp_priorities", "edge_table", "face_pairs", "vertex_graph", "geodesic_distances",
-           "merge_curve", "choose_n_clusters", "cut_tree", "medoids", "curvature_unit",
-           "nearest_member_distances"]
+__all__ = [
+    "Mark",
+    "SharpVertexHierarchical",
+    "convex_edges",
+    "approximate_convex_patches",
+    "vertex_marks",
+    "sharp_priorities",
+    "edge_table",
+    "face_pairs",
+    "vertex_graph",
+    "geodesic_distances",
+    "merge_curve",
+    "choose_n_clusters",
+    "cut_tree",
+    "medoids",
+    "curvature_unit",
+    "nearest_member_distances",
+]
 
 
 # -------------------------------------------------------------- the segmenter
@@ -86,7 +108,8 @@ class SharpVertexHierarchical(Segmenter):
     parameters = {
         "n_segments": Int(1, none="automatic: the G(h) rule"),
         "tolerance_angle": Real(0, 180, high_open=True, unit="degrees"),
-        "w1": Real(0), "w2": Real(0),
+        "w1": Real(0),
+        "w2": Real(0),
         "linkage": Choice("average", "single", "complete"),
         "curvature": Choice("mean", "curvedness"),
         "curvature_scale": Real(0, 1, low_open=True, none="raw curvature"),
@@ -94,9 +117,19 @@ class SharpVertexHierarchical(Segmenter):
         "n_clusters_rule": Choice(*N_CLUSTERS_RULES),
     }
 
-    def __init__(self, *, n_segments=None, tolerance_angle=10.0, w1=0.4, w2=0.6,
-                 linkage="average", curvature="mean", curvature_scale=0.95, assignment="nearest",
-                 n_clusters_rule="jump"):
+    def __init__(
+        self,
+        *,
+        n_segments=None,
+        tolerance_angle=10.0,
+        w1=0.4,
+        w2=0.6,
+        linkage="average",
+        curvature="mean",
+        curvature_scale=0.95,
+        assignment="nearest",
+        n_clusters_rule="jump",
+    ):
         self.n_segments = n_segments
         self.tolerance_angle = tolerance_angle
         self.w1 = w1
@@ -116,7 +149,7 @@ class SharpVertexHierarchical(Segmenter):
         from ..normalize import normalize
         from ..orient import flipped_faces
 
-        norm, _ = normalize(mesh, with_orientation=True)   # the input's cached orientation
+        norm, _ = normalize(mesh, with_orientation=True)  # the input's cached orientation
         v = norm.vertices
         f = flipped_faces(norm.faces, norm.face_flip)
         n, m = len(v), len(f)
@@ -137,12 +170,22 @@ class SharpVertexHierarchical(Segmenter):
         p12 = np.flatnonzero((prio == 1) | (prio == 2))
         p3 = np.flatnonzero(prio == 3)
         self.sharp_ = p12
-        logger.info("building %s: %d vertices, %d sharp (priority 1: %d, 2: %d, 3: %d)", mesh.id, n,
-                    len(p12) + len(p3), int((prio == 1).sum()), int((prio == 2).sum()), len(p3))
+        logger.info(
+            "building %s: %d vertices, %d sharp (priority 1: %d, 2: %d, 3: %d)",
+            mesh.id,
+            n,
+            len(p12) + len(p3),
+            int((prio == 1).sum()),
+            int((prio == 2).sum()),
+            len(p3),
+        )
         report(progress, 0.25, f"{len(p12)} sharp vertices of priority 1-2, {len(p3)} of priority 3")
         if len(p12) == 0:
-            logger.warning("building %s has no sharp vertex of priority 1 or 2 (every extreme point "
-                           "lies on an ACP boundary); it is left as one segment", mesh.id)
+            logger.warning(
+                "building %s has no sharp vertex of priority 1 or 2 (every extreme point "
+                "lies on an ACP boundary); it is left as one segment",
+                mesh.id,
+            )
             self.linkage_ = np.empty((0, 4))
             self.merge_curve_ = np.full(1, np.nan)
             self.n_clusters_auto_ = 1
@@ -154,10 +197,10 @@ class SharpVertexHierarchical(Segmenter):
         graph = vertex_graph(v, f, edges)
         sharp_all = np.r_[p12, p3]
         s = len(p12)
-        D = geodesic_distances(graph, p12, sharp_all, v, reporter(progress), (0.25, 0.6))   # (s, s + s3)
+        D = geodesic_distances(graph, p12, sharp_all, v, reporter(progress), (0.25, 0.6))  # (s, s + s3)
         D12 = 0.5 * (D[:, :s] + D[:, :s].T)
         np.fill_diagonal(D12, 0.0)
-        D3 = D[:, s:].T                                                           # (s3, s)
+        D3 = D[:, s:].T  # (s3, s)
         del D
         report(progress, 0.6, "geodesic distances")
 
@@ -174,8 +217,14 @@ class SharpVertexHierarchical(Segmenter):
         else:
             k = int(self.n_segments)
             if k > s:
-                logger.warning("n_segments=%d exceeds the %d sharp vertices of priority 1-2 of building "
-                               "%s; using %d clusters (lower n_segments or tolerance_angle)", k, s, mesh.id, s)
+                logger.warning(
+                    "n_segments=%d exceeds the %d sharp vertices of priority 1-2 of building "
+                    "%s; using %d clusters (lower n_segments or tolerance_angle)",
+                    k,
+                    s,
+                    mesh.id,
+                    s,
+                )
                 k = s
         leaf = cut_tree(Z, s, k) if s >= 2 else np.zeros(1, np.int64)
         report(progress, 0.7, f"{k} clusters (G rule: {k_auto})")
@@ -206,24 +255,23 @@ class SharpVertexHierarchical(Segmenter):
         n, m = len(v), len(f)
         # 8b. every other vertex: eq. 4
         kmin, kmax, _, _ = vertex_curvatures(v, f)
-        C = 0.5 * (kmin + kmax) if self.curvature == "mean" else np.sqrt(0.5 * (kmin ** 2 + kmax ** 2))
+        C = 0.5 * (kmin + kmax) if self.curvature == "mean" else np.sqrt(0.5 * (kmin**2 + kmax**2))
         self.curvature_unit_ = unit = curvature_unit(C, self.curvature_scale)
         C = C / unit
         w1, w2 = float(self.w1), float(self.w2)
         k = len(cent)
         if self.assignment == "nearest":
-            d = nearest_member_distances(graph, sharp_all, sharp_lab, k, C, w1, w2, v, reporter(progress),
-                                         (0.75, 0.9))
+            d = nearest_member_distances(graph, sharp_all, sharp_lab, k, C, w1, w2, v, reporter(progress), (0.75, 0.9))
         else:
-            dC = np.abs(C[None, :] - C[cent][:, None])                          # (k, n)
+            dC = np.abs(C[None, :] - C[cent][:, None])  # (k, n)
             if self.assignment == "centroid":
                 d = w1 * geodesic_distances(graph, cent, None, None, reporter(progress), (0.75, 0.9))
                 d += w2 * dC
-            else:                                   # "path": eq. 4 summed along the path
+            else:  # "path": eq. 4 summed along the path
                 a, b = edges[:, 0], edges[:, 1]
                 pg = edge_graph(n, edges, w1 * np.linalg.norm(v[b] - v[a], axis=1) + w2 * np.abs(C[b] - C[a]))
                 d = geodesic_distances(pg, cent, None, None, reporter(progress), (0.75, 0.9))
-            lost = ~np.isfinite(d).any(axis=0)      # shells without a centroid: Euclidean
+            lost = ~np.isfinite(d).any(axis=0)  # shells without a centroid: Euclidean
             if lost.any():
                 c = np.flatnonzero(lost)
                 d[:, c] = w1 * cdist(v[cent], v[c]) + w2 * dC[:, c]

@@ -23,6 +23,7 @@ ambiguous and what is done here, the building preset's reasons, and the
 solvers (LOBPCG + AMG, ARPACK, dense below :data:`DENSE_MAX` faces; BLAS
 limited to one thread while ``fit`` runs): ``docs/methods/spectral.md``.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -39,26 +40,43 @@ from ..mesh import BuildingMesh
 from ..normalize import normalize
 from ..orient import flipped_faces
 from .base import Bool, Choice, Int, Real, Seed, Segmenter, register, report
-from .spectral_affinity import (affinity_matrix, concave_candidates, convex_candidates,  # noqa: F401
-                                drop_small_components, edge_affinity_matrix, mean_dihedral_degrees,
-                                signed_pair_dihedral)
+from .spectral_affinity import (
+    affinity_matrix,
+    concave_candidates,
+    convex_candidates,  # noqa: F401
+    drop_small_components,
+    edge_affinity_matrix,
+    signed_pair_dihedral,
+)
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SpectralNCC", "PRESETS", "concave_candidates", "convex_candidates",
-           "drop_small_components", "affinity_matrix", "edge_affinity_matrix",
-           "fiedler_vector", "ncc_sweep", "normalized_cheeger_cut", "single_threaded_blas",
-           "DENSE_MAX"]
+__all__ = [
+    "SpectralNCC",
+    "PRESETS",
+    "concave_candidates",
+    "convex_candidates",
+    "drop_small_components",
+    "affinity_matrix",
+    "edge_affinity_matrix",
+    "fiedler_vector",
+    "ncc_sweep",
+    "normalized_cheeger_cut",
+    "single_threaded_blas",
+    "DENSE_MAX",
+]
 
 #: segments with at most this many faces are solved with a dense eigensolver
 DENSE_MAX = 256
 
 #: parameter values of each preset (``None`` parameters of SpectralNCC take these)
 PRESETS = {
-    "paper": dict(affinity="faces", mu=-5.0, theta_min=9.0, theta_max=50.0,
-                  min_boundary_area=0.002, weights=(0.1, 0.2, 1.0)),
-    "building": dict(affinity="edges", mu=None, theta_min=20.0, theta_max=180.0,
-                     min_boundary_area=0.0, weights=(0.1, 0.2, 1.0)),
+    "paper": dict(
+        affinity="faces", mu=-5.0, theta_min=9.0, theta_max=50.0, min_boundary_area=0.002, weights=(0.1, 0.2, 1.0)
+    ),
+    "building": dict(
+        affinity="edges", mu=None, theta_min=20.0, theta_max=180.0, min_boundary_area=0.0, weights=(0.1, 0.2, 1.0)
+    ),
 }
 
 SOLVERS = ("lobpcg-amg", "eigsh")
@@ -109,7 +127,7 @@ def ncc_sweep(W: sp.csr_matrix, v: np.ndarray):
     a = np.minimum(pos[c.row], pos[c.col])
     b = np.maximum(pos[c.row], pos[c.col])
     diff = np.bincount(a + 1, c.data, n + 1) - np.bincount(b + 1, c.data, n + 1)
-    cut = np.cumsum(diff)[1:n]                         # cut[t-1]: first t nodes vs the rest
+    cut = np.cumsum(diff)[1:n]  # cut[t-1]: first t nodes vs the rest
     d = _degrees(W)
     vol = np.cumsum(d[order])[:-1]
     small = np.minimum(vol, d.sum() - vol)
@@ -117,7 +135,7 @@ def ncc_sweep(W: sp.csr_matrix, v: np.ndarray):
         ncc = np.where(small > 0, cut / small, np.inf)
     t = int(np.argmin(ncc))
     side = np.zeros(n, bool)
-    side[order[:t + 1]] = True
+    side[order[: t + 1]] = True
     return float(ncc[t]), side
 
 
@@ -125,8 +143,9 @@ def _random_start(n: int, rng: np.random.Generator) -> np.ndarray:
     return rng.standard_normal(n)
 
 
-def fiedler_vector(W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng=None,
-                   tol: float = 1e-5, maxiter: int = 400):
+def fiedler_vector(
+    W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng=None, tol: float = 1e-5, maxiter: int = 400
+):
     """Fiedler vector of ``L v = λ D v`` (``L = D − W``) of a connected graph.
 
     Parameters
@@ -152,14 +171,16 @@ def fiedler_vector(W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng
     sq = np.sqrt(d)
     if n <= DENSE_MAX:
         from scipy.linalg import eigh
+
         N = np.eye(n) - (W.toarray() / sq[:, None]) / sq[None, :]
         lam, x = eigh(N, subset_by_index=[1, 1])
         v = x[:, 0] / sq
         return v / np.sqrt(v @ (d * v)), float(lam[0])
     if solver == "eigsh":
         from scipy.sparse.linalg import eigsh
+
         L = (sp.diags(d) - W).tocsc()
-        v0 = _random_start(n, rng) if x0 is None else np.asarray(x0, np.float64)   # ARPACK's own is unseeded
+        v0 = _random_start(n, rng) if x0 is None else np.asarray(x0, np.float64)  # ARPACK's own is unseeded
         lam, V = eigsh(L, k=2, M=sp.diags(d).tocsc(), sigma=-1e-3, which="LM", v0=v0)
         i = int(np.argsort(lam)[1])
         v = V[:, i]
@@ -168,22 +189,27 @@ def fiedler_vector(W: sp.csr_matrix, *, x0=None, solver: str = "lobpcg-amg", rng
     Choice(*SOLVERS).check("solver", solver)
     import pyamg
     from scipy.sparse.linalg import lobpcg
+
     inv = 1.0 / sq
     Dm = sp.diags(inv)
     N = (sp.identity(n, format="csr") - Dm @ W @ Dm).tocsr()
-    ml = pyamg.smoothed_aggregation_solver((N + 1e-6 * sp.identity(n, format="csr")).tocsr(),
-                                           B=sq[:, None], symmetry="symmetric",
-                                           improve_candidates=None, max_coarse=500)
+    ml = pyamg.smoothed_aggregation_solver(
+        (N + 1e-6 * sp.identity(n, format="csr")).tocsr(),
+        B=sq[:, None],
+        symmetry="symmetric",
+        improve_candidates=None,
+        max_coarse=500,
+    )
     M = ml.aspreconditioner(cycle="V")
     if x0 is None:
         x = _random_start(n, rng)
     else:
-        x = np.asarray(x0, np.float64) * sq            # v -> x = D^1/2 v
+        x = np.asarray(x0, np.float64) * sq  # v -> x = D^1/2 v
         x = x - (x @ sq) / (sq @ sq) * sq
         if not np.linalg.norm(x) > 1e-12 * np.linalg.norm(sq):
             x = _random_start(n, rng)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")               # "not reaching the requested tolerance"
+        warnings.simplefilter("ignore")  # "not reaching the requested tolerance"
         lam, X = lobpcg(N, x[:, None], M=M, Y=sq[:, None], tol=tol, maxiter=maxiter, largest=False)
     v = X[:, 0] * inv
     v = v - (v @ d) / d.sum()
@@ -200,7 +226,7 @@ def single_threaded_blas():
     """
     try:
         from threadpoolctl import threadpool_limits
-    except ImportError:                                # optional: the solve is correct without it
+    except ImportError:  # optional: the solve is correct without it
         return contextlib.nullcontext()
     return threadpool_limits(limits=1, user_api="blas")
 
@@ -268,20 +294,38 @@ class SpectralNCC(Segmenter):
     """
 
     parameters = {
-        "n_segments": Int(1, none="automatic"), "preset": Choice(*PRESETS),
+        "n_segments": Int(1, none="automatic"),
+        "preset": Choice(*PRESETS),
         "mu": Real(none="the preset's value"),
         "theta_min": Real(0, 180, unit="degrees", none="the preset's value"),
         "theta_max": Real(0, 180, unit="degrees", none="the preset's value"),
-        "min_boundary_area": Real(0, 1, high_open=True, unit="a fraction of the mesh area",
-                                  none="the preset's value"),
-        "max_cut_affinity": Real(0, low_open=True, finite=False), "max_segments": Int(1),
-        "solver": Choice(*SOLVERS), "tol": Real(0, low_open=True), "warm_start": Bool(),
-        "curvature_rings": Int(0), "random_state": Seed(),
+        "min_boundary_area": Real(0, 1, high_open=True, unit="a fraction of the mesh area", none="the preset's value"),
+        "max_cut_affinity": Real(0, low_open=True, finite=False),
+        "max_segments": Int(1),
+        "solver": Choice(*SOLVERS),
+        "tol": Real(0, low_open=True),
+        "warm_start": Bool(),
+        "curvature_rings": Int(0),
+        "random_state": Seed(),
     }
 
-    def __init__(self, *, n_segments=None, preset="paper", mu=None, theta_min=None, theta_max=None,
-                 min_boundary_area=None, max_cut_affinity=0.5, max_segments=20, solver="lobpcg-amg",
-                 tol=1e-5, warm_start=True, curvature_rings=1, random_state=None):
+    def __init__(
+        self,
+        *,
+        n_segments=None,
+        preset="paper",
+        mu=None,
+        theta_min=None,
+        theta_max=None,
+        min_boundary_area=None,
+        max_cut_affinity=0.5,
+        max_segments=20,
+        solver="lobpcg-amg",
+        tol=1e-5,
+        warm_start=True,
+        curvature_rings=1,
+        random_state=None,
+    ):
         self.n_segments = n_segments
         self.preset = preset
         self.mu = mu
@@ -318,7 +362,7 @@ class SpectralNCC(Segmenter):
         p = self.resolved_params()
         m = mesh.n_faces
         pairs = mesh.face_adjacency
-        normed, _ = normalize(mesh, with_orientation=True)   # the input's cached orientation
+        normed, _ = normalize(mesh, with_orientation=True)  # the input's cached orientation
         faces = flipped_faces(normed.faces, normed.face_flip)
         normals = normed.outward_normals
         if p["affinity"] == "edges":
@@ -338,8 +382,9 @@ class SpectralNCC(Segmenter):
         concave = drop_small_components(concave, faces, normed.face_areas, min_area)
         convex = drop_small_components(convex, faces, normed.face_areas, min_area)
         self.concave_, self.convex_ = concave, convex
-        logger.debug("spectral building %s: %d concave, %d convex candidate faces of %d",
-                     mesh.id, concave.sum(), convex.sum(), m)
+        logger.debug(
+            "spectral building %s: %d concave, %d convex candidate faces of %d", mesh.id, concave.sum(), convex.sum(), m
+        )
         return affinity_matrix(pairs, m, concave, convex, p["weights"])
 
     # -------------------------------------------------------------- fit
@@ -378,11 +423,13 @@ class SpectralNCC(Segmenter):
         self.n_components_ = int(ncomp)
         order = np.argsort(comp, kind="stable")
         bounds = np.r_[0, np.cumsum(np.bincount(comp, minlength=ncomp))]
-        segments = [_Segment(order[bounds[i]:bounds[i + 1]]) for i in range(ncomp)]
+        segments = [_Segment(order[bounds[i] : bounds[i + 1]]) for i in range(ncomp)]
         target = k if k is not None else self.max_segments
         if k is not None and ncomp > k:
-            msg = (f"building {mesh.id} has {ncomp} disconnected parts, more than n_segments={k}: "
-                   f"each part stays its own segment (merge the parts or raise n_segments)")
+            msg = (
+                f"building {mesh.id} has {ncomp} disconnected parts, more than n_segments={k}: "
+                f"each part stays its own segment (merge the parts or raise n_segments)"
+            )
             logger.warning(msg)
         self.cut_ncc_ = []
         self.cut_affinity_ = []
@@ -399,23 +446,25 @@ class SpectralNCC(Segmenter):
                 break
             seg = segments[i]
             if k is None and not seg.cut_affinity <= self.max_cut_affinity:
-                continue                               # automatic k: no boundary left in it
+                continue  # automatic k: no boundary left in it
             a = _Segment(seg.faces[seg.side], seg.v[seg.side])
             b = _Segment(seg.faces[~seg.side], seg.v[~seg.side])
             self.cut_ncc_.append(float(ncc))
             self.cut_affinity_.append(seg.cut_affinity)
             segments[i] = a
             segments.append(b)
-            report(progress, 0.15 + 0.85 * len(segments) / target,
-                   f"spectral: cut {len(self.cut_ncc_)} (NCC {ncc:.4g}), {len(segments)} segments")
+            report(
+                progress,
+                0.15 + 0.85 * len(segments) / target,
+                f"spectral: cut {len(self.cut_ncc_)} (NCC {ncc:.4g}), {len(segments)} segments",
+            )
             if len(segments) >= target:
                 break
             for j, s in ((i, a), (len(segments) - 1, b)):
                 self._best_cut(W, s, rng)
                 heapq.heappush(heap, (s.ncc, j))
         if k is not None and len(segments) < k:
-            logger.warning("building %s: only %d segments could be made of the %d asked",
-                           mesh.id, len(segments), k)
+            logger.warning("building %s: only %d segments could be made of the %d asked", mesh.id, len(segments), k)
         labels = np.empty(m, np.int64)
         for i, seg in enumerate(segments):
             labels[seg.faces] = i

@@ -10,6 +10,7 @@ vertex-connected components) and why the building preset classifies edges:
 Shapes: ``pairs (p, 2) int64`` adjacent faces (``BuildingMesh.face_adjacency``),
 per-face arrays ``(m,)``; W is a symmetric (m, m) CSR matrix, 0 off the dual graph.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,15 @@ from scipy.sparse.csgraph import connected_components
 
 from ..features import adjacency_matrix
 
-__all__ = ["concave_candidates", "mean_dihedral_degrees", "convex_candidates", "drop_small_components",
-           "affinity_matrix", "signed_pair_dihedral", "edge_affinity_matrix"]
+__all__ = [
+    "concave_candidates",
+    "mean_dihedral_degrees",
+    "convex_candidates",
+    "drop_small_components",
+    "affinity_matrix",
+    "signed_pair_dihedral",
+    "edge_affinity_matrix",
+]
 
 
 def _neighbour_max(values: np.ndarray, pairs: np.ndarray) -> np.ndarray:
@@ -56,8 +64,7 @@ def mean_dihedral_degrees(normals: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     return np.divide(s, c, out=np.full(m, np.nan), where=c > 0)
 
 
-def convex_candidates(normals: np.ndarray, pairs: np.ndarray, theta_min: float,
-                      theta_max: float) -> np.ndarray:
+def convex_candidates(normals: np.ndarray, pairs: np.ndarray, theta_min: float, theta_max: float) -> np.ndarray:
     """Step 4 (eq. 8): faces whose mean dihedral angle lies in [theta_min, theta_max] degrees.
 
     normals : (m, 3) unit face normals (consistently oriented); Returns (m,) bool.
@@ -67,8 +74,7 @@ def convex_candidates(normals: np.ndarray, pairs: np.ndarray, theta_min: float,
         return (mean >= theta_min) & (mean <= theta_max)
 
 
-def drop_small_components(mask: np.ndarray, faces: np.ndarray, areas: np.ndarray,
-                          min_area: float) -> np.ndarray:
+def drop_small_components(mask: np.ndarray, faces: np.ndarray, areas: np.ndarray, min_area: float) -> np.ndarray:
     """Step 5: ``mask`` without its components of total area < ``min_area``.
 
     Components join candidate faces that share a vertex: a boundary strip of a
@@ -92,8 +98,9 @@ def drop_small_components(mask: np.ndarray, faces: np.ndarray, areas: np.ndarray
     return mask & (area[comp] >= min_area)
 
 
-def affinity_matrix(pairs: np.ndarray, m: int, concave: np.ndarray, convex: np.ndarray,
-                    weights=(0.1, 0.2, 1.0)) -> sp.csr_matrix:
+def affinity_matrix(
+    pairs: np.ndarray, m: int, concave: np.ndarray, convex: np.ndarray, weights=(0.1, 0.2, 1.0)
+) -> sp.csr_matrix:
     """Step 6 (eq. 9): sparse symmetric (m, m) W of the face-based affinity.
 
     ``weights = (both concave, both convex, otherwise)``; 0 off the dual graph.
@@ -102,7 +109,7 @@ def affinity_matrix(pairs: np.ndarray, m: int, concave: np.ndarray, convex: np.n
     a, b = pairs[:, 0], pairs[:, 1]
     w = np.full(len(pairs), float(w_1))
     w[convex[a] & convex[b]] = w_cv
-    w[concave[a] & concave[b]] = w_cc                 # eq. 9's first case wins
+    w[concave[a] & concave[b]] = w_cc  # eq. 9's first case wins
     return adjacency_matrix(pairs, m, w)
 
 
@@ -112,14 +119,15 @@ def signed_pair_dihedral(vertices, faces, normals, pairs, shared_edges) -> np.nd
     The sign: convex when face 2's far vertex lies below face 1's plane.
     """
     f2 = faces[pairs[:, 1]]
-    far = f2.sum(axis=1) - shared_edges.sum(axis=1)   # the vertex of face 2 off the edge
+    far = f2.sum(axis=1) - shared_edges.sum(axis=1)  # the vertex of face 2 off the edge
     ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]]), -1, 1)))
     below = np.einsum("ij,ij->i", vertices[far] - vertices[shared_edges[:, 0]], normals[pairs[:, 0]])
     return np.where(below > 0, -ang, ang)
 
 
-def edge_affinity_matrix(signed_deg: np.ndarray, pairs: np.ndarray, m: int, theta_min: float,
-                         theta_max: float, weights=(0.1, 0.2, 1.0)) -> sp.csr_matrix:
+def edge_affinity_matrix(
+    signed_deg: np.ndarray, pairs: np.ndarray, m: int, theta_min: float, theta_max: float, weights=(0.1, 0.2, 1.0)
+) -> sp.csr_matrix:
     """Building preset: W from each adjacent pair's own signed dihedral angle (degrees).
 
     concave (<= −theta_min): weights[0]; convex in [theta_min, theta_max]: weights[1];

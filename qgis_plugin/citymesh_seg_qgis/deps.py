@@ -6,6 +6,7 @@ only ask ``importlib.util.find_spec`` whether they could be imported.
 
 Every entry is ``(import name, pip name)``.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -37,8 +38,12 @@ LAYERS = (
 COLLADA = (("collada", "pycollada"),)
 MESH = (("open3d", "open3d"),)
 BY_SUFFIX = {
-    ".dae": COLLADA, ".kml": COLLADA, ".kmz": COLLADA,
-    ".ply": MESH, ".off": MESH, ".stl": MESH,
+    ".dae": COLLADA,
+    ".kml": COLLADA,
+    ".kmz": COLLADA,
+    ".ply": MESH,
+    ".off": MESH,
+    ".stl": MESH,
 }
 
 #: used by some segmentation methods, imported when they run (a missing one is
@@ -114,6 +119,7 @@ def numpy_pin() -> str | None:
         return None
     try:
         from importlib.metadata import version
+
         major = int(version("numpy").split(".")[0])
     except Exception:
         return None
@@ -124,6 +130,7 @@ def externally_managed() -> bool:
     """True when the Python is marked EXTERNALLY-MANAGED (PEP 668; Debian 12, Ubuntu 23.04+):
     pip then refuses ``--user`` installs unless told ``--break-system-packages``."""
     import sysconfig
+
     try:
         return os.path.isfile(os.path.join(sysconfig.get_path("stdlib"), "EXTERNALLY-MANAGED"))
     except (KeyError, TypeError):
@@ -160,17 +167,25 @@ def native_geo_commands() -> list[str]:
     """Linux: rebuild shapely and pyproj against QGIS's own GEOS and PROJ."""
     py, flags = qgis_python(), pip_flags()
     proj = qgis_proj_version()
-    pin = ",<3.7" if proj is not None and proj < (9, 2) else ""      # pyproj 3.7 needs PROJ >= 9.2
-    return [f"{py} -m pip install{flags} --no-binary shapely --no-deps --force-reinstall shapely",
-            "echo 'cython<3.1' > /tmp/cython-constraint.txt",
-            f"PIP_CONSTRAINT=/tmp/cython-constraint.txt PROJ_DIR=/usr {py} -m pip install{flags} "
-            f"--no-binary pyproj --no-deps --force-reinstall \"pyproj>=3.5{pin}\""]
+    pin = ",<3.7" if proj is not None and proj < (9, 2) else ""  # pyproj 3.7 needs PROJ >= 9.2
+    return [
+        f"{py} -m pip install{flags} --no-binary shapely --no-deps --force-reinstall shapely",
+        "echo 'cython<3.1' > /tmp/cython-constraint.txt",
+        f"PIP_CONSTRAINT=/tmp/cython-constraint.txt PROJ_DIR=/usr {py} -m pip install{flags} "
+        f'--no-binary pyproj --no-deps --force-reinstall "pyproj>=3.5{pin}"',
+    ]
 
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 #: install notes: in the plugin folder of the zip, beside it in the repository
-README = next((p for p in (os.path.join(_HERE, "README.md"), os.path.join(os.path.dirname(_HERE), "README.md"))
-               if os.path.isfile(p)), None)
+README = next(
+    (
+        p
+        for p in (os.path.join(_HERE, "README.md"), os.path.join(os.path.dirname(_HERE), "README.md"))
+        if os.path.isfile(p)
+    ),
+    None,
+)
 
 
 def message(items) -> str:
@@ -179,13 +194,17 @@ def message(items) -> str:
     if not items:
         return ""
     mods = ", ".join(f"'{imp}'" + (f" (pip package '{pip}')" if pip != imp else "") for imp, pip in items)
-    text = (f"CityMesh Seg needs the Python package{'s' if len(items) > 1 else ''} {mods}, "
-            f"which QGIS's Python ({sys.version.split()[0]}) cannot import. "
-            f"Install {'them' if len(items) > 1 else 'it'} with:\n    {pip_command([p for _, p in items])}\n")
+    text = (
+        f"CityMesh Seg needs the Python package{'s' if len(items) > 1 else ''} {mods}, "
+        f"which QGIS's Python ({sys.version.split()[0]}) cannot import. "
+        f"Install {'them' if len(items) > 1 else 'it'} with:\n    {pip_command([p for _, p in items])}\n"
+    )
     if platform.system() == "Linux" and any(imp in NATIVE_GEO for imp, _ in items):
-        text += ("then, on Linux, build shapely and pyproj against QGIS's own GEOS and PROJ (their wheels "
-                 "bundle other copies, which clash with QGIS's and can crash it; needs libgeos-dev, "
-                 "libproj-dev and python3-dev):\n    " + "\n    ".join(native_geo_commands()) + "\n")
+        text += (
+            "then, on Linux, build shapely and pyproj against QGIS's own GEOS and PROJ (their wheels "
+            "bundle other copies, which clash with QGIS's and can crash it; needs libgeos-dev, "
+            "libproj-dev and python3-dev):\n    " + "\n    ".join(native_geo_commands()) + "\n"
+        )
     text += "and restart QGIS."
     if README:
         text += f" Details: {README}"

@@ -1,4 +1,5 @@
 """The plugin object: Processing provider, menu entries, toolbar button."""
+
 from __future__ import annotations
 
 from qgis.core import Qgis, QgsApplication, QgsMessageLog
@@ -54,8 +55,7 @@ class CityMeshSegPlugin:
         if msg:
             bar = self.iface.messageBar()
             if bar is not None:
-                bar.pushMessage(LOG_TAG, msg.splitlines()[0] + " (see the log for the pip command)",
-                                Qgis.Warning, 15)
+                bar.pushMessage(LOG_TAG, msg.splitlines()[0] + " (see the log for the pip command)", Qgis.Warning, 15)
 
     def unload(self):
         for action in self.actions:
@@ -75,4 +75,5 @@ class CityMeshSegPlugin:
     def open_dialog(self, name: str = "segment"):
         """The Processing dialog of an algorithm (runs as a background task, the window stays responsive)."""
         import processing
+
         return processing.execAlgorithmDialog(self.algorithm_id(name), {})

@@ -1,4 +1,5 @@
 """The Processing provider ``citymesh_seg`` ("CityMesh Seg")."""
+
 from __future__ import annotations
 
 from qgis.core import QgsProcessingProvider

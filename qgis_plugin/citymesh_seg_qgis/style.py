@@ -14,10 +14,17 @@ walls and ground, as seen from above.
 MultiPolygonZ in real heights), both sides lit. Only where QGIS has its 3D
 module (``qgis._3d``); elsewhere the 2D style alone is applied.
 """
+
 from __future__ import annotations
 
-from qgis.core import (QgsCategorizedSymbolRenderer, QgsFeatureRequest, QgsFillSymbol,
-                       QgsProcessingLayerPostProcessorInterface, QgsRendererCategory, QgsVectorLayer)
+from qgis.core import (
+    QgsCategorizedSymbolRenderer,
+    QgsFeatureRequest,
+    QgsFillSymbol,
+    QgsProcessingLayerPostProcessorInterface,
+    QgsRendererCategory,
+    QgsVectorLayer,
+)
 from qgis.PyQt.QtGui import QColor
 
 CLASS_FIELD = "class"
@@ -26,24 +33,26 @@ CLASS_FIELD = "class"
 def class_colors() -> tuple[dict, str]:
     """(class -> '#rrggbb', colour of other values), from the package."""
     from citymesh_seg.api import CLASS_COLORS, OTHER_COLOR
+
     return dict(CLASS_COLORS), OTHER_COLOR
 
 
 def _label(name: str) -> str:
-    return name[:-len("Surface")] if name.endswith("Surface") else name
+    return name[: -len("Surface")] if name.endswith("Surface") else name
 
 
 def _fill(color: str) -> QgsFillSymbol:
     outline = QColor(color).darker(160).name()
-    return QgsFillSymbol.createSimple({"color": color, "outline_color": outline,
-                                       "outline_width": "0.1", "outline_width_unit": "MM"})
+    return QgsFillSymbol.createSimple(
+        {"color": color, "outline_color": outline, "outline_width": "0.1", "outline_width_unit": "MM"}
+    )
 
 
 def class_renderer() -> QgsCategorizedSymbolRenderer:
     """Categorized renderer on ``class``, one category per known class plus 'other'."""
     colors, other = class_colors()
     cats = [QgsRendererCategory(name, _fill(col), _label(name)) for name, col in colors.items()]
-    cats.append(QgsRendererCategory(None, _fill(other), "other"))   # all other values
+    cats.append(QgsRendererCategory(None, _fill(other), "other"))  # all other values
     renderer = QgsCategorizedSymbolRenderer(CLASS_FIELD, cats)
     renderer.setOrderBy(QgsFeatureRequest.OrderBy([QgsFeatureRequest.OrderByClause("z_max", True)]))
     renderer.setOrderByEnabled(True)
@@ -61,8 +70,7 @@ def has_3d() -> bool:
 def class_renderer_3d():
     """Rule-based 3D renderer by class, or None without the 3D module."""
     try:
-        from qgis._3d import (Qgs3DTypes, QgsPhongMaterialSettings, QgsPolygon3DSymbol,
-                              QgsRuleBased3DRenderer)
+        from qgis._3d import Qgs3DTypes, QgsPhongMaterialSettings, QgsPolygon3DSymbol, QgsRuleBased3DRenderer
     except ImportError:
         return None
     colors, other = class_colors()
@@ -111,8 +119,8 @@ class ClassStylePostProcessor(QgsProcessingLayerPostProcessorInterface):
             apply_class_style(layer)
 
     @classmethod
-    def create(cls) -> "ClassStylePostProcessor":
+    def create(cls) -> ClassStylePostProcessor:
         inst = cls()
         cls._instances.append(inst)
-        del cls._instances[:-16]        # a few recent runs are enough
+        del cls._instances[:-16]  # a few recent runs are enough
         return inst

@@ -9,6 +9,7 @@ to be installed, the plugin says which and how). No ``__pycache__``, no
 
 The plugin's version (metadata.txt) must equal the package's (pyproject.toml).
 """
+
 from __future__ import annotations
 
 import configparser
@@ -18,14 +19,15 @@ import sys
 import zipfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-PLUGIN_ROOT = os.path.dirname(HERE)                    # qgis_plugin/
+PLUGIN_ROOT = os.path.dirname(HERE)  # qgis_plugin/
 REPO = os.path.dirname(PLUGIN_ROOT)
 NAME = "citymesh_seg_qgis"
 SKIP_DIRS = {"__pycache__", ".pytest_cache", "vendor"}
 SKIP_SUFFIXES = (".pyc", ".pyo", ".orig", ".rej", "~")
 
 
-def metadata(path=os.path.join(PLUGIN_ROOT, NAME, "metadata.txt")) -> dict:
+def metadata(path=None) -> dict:
+    path = path or os.path.join(PLUGIN_ROOT, NAME, "metadata.txt")
     cp = configparser.ConfigParser(interpolation=None)
     with open(path, encoding="utf-8") as f:
         cp.read_file(f)
@@ -61,7 +63,7 @@ def build(out_dir: str) -> str:
         for path in _files(src):
             z.write(path, os.path.join(NAME, os.path.relpath(path, src)))
         z.write(os.path.join(PLUGIN_ROOT, "README.md"), os.path.join(NAME, "README.md"))
-        z.write(os.path.join(REPO, "LICENSE"), os.path.join(NAME, "LICENSE"))   # the plugin repository asks for one
+        z.write(os.path.join(REPO, "LICENSE"), os.path.join(NAME, "LICENSE"))  # the plugin repository asks for one
         pkg = os.path.join(REPO, "citymesh_seg")
         for path in _files(pkg):
             if path.endswith(".py"):

@@ -16,6 +16,7 @@ may use beyond the imports, default ``run_case.DEFAULT_MEM_MB``),
 ``CITYMESH_FUZZ_SAVE`` (folder that failing mutants are copied to; default a
 pytest temporary folder, printed with each failure).
 """
+
 from __future__ import annotations
 
 import os
@@ -40,8 +41,11 @@ def fuzz_tmp(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def fuzz_worker(fuzz_tmp):
-    w = Worker(fuzz_tmp / "worker", timeout=float(os.environ.get("CITYMESH_FUZZ_TIMEOUT") or CASE_TIMEOUT),
-               mem_mb=int(os.environ.get("CITYMESH_FUZZ_MEM_MB") or DEFAULT_MEM_MB))
+    w = Worker(
+        fuzz_tmp / "worker",
+        timeout=float(os.environ.get("CITYMESH_FUZZ_TIMEOUT") or CASE_TIMEOUT),
+        mem_mb=int(os.environ.get("CITYMESH_FUZZ_MEM_MB") or DEFAULT_MEM_MB),
+    )
     yield w
     w.stop()
 

@@ -20,13 +20,14 @@ The operation names are listed in shrink order (hypothesis shrinks toward the
 first): simple byte damage first, structure last. Every parameter is drawn
 through ``data.draw`` so that a failing mutant shrinks and its draws are printed.
 """
+
 from __future__ import annotations
 
 import copy
 import io
 import json
-import warnings
 import re
+import warnings
 import zipfile
 from dataclasses import dataclass
 
@@ -35,55 +36,219 @@ from lxml import etree
 
 from .seeds import Seed, gzip_bytes
 
-NASTY_NUMBERS = ("NaN", "nan", "-NaN", "inf", "-inf", "Infinity", "-Infinity", "1e400", "-1e400", "1e308",
-                 "1.7976931348623157e308", "4.9e-324", "1e-400", "9" * 400, "-" + "9" * 400, "1" + "0" * 5000,
-                 "-1", "-2", "-2147483649", "2147483648", "4294967296", "18446744073709551616", "0", "-0",
-                 "0.5", "1.5", "", "x", "0x1F", "1,5", "1e", "--1", "+1", "1_000", "\u0663", "\uff11")
-PATHS = ("../../../../../../etc/passwd", "/etc/passwd", "file:///etc/passwd", "/proc/self/environ",
-         "/dev/zero", "/dev/stdin", "http://127.0.0.1:9/x.dae", "https://example.invalid/x.dae",
-         "C:\\Windows\\win.ini", "\\\\server\\share\\x.dae", "geometry/../../x.dae", "%2e%2e/%2e%2e/etc/passwd")
-NASTY_TEXT = ("", " ", "\t\n ", "Stra\u00dfe \u00e9", "\u202e", "\ufeff", "&", "<x/>", "#", "#nonexistent",
-              "EPSG:4326", "urn:ogc:def:crs:EPSG::999999", "EPSG:25832+5783", "x" * 100_000,
-              "0 0 0 " * 50_000, "1 2", "1 2 3 4") + PATHS
+NASTY_NUMBERS = (
+    "NaN",
+    "nan",
+    "-NaN",
+    "inf",
+    "-inf",
+    "Infinity",
+    "-Infinity",
+    "1e400",
+    "-1e400",
+    "1e308",
+    "1.7976931348623157e308",
+    "4.9e-324",
+    "1e-400",
+    "9" * 400,
+    "-" + "9" * 400,
+    "1" + "0" * 5000,
+    "-1",
+    "-2",
+    "-2147483649",
+    "2147483648",
+    "4294967296",
+    "18446744073709551616",
+    "0",
+    "-0",
+    "0.5",
+    "1.5",
+    "",
+    "x",
+    "0x1F",
+    "1,5",
+    "1e",
+    "--1",
+    "+1",
+    "1_000",
+    "\u0663",
+    "\uff11",
+)
+PATHS = (
+    "../../../../../../etc/passwd",
+    "/etc/passwd",
+    "file:///etc/passwd",
+    "/proc/self/environ",
+    "/dev/zero",
+    "/dev/stdin",
+    "http://127.0.0.1:9/x.dae",
+    "https://example.invalid/x.dae",
+    "C:\\Windows\\win.ini",
+    "\\\\server\\share\\x.dae",
+    "geometry/../../x.dae",
+    "%2e%2e/%2e%2e/etc/passwd",
+)
+NASTY_TEXT = (
+    "",
+    " ",
+    "\t\n ",
+    "Stra\u00dfe \u00e9",
+    "\u202e",
+    "\ufeff",
+    "&",
+    "<x/>",
+    "#",
+    "#nonexistent",
+    "EPSG:4326",
+    "urn:ogc:def:crs:EPSG::999999",
+    "EPSG:25832+5783",
+    "x" * 100_000,
+    "0 0 0 " * 50_000,
+    "1 2",
+    "1 2 3 4",
+) + PATHS
 NUMBER_RE = re.compile(rb"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 DEPTHS = (64, 300, 3000, 100_000)
 #: bytes that repeating an element / item may add: a mutant stays a file that is read in
 #: about a second (1350 CityGML buildings, 8 MB, took 10 s to read and segment)
 REPEAT_MAX_BYTES = 2 << 20
-COUNTS = ("0", "1", "-1", "-3", "1.5", "NaN", "2147483647", "2147483648", "4294967295", "4294967296",
-          "100000000", "2000000000", "99999999999999999999", "n+1", "n-1")
-BYTE_TOKENS = (b"\x00", b"\xff", b"\xc3", b"\xef\xbb\xbf", b"<", b">", b"&", b"&#0;", b"&#xD800;", b"<!--",
-               b"]]>", b"<![CDATA[", b'"', b"'", b"{", b"}", b"[", b"]", b",", b":", b"\\", b"\\u0000",
-               b"\\ud800", b"\n", b"\r", b" ", b"NaN", b"1e400", b"-1", b"9" * 400)
-MESH_LINES = ("", "#", "f 1 2", "f 1 2 3 4 5 6 7 8 9", "f 0 0 0", "f -1000 1 2", "f 999999999 1 2",
-              "f 1/1/1 2//2 3", "v nan nan nan", "v 1e400 0 0", "v 1 2", "3 0 1 99999999", "3 0 0 0",
-              "-3 0 1 2", "4294967299 0 1 2", "element face 5", "end_header", "endsolid", "solid x",
-              "facet normal 0 0 1", "vertex 1 2")
-JSONL_LINES = ("", "null", "[]", "{}", '{"type":"CityJSONFeature"}', '{"type":"CityJSONFeature","id":"x",'
-               '"CityObjects":{"x":{"type":"Building"}},"vertices":[[0,0,0]]}', "garbage",
-               '{"type":"CityJSON","version":"2.0","CityObjects":{},"vertices":[]}', '{"type":"CityJSON"}')
+COUNTS = (
+    "0",
+    "1",
+    "-1",
+    "-3",
+    "1.5",
+    "NaN",
+    "2147483647",
+    "2147483648",
+    "4294967295",
+    "4294967296",
+    "100000000",
+    "2000000000",
+    "99999999999999999999",
+    "n+1",
+    "n-1",
+)
+BYTE_TOKENS = (
+    b"\x00",
+    b"\xff",
+    b"\xc3",
+    b"\xef\xbb\xbf",
+    b"<",
+    b">",
+    b"&",
+    b"&#0;",
+    b"&#xD800;",
+    b"<!--",
+    b"]]>",
+    b"<![CDATA[",
+    b'"',
+    b"'",
+    b"{",
+    b"}",
+    b"[",
+    b"]",
+    b",",
+    b":",
+    b"\\",
+    b"\\u0000",
+    b"\\ud800",
+    b"\n",
+    b"\r",
+    b" ",
+    b"NaN",
+    b"1e400",
+    b"-1",
+    b"9" * 400,
+)
+MESH_LINES = (
+    "",
+    "#",
+    "f 1 2",
+    "f 1 2 3 4 5 6 7 8 9",
+    "f 0 0 0",
+    "f -1000 1 2",
+    "f 999999999 1 2",
+    "f 1/1/1 2//2 3",
+    "v nan nan nan",
+    "v 1e400 0 0",
+    "v 1 2",
+    "3 0 1 99999999",
+    "3 0 0 0",
+    "-3 0 1 2",
+    "4294967299 0 1 2",
+    "element face 5",
+    "end_header",
+    "endsolid",
+    "solid x",
+    "facet normal 0 0 1",
+    "vertex 1 2",
+)
+JSONL_LINES = (
+    "",
+    "null",
+    "[]",
+    "{}",
+    '{"type":"CityJSONFeature"}',
+    '{"type":"CityJSONFeature","id":"x","CityObjects":{"x":{"type":"Building"}},"vertices":[[0,0,0]]}',
+    "garbage",
+    '{"type":"CityJSON","version":"2.0","CityObjects":{},"vertices":[]}',
+    '{"type":"CityJSON"}',
+)
 PLY_TYPES = ("char", "uchar", "short", "ushort", "int", "uint", "float", "double", "int8", "uint64", "bogus")
-KMZ_NAMES = ("../geometry/bldg.dae", "/geometry/bldg.dae", "GEOMETRY/BLDG.DAE", "geometry\\bldg.dae",
-             "geometry/bldg.dae/", "doc.kml", "", "a" * 300)
+KMZ_NAMES = (
+    "../geometry/bldg.dae",
+    "/geometry/bldg.dae",
+    "GEOMETRY/BLDG.DAE",
+    "geometry\\bldg.dae",
+    "geometry/bldg.dae/",
+    "doc.kml",
+    "",
+    "a" * 300,
+)
 REF_ATTRS = ("href", "url", "source", "target", "material", "symbol", "texture")
 XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
 NON_ASCII = "Stra\u00dfe \u00e9\u00e8 \u00fc"
 
-BYTE_OPS = ("truncate", "flip_bits", "replace_bytes", "delete_bytes", "duplicate_bytes", "insert_token",
-            "append_bytes")
+BYTE_OPS = ("truncate", "flip_bits", "replace_bytes", "delete_bytes", "duplicate_bytes", "insert_token", "append_bytes")
 TEXT_OPS = ("number",)
-XML_OPS = ("drop_element", "duplicate_element", "set_text", "set_attribute", "duplicate_id", "reference",
-           "move_element", "repeat_element", "deep_nesting", "doctype", "encoding")
-JSON_OPS = ("drop_member", "duplicate_member", "set_value", "duplicate_id", "copy_value", "link_objects",
-            "repeat_item", "deep_nesting", "encoding")
+XML_OPS = (
+    "drop_element",
+    "duplicate_element",
+    "set_text",
+    "set_attribute",
+    "duplicate_id",
+    "reference",
+    "move_element",
+    "repeat_element",
+    "deep_nesting",
+    "doctype",
+    "encoding",
+)
+JSON_OPS = (
+    "drop_member",
+    "duplicate_member",
+    "set_value",
+    "duplicate_id",
+    "copy_value",
+    "link_objects",
+    "repeat_item",
+    "deep_nesting",
+    "encoding",
+)
 LINE_OPS = ("drop_line", "duplicate_line", "swap_lines", "insert_line", "join_lines")
 MESH_OPS = ("header_count", "ply_format", "ply_type")
-ZIP_OPS = ("zip_drop_member", "zip_rename_member", "zip_duplicate_member", "zip_extra_kml",
-           "zip_compression")
+ZIP_OPS = ("zip_drop_member", "zip_rename_member", "zip_duplicate_member", "zip_extra_kml", "zip_compression")
 GZIP_OPS = ("gzip_concat",)
 #: the stage each operation runs in (lower first)
-STAGE = {**{op: 1 for op in XML_OPS + JSON_OPS + LINE_OPS + MESH_OPS}, "number": 2, "doctype": 2,
-         "encoding": 3, **{op: 4 for op in ZIP_OPS + GZIP_OPS}, **{op: 5 for op in BYTE_OPS}}
+STAGE = {
+    **{op: 1 for op in XML_OPS + JSON_OPS + LINE_OPS + MESH_OPS},
+    "number": 2,
+    "doctype": 2,
+    "encoding": 3,
+    **{op: 4 for op in ZIP_OPS + GZIP_OPS},
+    **{op: 5 for op in BYTE_OPS},
+}
 
 
 def ops_for(kind: str) -> tuple[str, ...]:
@@ -134,7 +299,7 @@ def dumps(x) -> str:
 
 def _short(s, n: int = 40) -> str:
     s = repr(s)
-    return s if len(s) <= n else s[:n - 5] + "..." + s[-2:]
+    return s if len(s) <= n else s[: n - 5] + "..." + s[-2:]
 
 
 def _local(tag) -> str:
@@ -159,7 +324,7 @@ class _Mutator:
         self.data = data
         self.seed = seed
         self.steps: list[str] = []
-        self.subs: list[tuple[bytes, bytes]] = []   # marker -> text, after XML serialization
+        self.subs: list[tuple[bytes, bytes]] = []  # marker -> text, after XML serialization
 
     def draw(self, strategy, label):
         return self.data.draw(strategy, label=label)
@@ -216,20 +381,20 @@ class _Mutator:
         pos = self.index(max(len(b), 1), "replace at")
         new = self.draw(st.binary(min_size=1, max_size=16), "new bytes")
         self.note(f"bytes: replace {len(new)} bytes at {pos} of {len(b)} with {new!r}")
-        return b[:pos] + new + b[pos + len(new):]
+        return b[:pos] + new + b[pos + len(new) :]
 
     def b_delete_bytes(self, b: bytes) -> bytes:
         pos = self.index(max(len(b), 1), "delete at")
         n = self.draw(st.integers(1, 4096), "delete length")
         self.note(f"bytes: delete {n} bytes at {pos} of {len(b)}")
-        return b[:pos] + b[pos + n:]
+        return b[:pos] + b[pos + n :]
 
     def b_duplicate_bytes(self, b: bytes) -> bytes:
         pos = self.index(max(len(b), 1), "copy from")
         n = self.draw(st.integers(1, 4096), "copy length")
         at = self.index(len(b) + 1, "copy to")
         self.note(f"bytes: copy {n} bytes from {pos} to {at} of {len(b)}")
-        return b[:at] + b[pos:pos + n] + b[at:]
+        return b[:at] + b[pos : pos + n] + b[at:]
 
     def b_insert_token(self, b: bytes) -> bytes:
         pos = self.index(len(b) + 1, "insert at")
@@ -250,9 +415,8 @@ class _Mutator:
             return b
         m = found[self.index(len(found), "number")]
         new = self.pick(NASTY_NUMBERS, "nasty number")
-        self.note(f"number: #{found.index(m)} of {len(found)} ({m.group().decode()!r} at {m.start()}) "
-                  f"-> {_short(new)}")
-        return b[:m.start()] + new.encode() + b[m.end():]
+        self.note(f"number: #{found.index(m)} of {len(found)} ({m.group().decode()!r} at {m.start()}) -> {_short(new)}")
+        return b[: m.start()] + new.encode() + b[m.end() :]
 
     # ---------------------------------------------------------------- XML
     def _xml_family(self, ops) -> bytes:
@@ -262,7 +426,7 @@ class _Mutator:
         if kind == "xml":
             return self._xml_file(self.seed.data, inner_ops)
         if kind == "gzip-xml":
-            (name, raw), = members.items()
+            ((name, raw),) = members.items()
             out = gzip_bytes(self._xml_file(raw, inner_ops)) if inner_ops else self.seed.data
             if "gzip_concat" in ops:
                 extra = self.pick(("the same file", "an empty stream", "garbage"), "second gzip member")
@@ -294,8 +458,10 @@ class _Mutator:
                 entries.insert(i + 1, entries[i])
             elif op == "zip_extra_kml":
                 href = self.pick(("doc.kml", "other.kml", "models.kmz", "../models.kmz") + PATHS, "href")
-                kml = ('<?xml version="1.0" encoding="UTF-8"?><kml xmlns="http://www.opengis.net/kml/2.2">'
-                       f"<NetworkLink><Link><href>{_xml_escape(href)}</href></Link></NetworkLink></kml>")
+                kml = (
+                    '<?xml version="1.0" encoding="UTF-8"?><kml xmlns="http://www.opengis.net/kml/2.2">'
+                    f"<NetworkLink><Link><href>{_xml_escape(href)}</href></Link></NetworkLink></kml>"
+                )
                 name = self.pick(("aaa.kml", "other.kml", "doc.kml"), "name")
                 self.note(f"zip: first member {name}, a NetworkLink to {_short(href)}")
                 entries.insert(0, (name, kml.encode()))
@@ -313,7 +479,7 @@ class _Mutator:
             parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, huge_tree=True)
             try:
                 root = etree.fromstring(raw, parser)
-            except etree.XMLSyntaxError:         # an earlier step broke it (deep nesting)
+            except etree.XMLSyntaxError:  # an earlier step broke it (deep nesting)
                 self.note("(not XML any more, left alone)")
                 struct_ops, root = [], None
         if struct_ops:
@@ -392,8 +558,10 @@ class _Mutator:
 
     def x_set_attribute(self, root):
         el = self._element(root, "element")
-        names = sorted({k for e in self._elements(root) for k in e.attrib} |
-                       {"srsName", "srsDimension", "count", "stride", "offset", "url", "source", "id"})
+        names = sorted(
+            {k for e in self._elements(root) for k in e.attrib}
+            | {"srsName", "srsDimension", "count", "stride", "offset", "url", "source", "id"}
+        )
         name = self.pick(tuple(names), "attribute")
         ids = [e.get(k) for e, k in self._ids(root)]
         values = NASTY_NUMBERS + NASTY_TEXT + tuple(ids[:20]) + tuple("#" + i for i in ids[:20])
@@ -444,14 +612,25 @@ class _Mutator:
         a.tail, el.text = el.text, None
         el.insert(0, a)
         el.append(b)
-        self.subs += [(f"<!--fuzz-open-{k}-->".encode(), f"<{q}>".encode() * depth),
-                      (f"<!--fuzz-close-{k}-->".encode(), f"</{q}>".encode() * depth)]
+        self.subs += [
+            (f"<!--fuzz-open-{k}-->".encode(), f"<{q}>".encode() * depth),
+            (f"<!--fuzz-close-{k}-->".encode(), f"</{q}>".encode() * depth),
+        ]
 
     def x_doctype(self, b: bytes) -> bytes:
-        m = re.search(rb"<([A-Za-z_][\w.:-]*)", b[_DECL.match(b).end() if _DECL.match(b) else 0:])
+        m = re.search(rb"<([A-Za-z_][\w.:-]*)", b[_DECL.match(b).end() if _DECL.match(b) else 0 :])
         root = m.group(1).decode() if m else "r"
-        kind = self.pick(("internal entity", "billion laughs", "external entity", "external DTD",
-                          "parameter entity", "after a 1 MiB comment"), "doctype")
+        kind = self.pick(
+            (
+                "internal entity",
+                "billion laughs",
+                "external entity",
+                "external DTD",
+                "parameter entity",
+                "after a 1 MiB comment",
+            ),
+            "doctype",
+        )
         ref = ""
         if kind == "internal entity":
             dt, ref = f'<!DOCTYPE {root} [<!ENTITY e "0 0 0 1 1 1">]>', "&e;"
@@ -470,11 +649,11 @@ class _Mutator:
         at = d.end() if d else 0
         out = b[:at] + b"\n" + dt.encode() + b"\n" + b[at:]
         if ref:
-            texts = list(re.finditer(rb">([^<]+)<", out[at + len(dt) + 2:]))
+            texts = list(re.finditer(rb">([^<]+)<", out[at + len(dt) + 2 :]))
             if texts:
                 t = texts[self.index(len(texts), "text node")]
                 s = at + len(dt) + 2
-                out = out[:s + t.start(1)] + ref.encode() + out[s + t.end(1):]
+                out = out[: s + t.start(1)] + ref.encode() + out[s + t.end(1) :]
         self.note(f"xml: DOCTYPE ({kind}){' referenced as ' + ref if ref else ''}")
         return out
 
@@ -487,14 +666,28 @@ class _Mutator:
         except LookupError:
             text = b.decode("utf-8", errors="replace")
         text = text.lstrip("\ufeff")
-        how = self.pick(("UTF-16", "UTF-16 declared as UTF-8", "UTF-16 without declaration", "UTF-16LE without BOM",
-                         "UTF-16BE with BOM", "UTF-32", "latin-1 declared as UTF-8", "UTF-8 with BOM",
-                         "declared x-fuzz-unknown", "declared EBCDIC-US", "declared UTF-7"), "encoding")
+        how = self.pick(
+            (
+                "UTF-16",
+                "UTF-16 declared as UTF-8",
+                "UTF-16 without declaration",
+                "UTF-16LE without BOM",
+                "UTF-16BE with BOM",
+                "UTF-32",
+                "latin-1 declared as UTF-8",
+                "UTF-8 with BOM",
+                "declared x-fuzz-unknown",
+                "declared EBCDIC-US",
+                "declared UTF-7",
+            ),
+            "encoding",
+        )
         self.note(f"encoding: {how}")
 
         def decl(e):
             body = re.sub(r"^<\?xml[^>]*\?>", "", text)
             return f'<?xml version="1.0" encoding="{e}"?>' + body if e else body
+
         if how == "UTF-16":
             return decl("UTF-16").encode("utf-16")
         if how == "UTF-16 declared as UTF-8":
@@ -512,7 +705,7 @@ class _Mutator:
             texts = list(re.finditer(r">([^<]*[A-Za-z][^<]*)<", body))
             if texts:
                 t = texts[self.index(len(texts), "text node")]
-                body = body[:t.start(1)] + NON_ASCII + " " + body[t.start(1):]
+                body = body[: t.start(1)] + NON_ASCII + " " + body[t.start(1) :]
             return body.encode("latin-1", errors="replace")
         if how == "UTF-8 with BOM":
             return b"\xef\xbb\xbf" + text.encode("utf-8")
@@ -523,7 +716,7 @@ class _Mutator:
         struct_ops = [o for o in ops if STAGE[o] == 1]
         out = raw
         if struct_ops:
-            doc = json.loads(raw, object_pairs_hook=Pairs)   # the seed: parsed once per mutant
+            doc = json.loads(raw, object_pairs_hook=Pairs)  # the seed: parsed once per mutant
             for op in struct_ops:
                 doc = getattr(self, "j_" + op)(doc)
             out = dumps(doc).encode()
@@ -588,16 +781,41 @@ class _Mutator:
         size = len(dumps(c[i]))
         k = max(1, min(k, REPEAT_MAX_BYTES // max(size, 1)))
         self.note(f"json: {k} more copies of {path} ({size} bytes each)")
-        c[i + 1:i + 1] = [copy.deepcopy(c[i]) for _ in range(k)]
+        c[i + 1 : i + 1] = [copy.deepcopy(c[i]) for _ in range(k)]
         return doc
 
     def j_set_value(self, doc):
         s = self._slot(doc, "member")
         if not s:
             return doc
-        values = (Raw("NaN"), Raw("Infinity"), Raw("-Infinity"), Raw("1e400"), Raw("-1e400"), Raw("9" * 400),
-                  Raw("1" + "0" * 5000), Raw("1e-320"), -1, -(2 ** 63) - 1, 2 ** 64, 0, 0.5, "", "x", None, True,
-                  False, [], Pairs(), [[]], [[[]]], [0, 0], "EPSG:4326", "\u0663", Pairs([("type", "Building")]))
+        values = (
+            Raw("NaN"),
+            Raw("Infinity"),
+            Raw("-Infinity"),
+            Raw("1e400"),
+            Raw("-1e400"),
+            Raw("9" * 400),
+            Raw("1" + "0" * 5000),
+            Raw("1e-320"),
+            -1,
+            -(2**63) - 1,
+            2**64,
+            0,
+            0.5,
+            "",
+            "x",
+            None,
+            True,
+            False,
+            [],
+            Pairs(),
+            [[]],
+            [[[]]],
+            [0, 0],
+            "EPSG:4326",
+            "\u0663",
+            Pairs([("type", "Building")]),
+        )
         values += PATHS
         v = self.pick(values, "value")
         self.note(f"json: {s[2]} = {_short(v.text if isinstance(v, Raw) else v)}")
@@ -605,8 +823,9 @@ class _Mutator:
         return doc
 
     def j_duplicate_id(self, doc):
-        objs = [c for c in [doc] + [self._get(c, i) for c, i, _ in self._slots(doc)]
-                if isinstance(c, Pairs) and len(c) >= 2]
+        objs = [
+            c for c in [doc] + [self._get(c, i) for c, i, _ in self._slots(doc)] if isinstance(c, Pairs) and len(c) >= 2
+        ]
         if not objs:
             return doc
         c = objs[self.index(len(objs), "object")]
@@ -628,8 +847,11 @@ class _Mutator:
             return doc
         n = self.pick(DEPTHS, "depth")
         shape = self.pick(("arrays", "arrays around a number", "objects"), "shape")
-        text = {"arrays": "[" * n + "]" * n, "arrays around a number": "[" * n + "0" + "]" * n,
-                "objects": '{"a":' * n + "0" + "}" * n}[shape]
+        text = {
+            "arrays": "[" * n + "]" * n,
+            "arrays around a number": "[" * n + "0" + "]" * n,
+            "objects": '{"a":' * n + "0" + "}" * n,
+        }[shape]
         self.note(f"json: {s[2]} = {n} nested {shape}")
         self._set(s[0], s[1], Raw(text))
         return doc
@@ -641,14 +863,15 @@ class _Mutator:
             return doc
         a, b = objs[self.index(len(objs), "object a")], objs[self.index(len(objs), "object b")]
         target = self.pick((b[0], "nonexistent", 7, None), "child id")
-        self.note(f"json: CityObjects.{a[0]} gets child {target!r}" +
-                  (", which gets it as parent" if target == b[0] else ""))
+        self.note(
+            f"json: CityObjects.{a[0]} gets child {target!r}" + (", which gets it as parent" if target == b[0] else "")
+        )
         for obj, key, val in ((a[1], "children", target), (b[1], "parents", a[0])):
             if key == "parents" and target != b[0]:
                 continue
             if not isinstance(obj, Pairs):
                 continue
-            for i, (k, v) in enumerate(obj):
+            for k, v in obj:
                 if k == key and isinstance(v, list):
                     v.append(val)
                     break
@@ -657,18 +880,25 @@ class _Mutator:
         return doc
 
     def j_encoding(self, b: bytes) -> bytes:
-        how = self.pick(("UTF-16", "UTF-16LE without BOM", "UTF-16BE", "UTF-32", "UTF-8 with BOM",
-                         "latin-1 with non-ASCII"), "encoding")
+        how = self.pick(
+            ("UTF-16", "UTF-16LE without BOM", "UTF-16BE", "UTF-32", "UTF-8 with BOM", "latin-1 with non-ASCII"),
+            "encoding",
+        )
         self.note(f"encoding: {how}")
         text = b.decode("utf-8", errors="replace").lstrip("\ufeff")
         if how == "latin-1 with non-ASCII":
             quotes = list(re.finditer(r'"(?=[A-Za-z])', text))
             if quotes:
                 q = quotes[self.index(len(quotes), "string")]
-                text = text[:q.end()] + NON_ASCII + text[q.end():]
+                text = text[: q.end()] + NON_ASCII + text[q.end() :]
             return text.encode("latin-1", errors="replace")
-        codec = {"UTF-16": "utf-16", "UTF-16LE without BOM": "utf-16-le", "UTF-16BE": "utf-16-be",
-                 "UTF-32": "utf-32", "UTF-8 with BOM": "utf-8-sig"}[how]
+        codec = {
+            "UTF-16": "utf-16",
+            "UTF-16LE without BOM": "utf-16-le",
+            "UTF-16BE": "utf-16-be",
+            "UTF-32": "utf-32",
+            "UTF-8 with BOM": "utf-8-sig",
+        }[how]
         return text.encode(codec)
 
     # ---------------------------------------------------------------- lines
@@ -694,7 +924,7 @@ class _Mutator:
         elif op == "join_lines" and n >= 2:
             i = self.index(n - 1, "line")
             self.note(f"lines: join lines {i + 1} and {i + 2} of {n}")
-            lines[i:i + 2] = [lines[i] + b" " + lines[i + 1]]
+            lines[i : i + 2] = [lines[i] + b" " + lines[i + 1]]
         return lines
 
     def _jsonl(self, ops) -> bytes:
@@ -760,7 +990,7 @@ class _Mutator:
         if name.endswith(".ply"):
             found = list(re.finditer(rb"(?m)^element (\w+) (\d+)", raw))
         elif name.endswith(".off"):
-            found = list(re.finditer(rb"(\d+)", raw[:raw.find(b"\n", raw.find(b"\n") + 1)]))
+            found = list(re.finditer(rb"(\d+)", raw[: raw.find(b"\n", raw.find(b"\n") + 1)]))
         else:
             found = []
         if not found:
@@ -771,7 +1001,7 @@ class _Mutator:
         n = int(m.group(g))
         c = self._count(n)
         self.note(f"header: count {m.group().decode()!r} -> {c}")
-        return raw[:m.start(g)] + str(c).encode() + raw[m.end(g):]
+        return raw[: m.start(g)] + str(c).encode() + raw[m.end(g) :]
 
     def m_ply_format(self, raw: bytes) -> bytes:
         m = re.search(rb"(?m)^format (\S+)", raw)
@@ -780,7 +1010,7 @@ class _Mutator:
             return raw
         new = self.pick(("ascii", "binary_little_endian", "binary_big_endian", "binary", ""), "format")
         self.note(f"ply: format {m.group(1).decode()} -> {new!r}")
-        return raw[:m.start(1)] + new.encode() + raw[m.end(1):]
+        return raw[: m.start(1)] + new.encode() + raw[m.end(1) :]
 
     def m_ply_type(self, raw: bytes) -> bytes:
         found = list(re.finditer(rb"(?m)^property (?:list (\w+) )?(\w+)", raw))
@@ -791,7 +1021,7 @@ class _Mutator:
         g = self.pick(tuple(i for i in (1, 2) if m.group(i)), "which type")
         new = self.pick(PLY_TYPES, "type")
         self.note(f"ply: {m.group().decode()!r} type {m.group(g).decode()} -> {new}")
-        return raw[:m.start(g)] + new.encode() + raw[m.end(g):]
+        return raw[: m.start(g)] + new.encode() + raw[m.end(g) :]
 
 
 def _xml_escape(s: str) -> str:
@@ -801,7 +1031,7 @@ def _xml_escape(s: str) -> str:
 def _zip_entries(entries, compression) -> bytes:
     buf = io.BytesIO()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")          # "Duplicate name" is the point
+        warnings.simplefilter("ignore")  # "Duplicate name" is the point
         with zipfile.ZipFile(buf, "w") as z:
             for name, data in entries:
                 info = zipfile.ZipInfo(name or "_", date_time=(2020, 1, 1, 0, 0, 0))
@@ -813,5 +1043,3 @@ def _zip_entries(entries, compression) -> bytes:
 def mutate(data, seed: Seed) -> Mutant:
     """Draw (through hypothesis ``data``) and apply 1-3 mutations of ``seed``."""
     return _Mutator(data, seed).run()
-
-

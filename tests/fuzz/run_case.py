@@ -23,6 +23,7 @@ opens ``/dev/stdin``, can disturb it.
 ``python tests/fuzz/run_case.py FILE [--segment] [--option key=json]`` runs one
 file the same way (same limit) and prints its outcome: how a finding is replayed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,7 +56,7 @@ def _prepare(mem_mb: int) -> dict:
     for name in ("numpy", "open3d", "citymesh_seg.api", "citymesh_seg.pipeline"):
         importlib.import_module(name)
     importlib.import_module("citymesh_seg.io")._load_modules()
-    gc.freeze()          # the imports' objects: never scanned again, so a collection per case is cheap
+    gc.freeze()  # the imports' objects: never scanned again, so a collection per case is cheap
     base = _vm_bytes()
     limit = base + mem_mb * (1 << 20)
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
@@ -64,6 +65,7 @@ def _prepare(mem_mb: int) -> dict:
 
 def _check_mesh(mesh) -> str | None:
     import numpy as np
+
     real = np.asarray(mesh.vertices, dtype=float) + np.asarray(mesh.origin, dtype=float)
     if not np.isfinite(mesh.origin).all():
         return f"building {mesh.id!r}: origin {mesh.origin} is not finite"
@@ -80,6 +82,7 @@ def run_case(case: dict) -> dict:
     """Read ``case["path"]`` (and segment it when ``case["segment"]``); say how it ended."""
     from citymesh_seg import io
     from citymesh_seg.errors import CityMeshError
+
     path, options = case["path"], case.get("options") or {}
     res: dict = {"id": case.get("id")}
     t0 = time.monotonic()
@@ -95,15 +98,21 @@ def run_case(case: dict) -> dict:
             res["buildings"] = n
             if case.get("segment"):
                 from citymesh_seg.api import segment_files
-                results, failures = segment_files([path], method=case.get("method", "kmeans++"),
-                                                  k=case.get("k"), reader_options=options)
+
+                results, failures = segment_files(
+                    [path], method=case.get("method", "kmeans++"), k=case.get("k"), reader_options=options
+                )
                 res["segmented"], res["failures"] = len(results), len(failures)
             res["outcome"] = "ok"
         except CityMeshError as exc:
             res.update(outcome="error", type=type(exc).__name__, message=str(exc)[:500])
         except BaseException as exc:  # noqa: B902 - every other exception is the finding
-            res.update(outcome="bug", type=f"{type(exc).__module__}.{type(exc).__qualname__}",
-                       message=str(exc)[:2000], traceback=traceback.format_exc()[-8000:])
+            res.update(
+                outcome="bug",
+                type=f"{type(exc).__module__}.{type(exc).__qualname__}",
+                message=str(exc)[:2000],
+                traceback=traceback.format_exc()[-8000:],
+            )
     res["seconds"] = round(time.monotonic() - t0, 3)
     res["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss >> 10
     res["warnings"] = sorted({f"{w.category.__name__}: {str(w.message)[:120]}" for w in caught})[:10]
@@ -140,7 +149,7 @@ def main(argv=None) -> int:
     ap.add_argument("--option", action="append", default=[], metavar="KEY=JSON")
     a = ap.parse_args(argv)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
-        os.environ.setdefault(var, "1")   # before numpy is imported: one thread, a predictable address space
+        os.environ.setdefault(var, "1")  # before numpy is imported: one thread, a predictable address space
     if a.serve:
         return serve(a.mem_mb)
     if not a.file:

@@ -13,6 +13,7 @@ formats the data has no small file of are derived from real ones in memory:
 
 A seed's ``kind`` says which structure-aware mutations apply (see ``mutate``).
 """
+
 from __future__ import annotations
 
 import gzip
@@ -43,6 +44,7 @@ class Seed:
     members : for "kmz", member name -> bytes (doc.kml first)
     options : reader options
     """
+
     name: str
     kind: str
     filename: str
@@ -66,11 +68,26 @@ REAL = {
 CITYJSONSEQ = "cityjson/citygml4j/lod2_buildings_as_CityJSON_features.jsonl"
 KML = "collada/kml-samples/shared-textures/shared-textures.kml"
 KML_DAE = "collada/kml-samples/shared-textures/geometry/bldg.dae"
-KML_ABSENT_PLACEMARK = "wall"   # its geometry/wall.dae is not in the data
+KML_ABSENT_PLACEMARK = "wall"  # its geometry/wall.dae is not in the data
 OFF_FOR_MESHES = "psb/off/341.off"
 
-NAMES = ("citygml1", "citygml2", "citygml3", "citygml_gz", "cityjson", "cityjsonseq", "collada",
-         "kml", "kmz", "off", "ply", "ply_ascii", "obj", "stl", "stl_ascii")
+NAMES = (
+    "citygml1",
+    "citygml2",
+    "citygml3",
+    "citygml_gz",
+    "cityjson",
+    "cityjsonseq",
+    "collada",
+    "kml",
+    "kmz",
+    "off",
+    "ply",
+    "ply_ascii",
+    "obj",
+    "stl",
+    "stl_ascii",
+)
 
 
 def _off_subset(text: bytes, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
@@ -79,25 +96,29 @@ def _off_subset(text: bytes, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
     lines = [ln for ln in text.decode("ascii").splitlines() if ln.strip() and not ln.startswith("#")]
     assert lines[0].strip() == "OFF", lines[0]
     nv, nf, _ = (int(x) for x in lines[1].split())
-    verts = np.array([[float(x) for x in ln.split()[:3]] for ln in lines[2:2 + nv]])
-    faces = np.array([[int(x) for x in ln.split()[1:4]] for ln in lines[2 + nv:2 + nv + nf]])[:n_faces]
+    verts = np.array([[float(x) for x in ln.split()[:3]] for ln in lines[2 : 2 + nv]])
+    faces = np.array([[int(x) for x in ln.split()[1:4]] for ln in lines[2 + nv : 2 + nv + nf]])[:n_faces]
     used, inverse = np.unique(faces, return_inverse=True)
     return verts[used], inverse.reshape(faces.shape).astype(np.int64)
 
 
 def ply_binary(v: np.ndarray, f: np.ndarray) -> bytes:
     """binary little-endian PLY: float x, y, z; uchar-counted int vertex_indices."""
-    head = (f"ply\nformat binary_little_endian 1.0\ncomment citymesh_seg fuzz seed\n"
-            f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
-            f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    head = (
+        f"ply\nformat binary_little_endian 1.0\ncomment citymesh_seg fuzz seed\n"
+        f"element vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode()
     vb = v.astype("<f4").tobytes()
     fb = b"".join(struct.pack("<B3i", 3, *map(int, t)) for t in f)
     return head + vb + fb
 
 
 def ply_ascii(v: np.ndarray, f: np.ndarray) -> bytes:
-    head = (f"ply\nformat ascii 1.0\nelement vertex {len(v)}\nproperty float x\nproperty float y\n"
-            f"property float z\nelement face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n")
+    head = (
+        f"ply\nformat ascii 1.0\nelement vertex {len(v)}\nproperty float x\nproperty float y\n"
+        f"property float z\nelement face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
     body = "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in v) + "".join(f"3 {a} {b} {c}\n" for a, b, c in f)
     return (head + body).encode()
 
@@ -155,18 +176,32 @@ def load_seeds(data_dir: Path) -> dict[str, Seed]:
     for name, (kind, rel, filename) in REAL.items():
         seeds[name] = Seed(name, kind, filename, (data_dir / rel).read_bytes(), rel)
     g2 = seeds["citygml2"]
-    seeds["citygml_gz"] = Seed("citygml_gz", "gzip-xml", "building.gml.gz", gzip_bytes(g2.data),
-                               g2.source + " (gzipped)", members={"building.gml": g2.data})
+    seeds["citygml_gz"] = Seed(
+        "citygml_gz",
+        "gzip-xml",
+        "building.gml.gz",
+        gzip_bytes(g2.data),
+        g2.source + " (gzipped)",
+        members={"building.gml": g2.data},
+    )
     lines = (data_dir / CITYJSONSEQ).read_bytes().splitlines(keepends=True)[:4]
-    seeds["cityjsonseq"] = Seed("cityjsonseq", "jsonl", "features.city.jsonl", b"".join(lines),
-                                CITYJSONSEQ + " (header and 3 features)")
+    seeds["cityjsonseq"] = Seed(
+        "cityjsonseq", "jsonl", "features.city.jsonl", b"".join(lines), CITYJSONSEQ + " (header and 3 features)"
+    )
     kml = _kml_without_absent((data_dir / KML).read_bytes())
     dae = (data_dir / KML_DAE).read_bytes()
-    seeds["kml"] = Seed("kml", "xml", "models.kml", kml, KML + f" (without Placemark {KML_ABSENT_PLACEMARK!r})",
-                        side_files={"geometry/bldg.dae": dae})
+    seeds["kml"] = Seed(
+        "kml",
+        "xml",
+        "models.kml",
+        kml,
+        KML + f" (without Placemark {KML_ABSENT_PLACEMARK!r})",
+        side_files={"geometry/bldg.dae": dae},
+    )
     members = {"doc.kml": kml, "geometry/bldg.dae": dae}
-    seeds["kmz"] = Seed("kmz", "kmz", "models.kmz", zip_members(members), KML + " + " + KML_DAE + " (zipped)",
-                        members=members)
+    seeds["kmz"] = Seed(
+        "kmz", "kmz", "models.kmz", zip_members(members), KML + " + " + KML_DAE + " (zipped)", members=members
+    )
     v, f = _off_subset((data_dir / OFF_FOR_MESHES).read_bytes(), SUBSET_FACES)
     src = f"{OFF_FOR_MESHES} (first {SUBSET_FACES} triangles)"
     seeds["ply"] = Seed("ply", "binary", "mesh.ply", ply_binary(v, f), src + " as binary PLY")

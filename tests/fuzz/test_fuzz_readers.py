@@ -24,6 +24,7 @@ mutant. Each finding becomes its smallest input in ``test_fuzz_regressions.py``
 (``xfail(strict=True)`` until the reader is fixed); until then the seeds that hit it
 may fail here too.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -36,8 +37,8 @@ import pytest
 from hypothesis import given, note
 from hypothesis import strategies as st
 
-from .profiles import FUZZ_SETTINGS, SEGMENT_ONE_IN
 from .mutate import mutate, ops_for
+from .profiles import FUZZ_SETTINGS, SEGMENT_ONE_IN
 from .seeds import NAMES
 from .worker import explain, record
 
@@ -104,8 +105,7 @@ def test_seed_reads(name, fuzz_seeds, fuzz_worker, fuzz_tmp):
     """Every unmutated seed is read whole and segmented: the mutants start from real content."""
     seed = fuzz_seeds[name]
     path = _write_case(seed, fuzz_tmp / "seed" / name, seed.data)
-    res = fuzz_worker.run({"path": str(path), "options": seed.options, "segment": True, "method": "kmeans++",
-                           "k": 3})
+    res = fuzz_worker.run({"path": str(path), "options": seed.options, "segment": True, "method": "kmeans++", "k": 3})
     assert res["outcome"] == "ok", explain(res)
     assert res["buildings"] >= 1
     assert res["segmented"] == res["buildings"] and res["failures"] == 0
@@ -134,11 +134,12 @@ def test_fuzz_reader(name, fuzz_seeds, fuzz_worker, fuzz_tmp, data):
     res = fuzz_worker.run(case)
     record(name, description, res)
     if res["outcome"] not in ("ok", "error"):
-        text = (f"mutant: {description}\nsegment: {segment} ({method}, k={k})\n"
-                f"outcome: {res['outcome']}\n{explain(res)}")
+        text = f"mutant: {description}\nsegment: {segment} ({method}, k={k})\noutcome: {res['outcome']}\n{explain(res)}"
         saved = _save_finding(seed, mutant.data, text, fuzz_tmp)
         if COLLECT:
             return
         key = finding_key(res)
-        raise finding_error(key)(f"{key}\n{text}\nsaved: {saved}\nreplay: .venv/bin/python tests/fuzz/run_case.py "
-                                 f"{saved}{' --segment' if segment else ''}")
+        raise finding_error(key)(
+            f"{key}\n{text}\nsaved: {saved}\nreplay: .venv/bin/python tests/fuzz/run_case.py "
+            f"{saved}{' --segment' if segment else ''}"
+        )

@@ -6,6 +6,7 @@ asserts that the read ends with the package's own error. The ones marked
 ``xfail(strict=True)`` fail today; the fix of the reader makes them pass, and then
 ``strict`` makes the suite say to remove the mark.
 """
+
 from __future__ import annotations
 
 import gzip
@@ -24,7 +25,9 @@ _GML = """<?xml version="1.0" encoding="UTF-8"?>
         <gml:MultiSurface>
           <gml:surfaceMember>
             <gml:Polygon gml:id="P1">
-              <gml:exterior><gml:LinearRing><gml:posList{pos_attr}>0 0 0 1 0 0 1 1 0 0 0 0</gml:posList></gml:LinearRing></gml:exterior>
+              <gml:exterior><gml:LinearRing>
+                <gml:posList{pos_attr}>0 0 0 1 0 0 1 1 0 0 0 0</gml:posList>
+              </gml:LinearRing></gml:exterior>
             </gml:Polygon>
           </gml:surfaceMember>
         </gml:MultiSurface>
@@ -33,8 +36,10 @@ _GML = """<?xml version="1.0" encoding="UTF-8"?>
   </core:cityObjectMember>
 </core:CityModel>
 """
-_PLY_HEAD = ("ply\nformat {fmt} 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-             "element face 1\nproperty list uchar int vertex_indices\nend_header\n")
+_PLY_HEAD = (
+    "ply\nformat {fmt} 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+    "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+)
 _TRIANGLE = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
 
@@ -52,8 +57,12 @@ def _read(worker, tmp_path, name: str, data: bytes) -> dict:
 def test_the_minimal_inputs_read(fuzz_worker, tmp_path):
     """The inputs below, before their one defect, are read: the defect is what fails."""
     ply = _PLY_HEAD.format(fmt="ascii") + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
-    for name, data in (("b.gml", gml()), ("b.gml.gz", gzip.compress(gml(), mtime=0)),
-                       ("m.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"), ("m.ply", ply.encode())):
+    for name, data in (
+        ("b.gml", gml()),
+        ("b.gml.gz", gzip.compress(gml(), mtime=0)),
+        ("m.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+        ("m.ply", ply.encode()),
+    ):
         res = _read(fuzz_worker, tmp_path, name, data)
         assert res["outcome"] == "ok" and res["buildings"] == 1, (name, explain(res))
 
@@ -83,10 +92,10 @@ def test_citygml_srs_dimension_not_a_positive_integer(fuzz_worker, tmp_path, whe
 # fixed: xmlsafe turns zlib.error into its 'cannot decompress' InputError
 def test_gzip_corrupt_deflate_block(fuzz_worker, tmp_path):
     gz = bytearray(gzip.compress(gml(), compresslevel=6, mtime=0))
-    gz[12] ^= 0xFF                     # the first bytes of the deflate stream (the header is 10 bytes)
+    gz[12] ^= 0xFF  # the first bytes of the deflate stream (the header is 10 bytes)
     try:
         gzip.decompress(bytes(gz))
-    except Exception as exc:           # noqa: BLE001 - the damage this test is about
+    except Exception as exc:  # noqa: BLE001 - the damage this test is about
         assert type(exc).__name__ == "error" and type(exc).__module__ == "zlib"
     res = _read(fuzz_worker, tmp_path, "b.gml.gz", bytes(gz))
     assert res["outcome"] == "error", explain(res)
@@ -122,8 +131,10 @@ CRASHES = {
     "off-quad-index-1000000": ("m.off", (_OFF + "4 0 1 2 1000000\n").encode()),
     "ply-ascii-face-0-corners": ("m.ply", (_PLY_ASCII + "0 0 1 2\n").encode()),
     "ply-binary-face-0-corners": ("m.ply", _ply_binary(()) + struct.pack("<3i", 0, 1, 2)),
-    "ply-binary-byte-inserted-after-header": ("m.ply", _ply_binary((0, 1, 2)).replace(
-        b"end_header\n", b"end_header\n\x00")),
+    "ply-binary-byte-inserted-after-header": (
+        "m.ply",
+        _ply_binary((0, 1, 2)).replace(b"end_header\n", b"end_header\n\x00"),
+    ),
     "ply-binary-quad-index-minus-5": ("m.ply", _ply_binary((0, 1, 2, -5))),
 }
 
@@ -140,7 +151,11 @@ def test_mesh_face_that_crashes_open3d(fuzz_worker, tmp_path, case):
 def test_mesh_faces_meshfile_refuses_today(fuzz_worker, tmp_path):
     """What meshfile.py already refuses, the neighbours of the crashes above: a triangle with
     an index out of range, a polygon with the first index past the end, a negative count."""
-    for name, data in (("m.off", (_OFF + "3 0 1 7\n").encode()), ("m.off", (_OFF + "4 0 1 2 3\n").encode()),
-                       ("m.off", (_OFF + "-3 0 1 2\n").encode()), ("m.ply", _ply_binary((0, 1, 7)))):
+    for name, data in (
+        ("m.off", (_OFF + "3 0 1 7\n").encode()),
+        ("m.off", (_OFF + "4 0 1 2 3\n").encode()),
+        ("m.off", (_OFF + "-3 0 1 2\n").encode()),
+        ("m.ply", _ply_binary((0, 1, 7))),
+    ):
         res = _read(fuzz_worker, tmp_path, name, data)
         assert res["outcome"] == "error" and res["type"] == "InputError", (data, explain(res))

@@ -9,6 +9,7 @@ case reported as ``{"outcome": "timeout"}``; one that exits without answering
 worker. Every answer is also counted in ``STATS`` (printed at the end of the run
 by ``conftest.py``).
 """
+
 from __future__ import annotations
 
 import json
@@ -51,12 +52,23 @@ class Worker:
     def start(self) -> None:
         self.starts += 1
         self.log_path = self.log_dir / f"worker-{os.getpid()}-{self.starts}.log"
-        env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-                   MKL_NUM_THREADS="1", MALLOC_ARENA_MAX="2")
+        env = dict(
+            os.environ,
+            PYTHONUNBUFFERED="1",
+            OMP_NUM_THREADS="1",
+            OPENBLAS_NUM_THREADS="1",
+            MKL_NUM_THREADS="1",
+            MALLOC_ARENA_MAX="2",
+        )
         with open(self.log_path, "wb") as log:
             self.proc = subprocess.Popen(
                 [sys.executable, str(RUN_CASE), "--serve", "--mem-mb", str(self.mem_mb)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, env=env, cwd=str(self.log_dir))
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=log,
+                env=env,
+                cwd=str(self.log_dir),
+            )
         self._buf = b""
         line = self._readline(START_TIMEOUT)
         if line is None or line is EOF:
@@ -131,20 +143,28 @@ class Worker:
             self.proc.stdin.flush()
         except BrokenPipeError:
             rc = self._kill()
-            return {"outcome": "died", "returncode": rc, "stderr": self.stderr_tail(),
-                    "seconds": round(time.monotonic() - t0, 3)}
+            return {
+                "outcome": "died",
+                "returncode": rc,
+                "stderr": self.stderr_tail(),
+                "seconds": round(time.monotonic() - t0, 3),
+            }
         line = self._readline(self.timeout)
         if line is None or line is EOF:
             timed_out = line is None
             rc = self._kill()
-            res = {"outcome": "timeout" if timed_out else "died", "returncode": rc,
-                   "stderr": self.stderr_tail(), "seconds": round(time.monotonic() - t0, 3)}
+            res = {
+                "outcome": "timeout" if timed_out else "died",
+                "returncode": rc,
+                "stderr": self.stderr_tail(),
+                "seconds": round(time.monotonic() - t0, 3),
+            }
             if timed_out:
                 res["timeout"] = self.timeout
             return res
         res = json.loads(line)
         if res.get("type") == "builtins.MemoryError":
-            self.stop()                      # it exits after a MemoryError
+            self.stop()  # it exits after a MemoryError
         return res
 
 

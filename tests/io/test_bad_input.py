@@ -1,4 +1,5 @@
 """Bad CityGML input: our own error type, naming the file, the element or line, and the problem."""
+
 from __future__ import annotations
 
 import resource
@@ -9,18 +10,22 @@ import pytest
 import citymesh_seg as cms
 from citymesh_seg.errors import CRSError, GeometryError, InputError, UnknownFormatError
 
-HEAD = ('<?xml version="1.0" encoding="UTF-8"?>\n<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
-        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml" '
-        'xmlns:xlink="http://www.w3.org/1999/xlink">\n')
+HEAD = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
+    'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml" '
+    'xmlns:xlink="http://www.w3.org/1999/xlink">\n'
+)
 
 
 def building(poslist="0 0 0 10 0 0 10 10 0 0 0 0", srs="EPSG:25832", extra=""):
-    return (HEAD + f'<core:cityObjectMember><bldg:Building gml:id="B1"><bldg:boundedBy><bldg:WallSurface gml:id="W1">'
-            f'<bldg:lod2MultiSurface><gml:MultiSurface srsName="{srs}" srsDimension="3"><gml:surfaceMember>'
-            f'<gml:Polygon gml:id="P1"><gml:exterior><gml:LinearRing><gml:posList>{poslist}</gml:posList>'
-            f'</gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>{extra}</gml:MultiSurface>'
-            f'</bldg:lod2MultiSurface></bldg:WallSurface></bldg:boundedBy></bldg:Building></core:cityObjectMember>'
-            '\n</core:CityModel>\n')
+    return (
+        HEAD + f'<core:cityObjectMember><bldg:Building gml:id="B1"><bldg:boundedBy><bldg:WallSurface gml:id="W1">'
+        f'<bldg:lod2MultiSurface><gml:MultiSurface srsName="{srs}" srsDimension="3"><gml:surfaceMember>'
+        f'<gml:Polygon gml:id="P1"><gml:exterior><gml:LinearRing><gml:posList>{poslist}</gml:posList>'
+        f"</gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>{extra}</gml:MultiSurface>"
+        f"</bldg:lod2MultiSurface></bldg:WallSurface></bldg:boundedBy></bldg:Building></core:cityObjectMember>"
+        "\n</core:CityModel>\n"
+    )
 
 
 def _err(tmp_path, text, exc=InputError, name="bad.gml"):
@@ -60,8 +65,7 @@ def test_odd_number_of_coordinates(tmp_path):
 
 
 def test_missing_coordinates(tmp_path):
-    msg = _err(tmp_path, building().replace("<gml:posList>0 0 0 10 0 0 10 10 0 0 0 0</gml:posList>", ""),
-               GeometryError)
+    msg = _err(tmp_path, building().replace("<gml:posList>0 0 0 10 0 0 10 10 0 0 0 0</gml:posList>", ""), GeometryError)
     assert "no coordinates" in msg and "LinearRing" in msg
 
 
@@ -130,14 +134,17 @@ def test_billion_laughs_refused_fast_without_memory(tmp_path):
 def test_external_entity_not_read(tmp_path):
     secret = tmp_path / "secret.txt"
     secret.write_text("TOPSECRET")
-    xxe = (f'<?xml version="1.0"?><!DOCTYPE x [<!ENTITY xxe SYSTEM "file://{secret}">]>'
-           '<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0">&xxe;</core:CityModel>')
+    xxe = (
+        f'<?xml version="1.0"?><!DOCTYPE x [<!ENTITY xxe SYSTEM "file://{secret}">]>'
+        '<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0">&xxe;</core:CityModel>'
+    )
     msg = _err(tmp_path, xxe)
     assert "TOPSECRET" not in msg
 
 
 def test_gzip_truncated(tmp_path):
     import gzip
+
     data = gzip.compress(building().encode())
     msg = _err(tmp_path, data[: len(data) // 2], name="bad.gml.gz")
     assert "line" in msg or "decompress" in msg

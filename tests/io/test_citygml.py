@@ -1,4 +1,5 @@
 """CityGML reader and writer on the real files in ../shared/data/citygml."""
+
 from __future__ import annotations
 
 import gzip
@@ -46,11 +47,16 @@ def test_every_citygml_file_reads_or_fails_with_our_error(data_dir):
 
 # independent counts of the polygons that belong to thematic surfaces
 COUNTS = {
-    "berlin/berlin_open_data_sample_data.citygml": (1125, {"RoofSurface": 249, "WallSurface": 793, "GroundSurface": 83}),
+    "berlin/berlin_open_data_sample_data.citygml": (
+        1125,
+        {"RoofSurface": 249, "WallSurface": 793, "GroundSurface": 83},
+    ),
     "citygml4j/LOD2_Buildings_v100.gml": (700, {"RoofSurface": 200, "WallSurface": 400, "GroundSurface": 100}),
     "citygml4j/lod2_buildings_v3.gml": (700, {"RoofSurface": 200, "WallSurface": 400, "GroundSurface": 100}),
-    "nrw/LoD2_32_280_5657_1_NW.gml": (1144, {"RoofSurface": 181, "WallSurface": 747, "GroundSurface": 124,
-                                            "ClosureSurface": 92}),
+    "nrw/LoD2_32_280_5657_1_NW.gml": (
+        1144,
+        {"RoofSurface": 181, "WallSurface": 747, "GroundSurface": 124, "ClosureSurface": 92},
+    ),
     "plateau/52397519_bldg_6697_op.gml": (582, {"RoofSurface": 335, "WallSurface": 244, "GroundSurface": 3}),
     "karlsruhe/lindenallee_kranichweg_v1.gml": (745, {"RoofSurface": 146, "WallSurface": 504, "GroundSurface": 95}),
 }
@@ -180,9 +186,11 @@ def _write(tmp_path, body, envelope="", name="t.gml"):
 
 
 def _roof(coords, srs='srsName="EPSG:25832"', extra=""):
-    return (f'<bldg:boundedBy><bldg:RoofSurface gml:id="R1"><bldg:lod2MultiSurface><gml:MultiSurface {srs}>'
-            f'<gml:surfaceMember><gml:Polygon gml:id="P1">{coords}{extra}</gml:Polygon></gml:surfaceMember>'
-            f'</gml:MultiSurface></bldg:lod2MultiSurface></bldg:RoofSurface></bldg:boundedBy>')
+    return (
+        f'<bldg:boundedBy><bldg:RoofSurface gml:id="R1"><bldg:lod2MultiSurface><gml:MultiSurface {srs}>'
+        f'<gml:surfaceMember><gml:Polygon gml:id="P1">{coords}{extra}</gml:Polygon></gml:surfaceMember>'
+        f"</gml:MultiSurface></bldg:lod2MultiSurface></bldg:RoofSurface></bldg:boundedBy>"
+    )
 
 
 def test_pos_coordinates_and_holes(tmp_path):
@@ -190,9 +198,11 @@ def test_pos_coordinates_and_holes(tmp_path):
     hole = [(2, 2, 10), (2, 4, 10), (4, 4, 10), (4, 2, 10), (2, 2, 10)]
     pos = "".join(f"<gml:pos>{x + 500000} {y + 5e6} {z}</gml:pos>" for x, y, z in sq)
     coords = " ".join(f"{x + 500000},{y + 5e6},{z}" for x, y, z in hole)
-    body = _roof(f"<gml:exterior><gml:LinearRing>{pos}</gml:LinearRing></gml:exterior>",
-                 extra=f"<gml:interior><gml:LinearRing><gml:coordinates>{coords}</gml:coordinates>"
-                       f"</gml:LinearRing></gml:interior>")
+    body = _roof(
+        f"<gml:exterior><gml:LinearRing>{pos}</gml:LinearRing></gml:exterior>",
+        extra=f"<gml:interior><gml:LinearRing><gml:coordinates>{coords}</gml:coordinates>"
+        f"</gml:LinearRing></gml:interior>",
+    )
     m = next(cms.read(_write(tmp_path, body)))
     assert len(m.polygons) == 1 and len(m.polygons[0].rings) == 2
     assert m.face_areas.sum() == pytest.approx(100 - 4)
@@ -201,10 +211,15 @@ def test_pos_coordinates_and_holes(tmp_path):
 
 
 def test_srs_dimension_from_envelope_and_2d(tmp_path):
-    env = ('<gml:boundedBy><gml:Envelope srsName="EPSG:25832" srsDimension="2"><gml:lowerCorner>0 0</gml:lowerCorner>'
-           '<gml:upperCorner>1 1</gml:upperCorner></gml:Envelope></gml:boundedBy>')
-    body = _roof("<gml:exterior><gml:LinearRing><gml:posList>500000 5000000 500010 5000000 500010 5000010 "
-                 "500000 5000000</gml:posList></gml:LinearRing></gml:exterior>", srs="")
+    env = (
+        '<gml:boundedBy><gml:Envelope srsName="EPSG:25832" srsDimension="2"><gml:lowerCorner>0 0</gml:lowerCorner>'
+        "<gml:upperCorner>1 1</gml:upperCorner></gml:Envelope></gml:boundedBy>"
+    )
+    body = _roof(
+        "<gml:exterior><gml:LinearRing><gml:posList>500000 5000000 500010 5000000 500010 5000010 "
+        "500000 5000000</gml:posList></gml:LinearRing></gml:exterior>",
+        srs="",
+    )
     m = next(cms.read(_write(tmp_path, body, env)))
     assert m.crs.to_epsg() == 25832
     assert m.face_areas.sum() == pytest.approx(50)
@@ -218,8 +233,9 @@ def test_short_epsg_4326_is_lon_first_urn_is_lat_first(tmp_path):
     latlon = " ".join(f"{b} {a} {c}" for a, b, c in ring)
     ext = "<gml:exterior><gml:LinearRing><gml:posList>{}</gml:posList></gml:LinearRing></gml:exterior>"
     a = next(cms.read(_write(tmp_path, _roof(ext.format(lonlat), srs='srsName="EPSG:4326"'), name="a.gml")))
-    b = next(cms.read(_write(tmp_path, _roof(ext.format(latlon), srs='srsName="urn:ogc:def:crs:EPSG::4326"'),
-                             name="b.gml")))
+    b = next(
+        cms.read(_write(tmp_path, _roof(ext.format(latlon), srs='srsName="urn:ogc:def:crs:EPSG::4326"'), name="b.gml"))
+    )
     assert a.crs == b.crs and "UTM zone 32N" in a.crs.name
     np.testing.assert_allclose(a.real_vertices, b.real_vertices, atol=1e-6)
     # 1e-4 degree of longitude at 49°N is about 7.3 m

@@ -1,5 +1,6 @@
 """CityGML attributes in mesh.attributes["attributes"]: gml:name, building properties
 (numbers as numbers), generic attributes (2.0 and 3.0), addresses; parents of parts."""
+
 from __future__ import annotations
 
 import json
@@ -8,8 +9,13 @@ import pytest
 
 import citymesh_seg as cms
 
-SIG3D_ADDRESS = {"CountryName": "Germany", "LocalityName": "Eggenstein-Leopoldshafen", "ThoroughfareNumber": "1",
-                 "ThoroughfareName": "Hermann-von-Helmholtz-Platz", "PostalCodeNumber": "76344"}
+SIG3D_ADDRESS = {
+    "CountryName": "Germany",
+    "LocalityName": "Eggenstein-Leopoldshafen",
+    "ThoroughfareNumber": "1",
+    "ThoroughfareName": "Hermann-von-Helmholtz-Platz",
+    "PostalCodeNumber": "76344",
+}
 
 
 def _read(data_dir, name, **opts):
@@ -17,11 +23,17 @@ def _read(data_dir, name, **opts):
 
 
 def test_building_properties_and_address_2_0(data_dir):
-    m, = _read(data_dir, "sig3d/v2/Building_LOD2-EPSG25832.gml")
+    (m,) = _read(data_dir, "sig3d/v2/Building_LOD2-EPSG25832.gml")
     assert m.attributes["attributes"] == {
-        "name": "Example Building LOD2", "function": "1000", "yearOfConstruction": 1985, "roofType": "1030",
-        "measuredHeight": 5.0, "storeysAboveGround": 1, "storeyHeightsAboveGround": [3.0],
-        "address": SIG3D_ADDRESS}
+        "name": "Example Building LOD2",
+        "function": "1000",
+        "yearOfConstruction": 1985,
+        "roofType": "1030",
+        "measuredHeight": 5.0,
+        "storeysAboveGround": 1,
+        "storeyHeightsAboveGround": [3.0],
+        "address": SIG3D_ADDRESS,
+    }
 
 
 def test_all_building_properties_1_0_and_their_3_0_spelling(data_dir):
@@ -31,9 +43,18 @@ def test_all_building_properties_1_0_and_their_3_0_spelling(data_dir):
     v3 = _read(data_dir, "citygml4j/lod2_buildings_v3.gml")
     assert [m.id for m in v1] == [m.id for m in v3] and len(v1) == 100
     a1 = v1[0].attributes["attributes"]
-    assert a1 == {"name": "Testcase-0-0_LoD2", "class": "1100", "yearOfConstruction": 1929,
-                  "yearOfDemolition": 2044, "roofType": "1030", "measuredHeight": 11.0, "storeysAboveGround": 5,
-                  "storeysBelowGround": 0, "storeyHeightsAboveGround": [2.0], "storeyHeightsBelowGround": [0.0]}
+    assert a1 == {
+        "name": "Testcase-0-0_LoD2",
+        "class": "1100",
+        "yearOfConstruction": 1929,
+        "yearOfDemolition": 2044,
+        "roofType": "1030",
+        "measuredHeight": 11.0,
+        "storeysAboveGround": 5,
+        "storeysBelowGround": 0,
+        "storeyHeightsAboveGround": [2.0],
+        "storeyHeightsBelowGround": [0.0],
+    }
     for a, b in zip(v1, v3):
         x, y = dict(a.attributes["attributes"]), dict(b.attributes["attributes"])
         for what in ("Construction", "Demolition"):
@@ -45,27 +66,40 @@ def test_all_building_properties_1_0_and_their_3_0_spelling(data_dir):
 
 def test_generic_attributes_2_0_and_3_0_are_the_same(data_dir):
     """Berlin Moabit in CityGML 2.0 (gen:stringAttribute, ...) and 3.0 (genericAttribute)."""
-    a, = _read(data_dir, "moabit/Berlin_Moabit_1Bldg_v2.gml")
-    b, = _read(data_dir, "moabit/Berlin_Moabit_1Bldg_v3.gml")
+    (a,) = _read(data_dir, "moabit/Berlin_Moabit_1Bldg_v2.gml")
+    (b,) = _read(data_dir, "moabit/Berlin_Moabit_1Bldg_v3.gml")
     attrs = a.attributes["attributes"]
     assert attrs == b.attributes["attributes"]
     assert len(attrs) == 21  # function, measuredHeight, 18 generic attributes, address
-    assert attrs["EIG_KL_ST"] == 1 and isinstance(attrs["EIG_KL_ST"], int)           # intAttribute
+    assert attrs["EIG_KL_ST"] == 1 and isinstance(attrs["EIG_KL_ST"], int)  # intAttribute
     assert attrs["H_First_Min"] == 37.13551 and isinstance(attrs["H_First_Min"], float)  # doubleAttribute
     assert attrs["FOLIE"] == "011"  # stringAttribute: the text as written (leading zero kept)
     assert attrs["measuredHeight"] == pytest.approx(4.08551)
-    assert attrs["address"] == {"LocalityName": "Berlin", "ThoroughfareNumber": "18",
-                                "ThoroughfareName": "Hildebrandstr."}
+    assert attrs["address"] == {
+        "LocalityName": "Berlin",
+        "ThoroughfareNumber": "18",
+        "ThoroughfareName": "Hildebrandstr.",
+    }
 
 
 def test_citygml_3_attributes_and_xal3_address(data_dir):
-    m, = _read(data_dir, "ogc3/Building_CityGML3.0_LOD2_with_several_attributes.gml")
+    (m,) = _read(data_dir, "ogc3/Building_CityGML3.0_LOD2_with_several_attributes.gml")
     assert m.attributes["attributes"] == {
-        "name": "DEBY_LOD2_5744682", "measuredHeight": 8.55, "function": "31001_9998", "roofType": "3100",
-        "StandLK": "2014-07-28", "Gemeindeschluessel": "09175128",
-        "address": {"CountryName": "Germany", "LocalityName": "Moosach", "ThoroughfareName": "Am Hang",
-                    "ThoroughfareNumber": "15", "PostalCodeNumber": "85665"}}
-    fzk, = _read(data_dir, "fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml")
+        "name": "DEBY_LOD2_5744682",
+        "measuredHeight": 8.55,
+        "function": "31001_9998",
+        "roofType": "3100",
+        "StandLK": "2014-07-28",
+        "Gemeindeschluessel": "09175128",
+        "address": {
+            "CountryName": "Germany",
+            "LocalityName": "Moosach",
+            "ThoroughfareName": "Am Hang",
+            "ThoroughfareNumber": "15",
+            "PostalCodeNumber": "85665",
+        },
+    }
+    (fzk,) = _read(data_dir, "fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml")
     a = fzk.attributes["attributes"]
     assert a["GrossPlannedArea"] == 120.0  # MeasureAttribute as a number
     assert a["usage"] == "1000" and a["class"] == "1000" and a["storeysBelowGround"] == 0
@@ -75,8 +109,16 @@ def test_citygml_3_attributes_and_xal3_address(data_dir):
 def test_plateau_generic_types_and_no_ade(data_dir):
     meshes = _read(data_dir, "plateau/52397519_bldg_6697_op.gml")
     a = meshes[0].attributes["attributes"]
-    assert a == {"name": "横須賀美術館", "usage": "422", "measuredHeight": 6.0, "storeysAboveGround": 1,
-                 "図形ID": 16943, "総建物階数": 1, "１階床面積": 42.0, "床面積換算係数": 0.9}
+    assert a == {
+        "name": "横須賀美術館",
+        "usage": "422",
+        "measuredHeight": 6.0,
+        "storeysAboveGround": 1,
+        "図形ID": 16943,
+        "総建物階数": 1,
+        "１階床面積": 42.0,
+        "床面積換算係数": 0.9,
+    }
     # uro: ADE properties (buildingDetailAttribute, ...) are not read
     assert not any(k.startswith("uro") or "Attribute" in k for m in meshes for k in m.attributes["attributes"])
 
@@ -95,8 +137,13 @@ def test_parts_carry_their_parent(data_dir):
     assert part.attributes["type"] == "BuildingPart" and part.attributes["parent"] == bldg.id
     assert part.attributes["parent_type"] == "Building"
     assert part.attributes["parent_attributes"] == bldg.attributes["attributes"]
-    assert part.attributes["attributes"] == {"name": "Example BuildingPart LOD2", "function": "1630",
-                                             "yearOfConstruction": 1985, "roofType": "1010", "measuredHeight": 2.5}
+    assert part.attributes["attributes"] == {
+        "name": "Example BuildingPart LOD2",
+        "function": "1630",
+        "yearOfConstruction": 1985,
+        "roofType": "1010",
+        "measuredHeight": 2.5,
+    }
     assert bldg.attributes["attributes"]["address"] == SIG3D_ADDRESS
 
 
@@ -122,34 +169,52 @@ def test_nrw_parents_without_geometry(data_dir):
 
 
 def test_generic_attribute_sets(tmp_path):
-    body2 = ('<gen:genericAttributeSet name="survey"><gen:intAttribute name="year"><gen:value>2019</gen:value>'
-             '</gen:intAttribute><gen:stringAttribute name="by"><gen:value>city</gen:value></gen:stringAttribute>'
-             '</gen:genericAttributeSet><gen:uriAttribute name="src"><gen:value>http://x.org/a</gen:value>'
-             '</gen:uriAttribute>')
-    body3 = ('<genericAttribute><gen:GenericAttributeSet><gen:name>survey</gen:name><gen:genericAttribute>'
-             '<gen:IntAttribute><gen:name>year</gen:name><gen:value>2019</gen:value></gen:IntAttribute>'
-             '</gen:genericAttribute><gen:genericAttribute><gen:StringAttribute><gen:name>by</gen:name>'
-             '<gen:value>city</gen:value></gen:StringAttribute></gen:genericAttribute></gen:GenericAttributeSet>'
-             '</genericAttribute><genericAttribute><gen:UriAttribute><gen:name>src</gen:name>'
-             '<gen:value>http://x.org/a</gen:value></gen:UriAttribute></genericAttribute>')
-    roof2 = ('<bldg:boundedBy><bldg:RoofSurface><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
-             '<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>0 0 5 4 0 5 4 4 5 0 0 5'
-             '</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>'
-             '</bldg:lod2MultiSurface></bldg:RoofSurface></bldg:boundedBy>')
-    roof3 = roof2.replace("bldg:boundedBy", "boundary").replace("bldg:RoofSurface", "con:RoofSurface") \
-                 .replace("bldg:lod2MultiSurface", "lod2MultiSurface")
+    body2 = (
+        '<gen:genericAttributeSet name="survey"><gen:intAttribute name="year"><gen:value>2019</gen:value>'
+        '</gen:intAttribute><gen:stringAttribute name="by"><gen:value>city</gen:value></gen:stringAttribute>'
+        '</gen:genericAttributeSet><gen:uriAttribute name="src"><gen:value>http://x.org/a</gen:value>'
+        "</gen:uriAttribute>"
+    )
+    body3 = (
+        "<genericAttribute><gen:GenericAttributeSet><gen:name>survey</gen:name><gen:genericAttribute>"
+        "<gen:IntAttribute><gen:name>year</gen:name><gen:value>2019</gen:value></gen:IntAttribute>"
+        "</gen:genericAttribute><gen:genericAttribute><gen:StringAttribute><gen:name>by</gen:name>"
+        "<gen:value>city</gen:value></gen:StringAttribute></gen:genericAttribute></gen:GenericAttributeSet>"
+        "</genericAttribute><genericAttribute><gen:UriAttribute><gen:name>src</gen:name>"
+        "<gen:value>http://x.org/a</gen:value></gen:UriAttribute></genericAttribute>"
+    )
+    roof2 = (
+        '<bldg:boundedBy><bldg:RoofSurface><bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832">'
+        "<gml:surfaceMember><gml:Polygon><gml:exterior><gml:LinearRing><gml:posList>0 0 5 4 0 5 4 4 5 0 0 5"
+        "</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface>"
+        "</bldg:lod2MultiSurface></bldg:RoofSurface></bldg:boundedBy>"
+    )
+    roof3 = (
+        roof2.replace("bldg:boundedBy", "boundary")
+        .replace("bldg:RoofSurface", "con:RoofSurface")
+        .replace("bldg:lod2MultiSurface", "lod2MultiSurface")
+    )
     expected = {"survey": {"year": 2019, "by": "city"}, "src": "http://x.org/a"}
-    for v, body, roof, ns in (("2.0", body2, roof2, 'xmlns:core="http://www.opengis.net/citygml/2.0"'),
-                              ("3.0", body3, roof3, 'xmlns="http://www.opengis.net/citygml/3.0" xmlns:core='
-                               '"http://www.opengis.net/citygml/3.0" xmlns:con="http://www.opengis.net/citygml/'
-                               'construction/3.0"')):
+    for v, body, roof, ns in (
+        ("2.0", body2, roof2, 'xmlns:core="http://www.opengis.net/citygml/2.0"'),
+        (
+            "3.0",
+            body3,
+            roof3,
+            'xmlns="http://www.opengis.net/citygml/3.0" xmlns:core='
+            '"http://www.opengis.net/citygml/3.0" xmlns:con="http://www.opengis.net/citygml/'
+            'construction/3.0"',
+        ),
+    ):
         gml = "http://www.opengis.net/gml" + ("/3.2" if v == "3.0" else "")
         p = tmp_path / f"set{v}.gml"
-        p.write_text(f'<core:CityModel {ns} xmlns:bldg="http://www.opengis.net/citygml/building/{v}" '
-                     f'xmlns:gen="http://www.opengis.net/citygml/generics/{v}" xmlns:gml="{gml}">'
-                     f'<core:cityObjectMember><bldg:Building gml:id="B1">{body}{roof}</bldg:Building>'
-                     f'</core:cityObjectMember></core:CityModel>')
-        m, = cms.read(p)
+        p.write_text(
+            f'<core:CityModel {ns} xmlns:bldg="http://www.opengis.net/citygml/building/{v}" '
+            f'xmlns:gen="http://www.opengis.net/citygml/generics/{v}" xmlns:gml="{gml}">'
+            f'<core:cityObjectMember><bldg:Building gml:id="B1">{body}{roof}</bldg:Building>'
+            f"</core:cityObjectMember></core:CityModel>"
+        )
+        (m,) = cms.read(p)
         assert m.attributes["attributes"] == expected, v
 
 

@@ -1,5 +1,6 @@
 """One geometry per object and LoD: an lodNSolid (or lodNMultiSurface) whose own polygon
 copies repeat the thematic surfaces is left out, recorded, and its type kept."""
+
 from __future__ import annotations
 
 import json
@@ -34,29 +35,37 @@ def _polygon(gid, ring, shift=0, reverse=False, jitter=0.0):
     closed = np.vstack([pts, pts[:1]])
     pos = " ".join(f"{v:.4f}" for v in closed.ravel())
     ident = f' gml:id="{gid}"' if gid else ""
-    return (f"<gml:surfaceMember><gml:Polygon{ident}><gml:exterior><gml:LinearRing><gml:posList>{pos}"
-            f"</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>")
+    return (
+        f"<gml:surfaceMember><gml:Polygon{ident}><gml:exterior><gml:LinearRing><gml:posList>{pos}"
+        f"</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>"
+    )
 
 
 def _boundaries(faces=BOX, lod=2):
     out = []
     for i, (cls, ring) in enumerate(faces):
-        out.append(f'<bldg:boundedBy><bldg:{cls} gml:id="T{i}"><bldg:lod{lod}MultiSurface><gml:MultiSurface>'
-                   f'{_polygon(f"P{i}", ring)}</gml:MultiSurface></bldg:lod{lod}MultiSurface></bldg:{cls}>'
-                   f'</bldg:boundedBy>')
+        out.append(
+            f'<bldg:boundedBy><bldg:{cls} gml:id="T{i}"><bldg:lod{lod}MultiSurface><gml:MultiSurface>'
+            f"{_polygon(f'P{i}', ring)}</gml:MultiSurface></bldg:lod{lod}MultiSurface></bldg:{cls}>"
+            f"</bldg:boundedBy>"
+        )
     return "".join(out)
 
 
 def _copies(faces=BOX, jitter=0.0004):
     """Own copies of the faces: other ids, other start vertex, every second one reversed,
     the first one 0.4 mm off."""
-    return "".join(_polygon(f"S{i}", ring, shift=i % 4, reverse=bool(i % 2), jitter=jitter if i == 0 else 0.0)
-                   for i, (_, ring) in enumerate(faces))
+    return "".join(
+        _polygon(f"S{i}", ring, shift=i % 4, reverse=bool(i % 2), jitter=jitter if i == 0 else 0.0)
+        for i, (_, ring) in enumerate(faces)
+    )
 
 
 def _solid(members, lod=2, gid="SOLID1"):
-    return (f'<bldg:lod{lod}Solid><gml:Solid gml:id="{gid}"><gml:exterior><gml:CompositeSurface>{members}'
-            f'</gml:CompositeSurface></gml:exterior></gml:Solid></bldg:lod{lod}Solid>')
+    return (
+        f'<bldg:lod{lod}Solid><gml:Solid gml:id="{gid}"><gml:exterior><gml:CompositeSurface>{members}'
+        f"</gml:CompositeSurface></gml:exterior></gml:Solid></bldg:lod{lod}Solid>"
+    )
 
 
 def _multisurface(members, lod=2):
@@ -65,15 +74,17 @@ def _multisurface(members, lod=2):
 
 def _file(tmp_path, body, name="b.gml"):
     p = tmp_path / name
-    p.write_text('<?xml version="1.0" encoding="UTF-8"?>\n'
-                 '<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
-                 'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml" '
-                 'xmlns:xlink="http://www.w3.org/1999/xlink">\n'
-                 '<gml:boundedBy><gml:Envelope srsName="EPSG:25832" srsDimension="3"><gml:lowerCorner>'
-                 f'{X0} {Y0} 0</gml:lowerCorner><gml:upperCorner>{X0 + 10} {Y0 + 8} 6</gml:upperCorner>'
-                 '</gml:Envelope></gml:boundedBy>\n'
-                 f'<core:cityObjectMember><bldg:Building gml:id="B1">{body}</bldg:Building></core:cityObjectMember>\n'
-                 '</core:CityModel>\n')
+    p.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
+        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml" '
+        'xmlns:xlink="http://www.w3.org/1999/xlink">\n'
+        '<gml:boundedBy><gml:Envelope srsName="EPSG:25832" srsDimension="3"><gml:lowerCorner>'
+        f"{X0} {Y0} 0</gml:lowerCorner><gml:upperCorner>{X0 + 10} {Y0 + 8} 6</gml:upperCorner>"
+        "</gml:Envelope></gml:boundedBy>\n"
+        f'<core:cityObjectMember><bldg:Building gml:id="B1">{body}</bldg:Building></core:cityObjectMember>\n'
+        "</core:CityModel>\n"
+    )
     return p
 
 
@@ -90,7 +101,7 @@ def test_solid_with_own_copies_beside_boundary_surfaces_is_read_once(tmp_path):
     assert m.face_areas.sum() == pytest.approx(BOX_AREA, rel=1e-9)
     assert _class_areas(m) == pytest.approx(BOX_CLASS_AREA)
     assert m.attributes["geometry_types"] == ["Solid"]
-    (desc, reason), = m.attributes["skipped_geometries"]
+    ((desc, reason),) = m.attributes["skipped_geometries"]
     assert "lod2Solid" in desc and "SOLID1" in desc
     assert "6 polygon(s) duplicate" in reason and "thematic" in reason
     json.dumps(dict(m.attributes))  # the attributes stay JSON-able
@@ -101,7 +112,7 @@ def test_multisurface_copy_beside_boundary_surfaces_is_read_once(tmp_path):
     assert len(m.polygons) == 6 and m.face_areas.sum() == pytest.approx(BOX_AREA)
     assert all(p.truth for p in m.polygons)
     assert m.attributes["geometry_types"] == ["MultiSurface"]
-    (desc, _), = m.attributes["skipped_geometries"]
+    ((desc, _),) = m.attributes["skipped_geometries"]
     assert desc.startswith("lod2MultiSurface")
 
 
@@ -159,10 +170,11 @@ def test_real_files_have_no_duplicate_geometries_and_their_types(data_dir):
             assert len(ids) == len(set(ids))
             json.dumps(dict(m.attributes))
         types[path.relative_to(data_dir / "citygml").as_posix()] = sorted(
-            {t for m in meshes for t in m.attributes["geometry_types"]})
+            {t for m in meshes for t in m.attributes["geometry_types"]}
+        )
     assert types["nrw/LoD2_32_280_5657_1_NW.gml"] == ["Solid"]
     assert types["fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml"] == ["Solid"]
-    assert types["fzk/FZK-Haus-LoD1-KIT-IAI-KHH-B36-V1__v3.gml"] == ["Solid"]   # own polygons
+    assert types["fzk/FZK-Haus-LoD1-KIT-IAI-KHH-B36-V1__v3.gml"] == ["Solid"]  # own polygons
     assert types["potsdam/Potsdam_LoD1.gml"] == ["Solid"]
     assert types["berlin/berlin_open_data_sample_data.citygml"] == ["MultiSurface"]
     assert types["libcitygml/b1_lod2_cs_w_sem.gml"] == ["CompositeSolid"]

@@ -1,4 +1,5 @@
 """CityGML from a hostile or careless source: DTDs anywhere, bombs, huge polygons, dangling xlinks."""
+
 from __future__ import annotations
 
 import gzip
@@ -10,24 +11,31 @@ from citymesh_seg.api import segment_files
 from citymesh_seg.errors import InputError
 from citymesh_seg.io import open_stream, read
 
-HEAD = ('<CityModel xmlns="http://www.opengis.net/citygml/2.0" xmlns:bldg="http://www.opengis.net/citygml/building/2.0" '
-        'xmlns:gml="http://www.opengis.net/gml" xmlns:xlink="http://www.w3.org/1999/xlink">')
+HEAD = (
+    '<CityModel xmlns="http://www.opengis.net/citygml/2.0" xmlns:bldg="http://www.opengis.net/citygml/building/2.0" '
+    'xmlns:gml="http://www.opengis.net/gml" xmlns:xlink="http://www.w3.org/1999/xlink">'
+)
 
 
 def building(bid, ring=None, extra=""):
     ring = ring or "0 0 0 10 0 0 10 10 0 0 10 0 0 0 0"
-    return (f'<cityObjectMember><bldg:Building gml:id="{bid}"><bldg:lod2MultiSurface><gml:MultiSurface '
-            f'srsName="EPSG:25832">{extra}<gml:surfaceMember><gml:Polygon gml:id="{bid}_p"><gml:exterior><gml:LinearRing>'
-            f'<gml:posList>{ring}</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>'
-            f'</gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building></cityObjectMember>')
+    return (
+        f'<cityObjectMember><bldg:Building gml:id="{bid}"><bldg:lod2MultiSurface><gml:MultiSurface '
+        f'srsName="EPSG:25832">{extra}<gml:surfaceMember><gml:Polygon gml:id="{bid}_p"><gml:exterior><gml:LinearRing>'
+        f"<gml:posList>{ring}</gml:posList></gml:LinearRing></gml:exterior></gml:Polygon></gml:surfaceMember>"
+        f"</gml:MultiSurface></bldg:lod2MultiSurface></bldg:Building></cityObjectMember>"
+    )
 
 
-@pytest.mark.parametrize("prolog, encoding", [
-    ('<!DOCTYPE CityModel [<!ENTITY x "500000">]>', "utf-8"),
-    ("<!--" + "x" * (1 << 21) + '--><!DOCTYPE CityModel [<!ENTITY x "500000">]>', "utf-8"),   # past the first MiB
-    ('<!DOCTYPE CityModel [<!ENTITY x "500000">]>', "utf-16"),                             # not ASCII bytes
-    ('<!DOCTYPE CityModel SYSTEM "http://example.invalid/city.dtd">', "utf-8"),
-])
+@pytest.mark.parametrize(
+    "prolog, encoding",
+    [
+        ('<!DOCTYPE CityModel [<!ENTITY x "500000">]>', "utf-8"),
+        ("<!--" + "x" * (1 << 21) + '--><!DOCTYPE CityModel [<!ENTITY x "500000">]>', "utf-8"),  # past the first MiB
+        ('<!DOCTYPE CityModel [<!ENTITY x "500000">]>', "utf-16"),  # not ASCII bytes
+        ('<!DOCTYPE CityModel SYSTEM "http://example.invalid/city.dtd">', "utf-8"),
+    ],
+)
 def test_any_doctype_is_refused(tmp_path, prolog, encoding):
     text = f'<?xml version="1.0" encoding="{encoding}"?>{prolog}{HEAD}{building("B1")}</CityModel>'
     p = tmp_path / "dtd.gml"
@@ -41,7 +49,7 @@ def test_gzip_bomb_stops_at_the_limit(tmp_path):
     with gzip.open(p, "wb", compresslevel=9) as f:
         f.write(HEAD.encode())
         member = building("B1").encode()
-        for _ in range(20000):                  # 20 000 identical members: ~1000-fold compression
+        for _ in range(20000):  # 20 000 identical members: ~1000-fold compression
             f.write(member)
         f.write(b"</CityModel>")
     with pytest.raises(InputError, match="expands beyond"):
@@ -61,7 +69,7 @@ def test_a_huge_polygon_reads(tmp_path):
     p = tmp_path / "big.gml"
     p.write_text(f'<?xml version="1.0"?>{HEAD}{building("B1", text)}</CityModel>')
     (m,) = read(p)
-    assert len(m.polygons[0].rings[0]) == n and m.face_areas.sum() == pytest.approx(np.pi * 50 ** 2, rel=1e-4)
+    assert len(m.polygons[0].rings[0]) == n and m.face_areas.sum() == pytest.approx(np.pi * 50**2, rel=1e-4)
 
 
 def test_a_dangling_xlink_skips_that_building_only(tmp_path):
@@ -76,10 +84,13 @@ def test_a_dangling_xlink_skips_that_building_only(tmp_path):
     assert len(failures) == 1 and failures[0][0] == f"{p}: B2" and "does not resolve" in failures[0][1]
 
 
-@pytest.mark.parametrize("suffix, body", [
-    (".dae", '<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1"><asset/></COLLADA>'),
-    (".kml", '<kml xmlns="http://www.opengis.net/kml/2.2"><Document/></kml>'),
-])
+@pytest.mark.parametrize(
+    "suffix, body",
+    [
+        (".dae", '<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1"><asset/></COLLADA>'),
+        (".kml", '<kml xmlns="http://www.opengis.net/kml/2.2"><Document/></kml>'),
+    ],
+)
 @pytest.mark.parametrize("pad", ["", "<!--" + "x" * (1 << 21) + "-->"])
 def test_doctype_refused_by_every_xml_reader(tmp_path, suffix, body, pad):
     """Collada and KML: a DOCTYPE past the first MiB (after a long comment) is refused too."""

@@ -1,5 +1,6 @@
 """CityGML with undeclared namespace prefixes (real producers write them) reads with one
 warning; XML that is broken in any other way still fails with the clear error."""
+
 from __future__ import annotations
 
 import logging
@@ -73,13 +74,17 @@ def test_truncated_file_with_undeclared_prefix_still_fails(data_dir, tmp_path, f
 
 def test_mismatched_tag_after_more_than_100_namespace_errors_fails(tmp_path):
     """libxml2 keeps at most 100 errors, but still reports the fatal one after them."""
-    member = ('<core:cityObjectMember><bldg:Building gml:id="B{i}"><urx:a/><bldg:boundedBy><bldg:RoofSurface>'
-              '<bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832"><gml:surfaceMember><gml:Polygon>'
-              '<gml:exterior><gml:LinearRing><gml:posList>0 0 5 4 0 5 4 4 5 0 0 5</gml:posList></gml:LinearRing>'
-              '</gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface></bldg:lod2MultiSurface>'
-              '</bldg:RoofSurface></bldg:boundedBy></bldg:Building></core:cityObjectMember>\n')
-    head = ('<?xml version="1.0" encoding="UTF-8"?>\n<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
-            'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">\n')
+    member = (
+        '<core:cityObjectMember><bldg:Building gml:id="B{i}"><urx:a/><bldg:boundedBy><bldg:RoofSurface>'
+        '<bldg:lod2MultiSurface><gml:MultiSurface srsName="EPSG:25832"><gml:surfaceMember><gml:Polygon>'
+        "<gml:exterior><gml:LinearRing><gml:posList>0 0 5 4 0 5 4 4 5 0 0 5</gml:posList></gml:LinearRing>"
+        "</gml:exterior></gml:Polygon></gml:surfaceMember></gml:MultiSurface></bldg:lod2MultiSurface>"
+        "</bldg:RoofSurface></bldg:boundedBy></bldg:Building></core:cityObjectMember>\n"
+    )
+    head = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" '
+        'xmlns:bldg="http://www.opengis.net/citygml/building/2.0" xmlns:gml="http://www.opengis.net/gml">\n'
+    )
     members = [member.format(i=i) for i in range(150)]
     good = tmp_path / "good.gml"
     good.write_text(head + "".join(members) + "</core:CityModel>\n")

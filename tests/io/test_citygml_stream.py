@@ -2,6 +2,7 @@
 one-shot writer, schema-valid after several writes, leaves nothing behind when
 aborted, keeps O(1) state per building, and applies the run's rules (CRS, version,
 ids, parts) incrementally."""
+
 from __future__ import annotations
 
 import logging
@@ -30,7 +31,7 @@ def sample():
 def _chunks(items, sizes):
     i = 0
     for n in sizes:
-        yield items[i:i + n]
+        yield items[i : i + n]
         i += n
     yield items[i:]
 
@@ -73,7 +74,7 @@ def test_valid_after_several_writes(sample, tmp_path, citygml_schemas, version):
     sink = CityGMLStream(out, version=version)
     for item in sample:
         sink.write([item])
-    sink.write(sample[:2])   # the same buildings again: ids made unique
+    sink.write(sample[:2])  # the same buildings again: ids made unique
     assert sink.close() == str(out)
     doc = etree.parse(str(out))
     assert citygml_schemas[version].validate(doc), citygml_schemas[version].error_log
@@ -99,7 +100,7 @@ def test_abort_and_exception_leave_nothing(sample, tmp_path):
     out = tmp_path / "a.gml"
     sink = CityGMLStream(out)
     sink.write(sample[:3])
-    assert len(_leftovers(tmp_path, "a.gml")) == 1          # the body file, next to the output
+    assert len(_leftovers(tmp_path, "a.gml")) == 1  # the body file, next to the output
     sink.abort()
     assert _leftovers(tmp_path, "a.gml") == []
     with pytest.raises(KeyboardInterrupt):
@@ -117,8 +118,9 @@ def test_abort_and_exception_leave_nothing(sample, tmp_path):
 
 def test_refuses_to_overwrite_an_input(tmp_path):
     src = tmp_path / "in.gml"
-    src.write_bytes((__import__("pathlib").Path(__file__).resolve().parents[2]
-                     / "sample_data" / "neighbourhood.gml").read_bytes())
+    src.write_bytes(
+        (__import__("pathlib").Path(__file__).resolve().parents[2] / "sample_data" / "neighbourhood.gml").read_bytes()
+    )
     meshes = list(cms.read(src))
     sink = CityGMLStream(src)
     with pytest.raises(InputError, match="overwrite the input"):
@@ -139,8 +141,7 @@ def test_crs_of_the_first_building_and_mixed_crs(sample, tmp_path, caplog):
             sink.write([moved, moved.replace(id="moved_again")])
     warned = [r.getMessage() for r in caplog.records if "reprojected" in r.getMessage()]
     assert len(warned) == 1 and "25833" in warned[0] and first.source_crs.to_string() in warned[0]
-    assert etree.parse(str(out)).find(".//{*}Envelope").get("srsName") == \
-        cms.io.citygml.srs_name_of(first.source_crs)
+    assert etree.parse(str(out)).find(".//{*}Envelope").get("srsName") == cms.io.citygml.srs_name_of(first.source_crs)
     bare = first.replace(id="bare", crs=None, source_crs=None)
     with pytest.raises(CRSError, match="no CRS"):
         with CityGMLStream(tmp_path / "mixed.gml") as sink:
@@ -197,11 +198,10 @@ def test_retained_state_is_small_per_building(sample, tmp_path):
     assert ids1 - ids0 == 1800 * (ids0 // 200)
     assert per_id < 250, per_id
     assert peak - cur1 < 1_000_000
-    assert cur1 - cur0 < out.stat().st_size / 2     # far less than what was written
+    assert cur1 - cur0 < out.stat().st_size / 2  # far less than what was written
 
 
-def test_a_part_long_after_its_building_gets_a_building_of_its_own(data_dir, tmp_path, citygml_schemas,
-                                                                   caplog):
+def test_a_part_long_after_its_building_gets_a_building_of_its_own(data_dir, tmp_path, citygml_schemas, caplog):
     from citymesh_seg.io.citygml.stream import OPEN
 
     src = list(cms.read(data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"))
@@ -209,13 +209,13 @@ def test_a_part_long_after_its_building_gets_a_building_of_its_own(data_dir, tmp
     first = parts[0]
     later = next(m for m in parts[1:] if m.attributes["parent"] == first.attributes["parent"])
     fill = [m for m in src if m.attributes.get("type") != "BuildingPart"]
-    fill = (fill * (OPEN // len(fill) + 2))[:OPEN + 1]    # repeats: ids made unique
+    fill = (fill * (OPEN // len(fill) + 2))[: OPEN + 1]  # repeats: ids made unique
     out = tmp_path / "late.gml"
     with caplog.at_level(logging.WARNING, logger="citymesh_seg"):
         with CityGMLStream(out) as sink:
             sink.write([first])
             sink.write(fill)
-            sink.write([later])    # its Building (first's parent) is no longer open
+            sink.write([later])  # its Building (first's parent) is no longer open
     assert sum("came more than" in r.getMessage() for r in caplog.records) == 1
     doc = etree.parse(str(out))
     assert citygml_schemas["2.0"].validate(doc), citygml_schemas["2.0"].error_log

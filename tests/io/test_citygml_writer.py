@@ -1,5 +1,6 @@
 """CityGML writer: LoD as read, Solids by xlink, attributes, BuildingParts in their parent;
 every output valid against the official schemas; real files round-trip."""
+
 from __future__ import annotations
 
 import logging
@@ -10,8 +11,11 @@ from lxml import etree
 import citymesh_seg as cms
 from citymesh_seg.classify import classify
 
-NS = {"gml": "http://www.opengis.net/gml", "gml32": "http://www.opengis.net/gml/3.2",
-      "xlink": "http://www.w3.org/1999/xlink"}
+NS = {
+    "gml": "http://www.opengis.net/gml",
+    "gml32": "http://www.opengis.net/gml/3.2",
+    "xlink": "http://www.w3.org/1999/xlink",
+}
 HREF = "{http://www.w3.org/1999/xlink}href"
 
 
@@ -76,8 +80,10 @@ def test_lod1_building_is_written_as_lod1(data_dir, tmp_path, schemas):
     src = list(cms.read(data_dir / "citygml/potsdam/Potsdam_LoD1.gml"))
     assert {m.attributes["lod"] for m in src} == {1}
     for version in ("2.0", "3.0"):
-        text = _write(src, tmp_path / f"lod1_{version}.gml", schemas, version) and \
-            (tmp_path / f"lod1_{version}.gml").read_text()
+        text = (
+            _write(src, tmp_path / f"lod1_{version}.gml", schemas, version)
+            and (tmp_path / f"lod1_{version}.gml").read_text()
+        )
         assert text.count("lod1Solid>") == 2 * len(src)
         assert "lod2" not in text and "lod1MultiSurface" not in text
         assert "bldg:boundedBy" not in text and "core:boundary" not in text
@@ -123,8 +129,7 @@ def test_solid_references_the_thematic_polygons(data_dir, tmp_path, schemas, ver
     n_refs = 0
     for prop in solids:
         owner = prop.getparent()
-        ids = {el.get(f"{{{NS['gml32' if version == '3.0' else 'gml']}}}id"): el
-               for el in owner.iter("{*}Polygon")}
+        ids = {el.get(f"{{{NS['gml32' if version == '3.0' else 'gml']}}}id"): el for el in owner.iter("{*}Polygon")}
         members = prop.findall(".//{*}surfaceMember")
         assert members and all(len(m) == 0 for m in members)  # all references, no copies
         for m in members:
@@ -170,6 +175,7 @@ def test_parts_of_a_parent_given_after_its_parts(data_dir, tmp_path, schemas):
 def test_ids_stay_unique(data_dir, tmp_path, schemas):
     """The same buildings twice: every gml:id gets a suffix the second time; still valid."""
     src = list(cms.read(data_dir / "citygml/sig3d/v2/Building_and_garage_LOD2-EPSG25832.gml"))
+
     def ids(doc):
         return [v for el in doc.iter() for k, v in el.attrib.items() if k.endswith("}id")]
 
@@ -205,11 +211,26 @@ def test_scattered_parts_are_gathered_in_their_parent(data_dir, tmp_path, schema
     assert {m.id: m.attributes.get("parent") for m in back} == {m.id: m.attributes.get("parent") for m in src}
 
 
-ODD = {"name": ["first", "second"], "function": ["1000", "2000"], "yearOfConstruction": 1990,
-       "storeysAboveGround": -1, "measuredHeight": "tall", "flag": True, "n": 3, "x": 2.5, "big": 10 ** 20,
-       "text": "a < b & c", "list": [1, 2], "set": {"a": 1, "b": {"c": "d"}}, "empty": {}, "none": None,
-       "address": [{"LocalityName": "Köln", "ThoroughfareName": "Domkloster", "ThoroughfareNumber": "4"},
-                   {"CountryName": "Germany", "PostalCodeNumber": "50667", "Unknown": "dropped"}]}
+ODD = {
+    "name": ["first", "second"],
+    "function": ["1000", "2000"],
+    "yearOfConstruction": 1990,
+    "storeysAboveGround": -1,
+    "measuredHeight": "tall",
+    "flag": True,
+    "n": 3,
+    "x": 2.5,
+    "big": 10**20,
+    "text": "a < b & c",
+    "list": [1, 2],
+    "set": {"a": 1, "b": {"c": "d"}},
+    "empty": {},
+    "none": None,
+    "address": [
+        {"LocalityName": "Köln", "ThoroughfareName": "Domkloster", "ThoroughfareNumber": "4"},
+        {"CountryName": "Germany", "PostalCodeNumber": "50667", "Unknown": "dropped"},
+    ],
+}
 
 
 @pytest.mark.parametrize("version", ["2.0", "3.0"])
@@ -220,8 +241,12 @@ def test_attribute_values_of_any_type(data_dir, tmp_path, schemas, version):
     m = m.replace(attributes={**m.attributes, "attributes": ODD})
     _write([m], tmp_path / "odd.gml", schemas, version)
     got = next(cms.read(tmp_path / "odd.gml")).attributes["attributes"]
-    expected = {**ODD, "flag": "true", "list": "[1, 2]", "address": [ODD["address"][0],
-                {"CountryName": "Germany", "PostalCodeNumber": "50667"}]}
+    expected = {
+        **ODD,
+        "flag": "true",
+        "list": "[1, 2]",
+        "address": [ODD["address"][0], {"CountryName": "Germany", "PostalCodeNumber": "50667"}],
+    }
     del expected["empty"], expected["none"]
     if version == "3.0":
         expected["dateOfConstruction"] = "1990-01-01"

@@ -3,6 +3,7 @@
 Broken and synthetic inputs are written into ``tmp_path``; no data file is copied
 into the project.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -40,7 +41,12 @@ TWO = "val3dity/twobuildings_m.json"
 # 3dbag: 54 BuildingParts at LoD2.2 + 54 Buildings whose only geometry is the
 # LoD0 footprint; one feature's parent has the non-standard type "BuildingZ" (ignored).
 EXPECTED = {
-    BAG: (55, 1959, "1.1", 7415),   # 54 parts + 1 Building without parts; 53 LoD 0 footprints of parted Buildings left out
+    BAG: (
+        55,
+        1959,
+        "1.1",
+        7415,
+    ),  # 54 parts + 1 Building without parts; 53 LoD 0 footprints of parted Buildings left out
     C4J_SEQ: (100, 700, "2.0", None),
     C4J_DOC: (100, 700, "2.0", 3068),
     "corpus/semantic_all_types.city.json": (0, 0, "2.0", None),
@@ -93,20 +99,42 @@ def _write(tmp_path, name, content) -> str:
 
 def _cube(extra_obj=None, **top):
     """A CityJSON 2.0 document: one Building, a 10 m cube Solid with semantics."""
-    v = [[0, 0, 0], [10000, 0, 0], [10000, 10000, 0], [0, 10000, 0],
-         [0, 0, 10000], [10000, 0, 10000], [10000, 10000, 10000], [0, 10000, 10000]]
+    v = [
+        [0, 0, 0],
+        [10000, 0, 0],
+        [10000, 10000, 0],
+        [0, 10000, 0],
+        [0, 0, 10000],
+        [10000, 0, 10000],
+        [10000, 10000, 10000],
+        [0, 10000, 10000],
+    ]
     shell = [[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]], [[3, 0, 4, 7]]]
-    obj = {"type": "Building", "attributes": {"name": "cube"},
-           "geometry": [{"type": "Solid", "lod": "2", "boundaries": [shell],
-                         "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"},
-                                                    {"type": "WallSurface"}],
-                                       "values": [[0, 1, 2, 2, 2, 2]]}}]}
+    obj = {
+        "type": "Building",
+        "attributes": {"name": "cube"},
+        "geometry": [
+            {
+                "type": "Solid",
+                "lod": "2",
+                "boundaries": [shell],
+                "semantics": {
+                    "surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+                    "values": [[0, 1, 2, 2, 2, 2]],
+                },
+            }
+        ],
+    }
     if extra_obj:
         obj.update(extra_obj)
-    doc = {"type": "CityJSON", "version": "2.0",
-           "transform": {"scale": [0.001, 0.001, 0.001], "translate": [100000.0, 400000.0, 0.0]},
-           "metadata": {"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/7415"},
-           "CityObjects": {"abc": obj}, "vertices": v}
+    doc = {
+        "type": "CityJSON",
+        "version": "2.0",
+        "transform": {"scale": [0.001, 0.001, 0.001], "translate": [100000.0, 400000.0, 0.0]},
+        "metadata": {"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/7415"},
+        "CityObjects": {"abc": obj},
+        "vertices": v,
+    }
     doc.update(top)
     return doc
 
@@ -326,26 +354,42 @@ def _template_doc():
     """Two instances of a 1 x 2 x 3 m box template (semantics in the template)."""
     tv = [[0, 0, 0], [1, 0, 0], [1, 2, 0], [0, 2, 0], [0, 0, 3], [1, 0, 3], [1, 2, 3], [0, 2, 3]]
     shell = [[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]], [[3, 0, 4, 7]]]
-    template = {"type": "Solid", "lod": "2.1", "boundaries": [shell],
-                "semantics": {"surfaces": [{"type": "GroundSurface", "id": "g"}, {"type": "RoofSurface"},
-                                           {"type": "WallSurface"}],
-                              "values": [[0, 1, 2, 2, 2, 2]]}}
-    rot90_scale2 = [0, -2, 0, 5,
-                    2, 0, 0, 0,
-                    0, 0, 2, 1,
-                    0, 0, 0, 1]
-    return {"type": "CityJSON", "version": "2.0",
-            "transform": {"scale": [0.01, 0.01, 0.01], "translate": [1000.0, 2000.0, 10.0]},
-            "geometry-templates": {"templates": [template], "vertices-templates": tv},
-            "CityObjects": {
-                "plain": {"type": "Building", "geometry": [{"type": "GeometryInstance", "template": 0,
-                                                            "boundaries": [0],
-                                                            "transformationMatrix": [1, 0, 0, 0, 0, 1, 0, 0,
-                                                                                     0, 0, 1, 0, 0, 0, 0, 1]}]},
-                "turned": {"type": "Building", "geometry": [{"type": "GeometryInstance", "template": 0,
-                                                             "boundaries": [1],
-                                                             "transformationMatrix": rot90_scale2}]}},
-            "vertices": [[0, 0, 0], [10000, 0, 0]]}
+    template = {
+        "type": "Solid",
+        "lod": "2.1",
+        "boundaries": [shell],
+        "semantics": {
+            "surfaces": [{"type": "GroundSurface", "id": "g"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+            "values": [[0, 1, 2, 2, 2, 2]],
+        },
+    }
+    rot90_scale2 = [0, -2, 0, 5, 2, 0, 0, 0, 0, 0, 2, 1, 0, 0, 0, 1]
+    return {
+        "type": "CityJSON",
+        "version": "2.0",
+        "transform": {"scale": [0.01, 0.01, 0.01], "translate": [1000.0, 2000.0, 10.0]},
+        "geometry-templates": {"templates": [template], "vertices-templates": tv},
+        "CityObjects": {
+            "plain": {
+                "type": "Building",
+                "geometry": [
+                    {
+                        "type": "GeometryInstance",
+                        "template": 0,
+                        "boundaries": [0],
+                        "transformationMatrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+                    }
+                ],
+            },
+            "turned": {
+                "type": "Building",
+                "geometry": [
+                    {"type": "GeometryInstance", "template": 0, "boundaries": [1], "transformationMatrix": rot90_scale2}
+                ],
+            },
+        },
+        "vertices": [[0, 0, 0], [10000, 0, 0]],
+    }
 
 
 def test_geometry_templates(tmp_path):
@@ -357,8 +401,7 @@ def test_geometry_templates(tmp_path):
     np.testing.assert_allclose(np.sort(plain.real_vertices, axis=0), np.sort(tv + [1000, 2000, 10], axis=0))
     assert plain.face_areas.sum() == pytest.approx(2 * (1 * 2 + 1 * 3 + 2 * 3))
     # rotated 90° about z, scaled 2, translated (5, 0, 1), then put at the reference point (1100, 2000, 10)
-    M = np.asarray(_template_doc()["CityObjects"]["turned"]["geometry"][0]["transformationMatrix"],
-                   float).reshape(4, 4)
+    M = np.asarray(_template_doc()["CityObjects"]["turned"]["geometry"][0]["transformationMatrix"], float).reshape(4, 4)
     expect = tv @ M[:3, :3].T + M[:3, 3] + [1100, 2000, 10]
     np.testing.assert_allclose(np.sort(turned.real_vertices, axis=0), np.sort(expect, axis=0), atol=1e-9)
     assert turned.face_areas.sum() == pytest.approx(4 * plain.face_areas.sum())
@@ -374,14 +417,30 @@ def test_installation_joins_its_building_and_multisolid(tmp_path):
     doc = _cube(extra_obj={"children": ["inst"]})
     doc["vertices"] += [[0, 0, 10000], [0, -2000, 10000], [10000, -2000, 10000], [10000, 0, 10000]]
     doc["CityObjects"]["inst"] = {
-        "type": "BuildingInstallation", "parents": ["abc"],
-        "geometry": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[8, 9, 10, 11]]],
-                      "semantics": {"surfaces": [{"type": "OuterCeilingSurface"}], "values": [0]}}]}
+        "type": "BuildingInstallation",
+        "parents": ["abc"],
+        "geometry": [
+            {
+                "type": "MultiSurface",
+                "lod": "2",
+                "boundaries": [[[8, 9, 10, 11]]],
+                "semantics": {"surfaces": [{"type": "OuterCeilingSurface"}], "values": [0]},
+            }
+        ],
+    }
     # the same cube again as a MultiSolid of one solid, as a second building
     g = doc["CityObjects"]["abc"]["geometry"][0]
-    doc["CityObjects"]["ms"] = {"type": "Building", "geometry": [{
-        "type": "MultiSolid", "lod": "2", "boundaries": [g["boundaries"]],
-        "semantics": {"surfaces": g["semantics"]["surfaces"], "values": [g["semantics"]["values"]]}}]}
+    doc["CityObjects"]["ms"] = {
+        "type": "Building",
+        "geometry": [
+            {
+                "type": "MultiSolid",
+                "lod": "2",
+                "boundaries": [g["boundaries"]],
+                "semantics": {"surfaces": g["semantics"]["surfaces"], "values": [g["semantics"]["values"]]},
+            }
+        ],
+    }
     meshes = {m.id: m for m in cms.read(_write(tmp_path, "inst.city.json", doc))}
     assert set(meshes) == {"abc", "ms"}
     m = meshes["abc"]
@@ -397,8 +456,15 @@ def test_installation_joins_its_building_and_multisolid(tmp_path):
 
 # ============================================================== CityJSONSeq
 def _poly_summary(meshes):
-    return {m.id: ([p.id for p in m.polygons], [p.truth for p in m.polygons],
-                   [p.truth_surface for p in m.polygons], float(m.face_areas.sum())) for m in meshes}
+    return {
+        m.id: (
+            [p.id for p in m.polygons],
+            [p.truth for p in m.polygons],
+            [p.truth_surface for p in m.polygons],
+            float(m.face_areas.sum()),
+        )
+        for m in meshes
+    }
 
 
 def test_jsonl_equals_the_same_buildings_as_cityjson(data_dir):
@@ -444,7 +510,9 @@ def test_jsonl_streams_line_by_line(data_dir, tmp_path, caplog):
     """Buildings come out before a broken later line is even parsed; the broken line is
     reported (warning naming the file and line, ``meta["failed_features"]``) and skipped."""
     lines = (_cj(data_dir) / C4J_SEQ).read_text().splitlines()
-    path = _write(tmp_path, "broken.city.jsonl", "\n".join(lines[:4] + ['{"type": "CityJSONFeature", oops'] + lines[4:]))
+    path = _write(
+        tmp_path, "broken.city.jsonl", "\n".join(lines[:4] + ['{"type": "CityJSONFeature", oops'] + lines[4:])
+    )
     stream = cms.open_stream(path)
     got = [next(stream) for _ in range(3)]
     assert len(got) == 3 and stream.meta["n_features"] == 3 and stream.meta["failed_features"] == []
@@ -462,10 +530,20 @@ def test_geographic_crs_is_converted_to_metres(tmp_path):
     lon0, lat0 = 8.5, 47.4
     dlat = 10 / 111_200.0
     dlon = 10 / (111_320.0 * np.cos(np.radians(lat0)))
-    v = [[lon0, lat0, 500], [lon0 + dlon, lat0, 500], [lon0 + dlon, lat0 + dlat, 500], [lon0, lat0 + dlat, 500],
-         [lon0, lat0, 505], [lon0 + dlon, lat0, 505], [lon0 + dlon, lat0 + dlat, 505], [lon0, lat0 + dlat, 505]]
-    doc = _cube(transform={"scale": [1e-9, 1e-9, 0.001], "translate": [0.0, 0.0, 0.0]},
-                metadata={"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/4979"})
+    v = [
+        [lon0, lat0, 500],
+        [lon0 + dlon, lat0, 500],
+        [lon0 + dlon, lat0 + dlat, 500],
+        [lon0, lat0 + dlat, 500],
+        [lon0, lat0, 505],
+        [lon0 + dlon, lat0, 505],
+        [lon0 + dlon, lat0 + dlat, 505],
+        [lon0, lat0 + dlat, 505],
+    ]
+    doc = _cube(
+        transform={"scale": [1e-9, 1e-9, 0.001], "translate": [0.0, 0.0, 0.0]},
+        metadata={"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/4979"},
+    )
     doc["vertices"] = [[round(x / 1e-9), round(y / 1e-9), round(z / 0.001)] for x, y, z in v]
     path = _write(tmp_path, "geo.city.json", doc)
     stream = cms.open_stream(path)
@@ -621,8 +699,9 @@ def _broken_cases():
     sem = _cube()
     sem["CityObjects"]["abc"]["geometry"][0]["semantics"]["values"] = [[0, 1, 2, 7, 2, 2]]
     tmpl = _cube()
-    tmpl["CityObjects"]["abc"]["geometry"] = [{"type": "GeometryInstance", "template": 3, "boundaries": [0],
-                                               "transformationMatrix": [1, 0, 0, 0] * 4}]
+    tmpl["CityObjects"]["abc"]["geometry"] = [
+        {"type": "GeometryInstance", "template": 3, "boundaries": [0], "transformationMatrix": [1, 0, 0, 0] * 4}
+    ]
     two = _cube()
     two["vertices"][1] = [1, 2]
     nest = _cube()
@@ -630,28 +709,55 @@ def _broken_cases():
     crs = _cube(metadata={"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/999999"})
     return {
         # name: (file name, content, error type, strings the message must contain)
-        "not json": ("a.city.json", good.replace('"Building"', "Building", 1), InputError,
-                     ["not valid JSON", "line 1 column"]),
+        "not json": (
+            "a.city.json",
+            good.replace('"Building"', "Building", 1),
+            InputError,
+            ["not valid JSON", "line 1 column"],
+        ),
         "truncated": ("a.city.json", good[: len(good) // 2], InputError, ["ends early", "truncated"]),
         "empty": ("a.city.json", "", InputError, ["empty"]),
         "xml": ("a.json", '<?xml version="1.0"?><CityModel/>', InputError, ["XML", ".gml"]),
         "binary": ("a.json", b"\x89PNG\r\n\x1a\n\x00\x00", InputError, ["not UTF-8"]),
         "not cityjson": ("a.json", json.dumps(notype), InputError, ['"type": "CityJSON"']),
-        "geojson": ("a.json", json.dumps({"type": "FeatureCollection", "features": []}), InputError,
-                    ["FeatureCollection", "not a CityJSON"]),
-        "feature alone": ("a.json", json.dumps({"type": "CityJSONFeature", "CityObjects": {}, "vertices": []}),
-                          InputError, ["CityJSONFeature", "header"]),
+        "geojson": (
+            "a.json",
+            json.dumps({"type": "FeatureCollection", "features": []}),
+            InputError,
+            ["FeatureCollection", "not a CityJSON"],
+        ),
+        "feature alone": (
+            "a.json",
+            json.dumps({"type": "CityJSONFeature", "CityObjects": {}, "vertices": []}),
+            InputError,
+            ["CityJSONFeature", "header"],
+        ),
         "missing vertices": ("a.json", json.dumps(novert), InputError, ['no "vertices"']),
-        "index out of range": ("a.json", json.dumps(idx), GeometryError,
-                               ["CityObjects['abc'].geometry[0].boundaries[0][3][0]",
-                                "vertex index 999 out of range (the file has 8 vertices)"]),
+        "index out of range": (
+            "a.json",
+            json.dumps(idx),
+            GeometryError,
+            [
+                "CityObjects['abc'].geometry[0].boundaries[0][3][0]",
+                "vertex index 999 out of range (the file has 8 vertices)",
+            ],
+        ),
         "nan": ("a.json", json.dumps(nan), GeometryError, ["vertices[2]", "not finite"]),
         "inf": ("a.json", json.dumps(inf), GeometryError, ["vertices[5]", "not finite"]),
         "vertex of 2 numbers": ("a.json", json.dumps(two), GeometryError, ["vertices[1]", "not 3 numbers"]),
         "unknown crs": ("a.json", json.dumps(crs), CRSError, ["metadata.referenceSystem", "999999", "crs="]),
-        "semantics index": ("a.json", json.dumps(sem), InputError,
-                            ["CityObjects['abc'].geometry[0].semantics.values[0][3]", "7"]),
-        "template index": ("a.json", json.dumps(tmpl), InputError, ["template 3 does not exist", "no geometry-templates"]),
+        "semantics index": (
+            "a.json",
+            json.dumps(sem),
+            InputError,
+            ["CityObjects['abc'].geometry[0].semantics.values[0][3]", "7"],
+        ),
+        "template index": (
+            "a.json",
+            json.dumps(tmpl),
+            InputError,
+            ["template 3 does not exist", "no geometry-templates"],
+        ),
         "wrong nesting": ("a.json", json.dumps(nest), InputError, ["MultiSurface", "[surface][ring][vertex index]"]),
     }
 
@@ -671,15 +777,23 @@ def test_bad_input_names_file_place_and_fix(tmp_path, case):
 
 def _seq_lines():
     doc = _cube()
-    header = {"type": "CityJSON", "version": "2.0", "transform": doc["transform"], "metadata": doc["metadata"],
-              "CityObjects": {}, "vertices": []}
+    header = {
+        "type": "CityJSON",
+        "version": "2.0",
+        "transform": doc["transform"],
+        "metadata": doc["metadata"],
+        "CityObjects": {},
+        "vertices": [],
+    }
     feat = {"type": "CityJSONFeature", "id": "abc", "CityObjects": doc["CityObjects"], "vertices": doc["vertices"]}
     return json.dumps(header), json.dumps(feat), feat
 
 
 def test_bad_cityjsonseq_lines(tmp_path):
     header, feature, feat = _seq_lines()
-    ok = _write(tmp_path, "ok.city.jsonl", "\n".join([header, feature, feature, feature.replace('"abc"', '"abd"')]) + "\n")
+    ok = _write(
+        tmp_path, "ok.city.jsonl", "\n".join([header, feature, feature, feature.replace('"abc"', '"abd"')]) + "\n"
+    )
     assert [m.id for m in cms.read(ok)] == ["abc", "abc", "abd"]  # (two features may repeat an id)
 
     def fails(name, text, *needles, etype=InputError):
@@ -704,8 +818,13 @@ def test_bad_cityjsonseq_lines(tmp_path):
     skips("trunc.jsonl", header + "\n" + feature + "\n" + feature[:200], 3, "truncated")
     skips("middle.jsonl", "\n".join([header, feature[:200], feature]), 2, "one complete JSON object")
     # nothing but broken features: the file fails with the first error
-    fails("allbad.jsonl", "\n".join([header, feature[:200], feature[:100]]), "line 2", "one complete JSON object",
-          "1 more errors")
+    fails(
+        "allbad.jsonl",
+        "\n".join([header, feature[:200], feature[:100]]),
+        "line 2",
+        "one complete JSON object",
+        "1 more errors",
+    )
     fails("first.jsonl", "\n".join([feature, feature]), "line 1", "CityJSONFeature", "header")
     fails("twoheaders.jsonl", "\n".join([header, header]), "line 2", "second CityJSON header")
     novert = dict(feat)
@@ -713,9 +832,13 @@ def test_bad_cityjsonseq_lines(tmp_path):
     fails("novert.jsonl", "\n".join([header, json.dumps(novert)]), "line 2", '"vertices"')
     idx = json.loads(feature)
     idx["CityObjects"]["abc"]["geometry"][0]["boundaries"][0][1][0][2] = 42
-    fails("idx.jsonl", "\n".join([header, json.dumps(idx)]),
-          "line 2: CityObjects['abc'].geometry[0].boundaries[0][1][0]", "42 out of range (the feature has 8 vertices)",
-          etype=GeometryError)
+    fails(
+        "idx.jsonl",
+        "\n".join([header, json.dumps(idx)]),
+        "line 2: CityObjects['abc'].geometry[0].boundaries[0][1][0]",
+        "42 out of range (the feature has 8 vertices)",
+        etype=GeometryError,
+    )
     fails("empty.jsonl", "\n\n", "empty")
 
 

@@ -4,6 +4,7 @@ or underflow, and broken parts beside good ones (issue 11).
 Only the package's own errors come out of the reader, naming the file and the place;
 one broken CityObject or CityJSONSeq line is reported and skipped, the rest is read.
 """
+
 from __future__ import annotations
 
 import copy
@@ -18,7 +19,7 @@ from citymesh_seg.api import segment_files
 from citymesh_seg.errors import GeometryError, InputError
 from tests.io.test_cityjson import _cube, _write
 
-BIG = "1" + "0" * 400          # 1e400 written as an integer: overflows float64
+BIG = "1" + "0" * 400  # 1e400 written as an integer: overflows float64
 BAG = "cityjson/3dbag/5870_ext.jsonl"
 ZURICH = "cityjson/zurich/zurich_subset_lod2.json"
 
@@ -51,31 +52,74 @@ def _overflow_cases() -> dict:
     """name -> (document text, error type, where, words of the message)."""
     good = json.dumps(_cube())
     inst = _cube()
-    inst["CityObjects"]["abc"]["geometry"] = [{"type": "GeometryInstance", "template": 0, "boundaries": [0],
-                                                "transformationMatrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}]
-    inst["geometry-templates"] = {"templates": [{"type": "MultiSurface", "lod": "2",
-                                                  "boundaries": [[[0, 1, 2]]]}],
-                                  "vertices-templates": [[0, 0, 0], [1, 0, 0], [0, 1, 0]]}
+    inst["CityObjects"]["abc"]["geometry"] = [
+        {
+            "type": "GeometryInstance",
+            "template": 0,
+            "boundaries": [0],
+            "transformationMatrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+        }
+    ]
+    inst["geometry-templates"] = {
+        "templates": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[0, 1, 2]]]}],
+        "vertices-templates": [[0, 0, 0], [1, 0, 0], [0, 1, 0]],
+    }
     inst_text = json.dumps(inst).replace('"transformationMatrix": [1,', f'"transformationMatrix": [{BIG},', 1)
     return {
-        "integer vertex": (good.replace("[10000, 0, 0]", f"[{BIG}, 0, 0]", 1), GeometryError, "vertices[1]",
-                           ["overflows float64"]),
-        "float vertex": (good.replace("[10000, 0, 0]", "[1e400, 0, 0]", 1), GeometryError, "vertices[1]",
-                         ["not finite"]),
-        "integer scale": (good.replace('"scale": [0.001', f'"scale": [{BIG}', 1), InputError, "transform.scale",
-                          ["not 3 finite numbers"]),
-        "float scale": (good.replace('"scale": [0.001', '"scale": [1e400', 1), InputError, "transform.scale",
-                        ["not 3 finite numbers"]),
-        "integer translate": (good.replace('"translate": [100000.0', f'"translate": [{BIG}', 1), InputError,
-                              "transform.translate", ["not 3 finite numbers"]),
-        "integer matrix": (inst_text, InputError, "CityObjects['abc'].geometry[0].transformationMatrix",
-                           ["not 16 finite numbers"]),
-        "integer index": (good.replace("[[0, 3, 2, 1]]", f"[[0, 3, 2, {BIG}]]", 1), InputError,
-                          "CityObjects['abc'].geometry[0].boundaries[0][0][0]", ["not an array of vertex indices"]),
-        "integer semantics": (good.replace('"values": [[0, 1', f'"values": [[{BIG}, 1', 1), InputError,
-                              "CityObjects['abc'].geometry[0].semantics.values[0][0]", ["not a surface index"]),
-        "5000 digits": (good.replace('"name": "cube"', '"name": 1' + "0" * 5000, 1), InputError, None,
-                        ["more than 4300 digits"]),
+        "integer vertex": (
+            good.replace("[10000, 0, 0]", f"[{BIG}, 0, 0]", 1),
+            GeometryError,
+            "vertices[1]",
+            ["overflows float64"],
+        ),
+        "float vertex": (
+            good.replace("[10000, 0, 0]", "[1e400, 0, 0]", 1),
+            GeometryError,
+            "vertices[1]",
+            ["not finite"],
+        ),
+        "integer scale": (
+            good.replace('"scale": [0.001', f'"scale": [{BIG}', 1),
+            InputError,
+            "transform.scale",
+            ["not 3 finite numbers"],
+        ),
+        "float scale": (
+            good.replace('"scale": [0.001', '"scale": [1e400', 1),
+            InputError,
+            "transform.scale",
+            ["not 3 finite numbers"],
+        ),
+        "integer translate": (
+            good.replace('"translate": [100000.0', f'"translate": [{BIG}', 1),
+            InputError,
+            "transform.translate",
+            ["not 3 finite numbers"],
+        ),
+        "integer matrix": (
+            inst_text,
+            InputError,
+            "CityObjects['abc'].geometry[0].transformationMatrix",
+            ["not 16 finite numbers"],
+        ),
+        "integer index": (
+            good.replace("[[0, 3, 2, 1]]", f"[[0, 3, 2, {BIG}]]", 1),
+            InputError,
+            "CityObjects['abc'].geometry[0].boundaries[0][0][0]",
+            ["not an array of vertex indices"],
+        ),
+        "integer semantics": (
+            good.replace('"values": [[0, 1', f'"values": [[{BIG}, 1', 1),
+            InputError,
+            "CityObjects['abc'].geometry[0].semantics.values[0][0]",
+            ["not a surface index"],
+        ),
+        "5000 digits": (
+            good.replace('"name": "cube"', '"name": 1' + "0" * 5000, 1),
+            InputError,
+            None,
+            ["more than 4300 digits"],
+        ),
     }
 
 
@@ -106,9 +150,11 @@ def test_folder_run_segments_the_good_file_and_reports_the_bad_one(tmp_path, kin
     folder = tmp_path / "tiles"
     folder.mkdir()
     good = json.dumps(_cube())
-    bad = {"integer 1e400": good.replace("[10000, 0, 0]", f"[{BIG}, 0, 0]", 1),
-           "100000 nested arrays": good.replace('"name": "cube"', '"name": ' + "[" * 100_000 + "]" * 100_000, 1),
-           "1e400 float scale": good.replace('"scale": [0.001', '"scale": [1e400', 1)}[kind]
+    bad = {
+        "integer 1e400": good.replace("[10000, 0, 0]", f"[{BIG}, 0, 0]", 1),
+        "100000 nested arrays": good.replace('"name": "cube"', '"name": ' + "[" * 100_000 + "]" * 100_000, 1),
+        "1e400 float scale": good.replace('"scale": [0.001', '"scale": [1e400', 1),
+    }[kind]
     (folder / "a_bad.city.json").write_text(bad)
     (folder / "b_good.city.json").write_text(good)
     results, failures = segment_files(folder, k=2)
@@ -122,6 +168,7 @@ def test_folder_run_segments_the_good_file_and_reports_the_bad_one(tmp_path, kin
 def test_folder_run_of_the_command_writes_the_good_file(tmp_path):
     """``citymesh-seg segment FOLDER``: an OverflowError ended the run and nothing was written."""
     from citymesh_seg.cli import main
+
     folder = tmp_path / "tiles"
     folder.mkdir()
     good = json.dumps(_cube())
@@ -136,8 +183,10 @@ def test_folder_run_of_the_command_writes_the_good_file(tmp_path):
 # ============================================================== deep nesting
 def test_100000_nested_arrays(tmp_path):
     deep = "[" * 100_000 + "]" * 100_000
-    for name, text in [("whole.json", deep),
-                       ("attr.city.json", json.dumps(_cube()).replace('"name": "cube"', f'"name": {deep}', 1))]:
+    for name, text in [
+        ("whole.json", deep),
+        ("attr.city.json", json.dumps(_cube()).replace('"name": "cube"', f'"name": {deep}', 1)),
+    ]:
         err = _fails(_write(tmp_path, name, text))
         assert "JSON nested too deeply" in str(err) and err.fix
     header, feature = _seq(_cube())
@@ -192,8 +241,10 @@ def test_no_recursion_error_at_any_depth_anywhere(tmp_path, depth):
         "templates": ('"version": "2.0"', f'"version": "2.0", "geometry-templates": {deep}'),
         "feature id": ('"id": "abc"', f'"id": {deep}'),
         "version": ('"version": "2.0"', f'"version": {deep}'),
-        "referenceSystem": ('"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/7415"',
-                            f'"referenceSystem": {deep}'),
+        "referenceSystem": (
+            '"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/7415"',
+            f'"referenceSystem": {deep}',
+        ),
         "document type": ('"type": "CityJSON"', f'"type": {deep}'),
     }
     good = json.dumps(_cube())
@@ -210,12 +261,15 @@ def test_no_recursion_error_at_any_depth_anywhere(tmp_path, depth):
 
 
 # ============================================================== transforms that overflow / underflow
-@pytest.mark.parametrize("scale,where,word", [
-    (1e308, "transform.scale", "beyond +-1e+12"),     # 10000 * 1e308 = inf
-    (1e300, "transform.scale", "beyond +-1e+12"),     # finite, but areas would overflow
-    (1e-320, "transform.scale", "underflows"),        # subnormal
-    (5e-324, "transform.scale", "underflows"),        # the smallest subnormal
-])
+@pytest.mark.parametrize(
+    "scale,where,word",
+    [
+        (1e308, "transform.scale", "beyond +-1e+12"),  # 10000 * 1e308 = inf
+        (1e300, "transform.scale", "beyond +-1e+12"),  # finite, but areas would overflow
+        (1e-320, "transform.scale", "underflows"),  # subnormal
+        (5e-324, "transform.scale", "underflows"),  # the smallest subnormal
+    ],
+)
 def test_transform_scale_out_of_range_is_refused_without_numpy_warnings(tmp_path, scale, where, word):
     doc = _cube()
     doc["transform"]["scale"] = [scale, 0.001, 0.001]
@@ -232,11 +286,18 @@ def test_transform_translate_and_matrix_out_of_range(tmp_path):
     err = _fails(_write(tmp_path, "t.city.json", doc))
     assert err.where == "transform.translate" and "beyond" in err.what
     doc = _cube()
-    doc["CityObjects"]["abc"]["geometry"] = [{"type": "GeometryInstance", "template": 0, "boundaries": [0],
-                                              "transformationMatrix": [1e308, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0,
-                                                                       0, 0, 0, 1]}]
-    doc["geometry-templates"] = {"templates": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[0, 1, 2]]]}],
-                                 "vertices-templates": [[0, 0, 0], [10, 0, 0], [0, 10, 0]]}
+    doc["CityObjects"]["abc"]["geometry"] = [
+        {
+            "type": "GeometryInstance",
+            "template": 0,
+            "boundaries": [0],
+            "transformationMatrix": [1e308, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+        }
+    ]
+    doc["geometry-templates"] = {
+        "templates": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[0, 1, 2]]]}],
+        "vertices-templates": [[0, 0, 0], [10, 0, 0], [0, 10, 0]],
+    }
     err = _fails(_write(tmp_path, "m.city.json", doc))
     assert err.where == "CityObjects['abc'].geometry[0].transformationMatrix", str(err)
     assert "vertices-templates[1] = [10.0, 0.0, 0.0]" in err.what and "transformationMatrix" in err.fix
@@ -266,7 +327,7 @@ def test_one_broken_line_of_the_3dbag_tile_loses_only_that_line(data_dir, tmp_pa
     lines = src.read_text().splitlines()
     whole = list(cms.read(src))
     assert len(whole) == 55
-    lines[10] = lines[10][: len(lines[10]) // 2]           # line 11 cut in the middle
+    lines[10] = lines[10][: len(lines[10]) // 2]  # line 11 cut in the middle
     p = _write(tmp_path, "5870_broken.jsonl", "\n".join(lines) + "\n")
     s = cms.open_stream(p)
     with caplog.at_level(logging.WARNING, logger="citymesh_seg.io.cityjson"):
@@ -285,6 +346,7 @@ def test_one_broken_line_of_the_3dbag_tile_loses_only_that_line(data_dir, tmp_pa
 
 def test_info_shows_the_skipped_line(data_dir, tmp_path, caplog, capsys):
     from citymesh_seg.cli import main
+
     lines = (data_dir / BAG).read_text().splitlines()
     lines[10] = lines[10][:100]
     p = _write(tmp_path, "5870_broken.jsonl", "\n".join(lines) + "\n")
@@ -299,10 +361,10 @@ def test_broken_objects_of_a_document_are_skipped(data_dir, tmp_path, caplog):
     whole = [m.id for m in cms.read(data_dir / ZURICH)]
     assert len(whole) == 161
     a, b, c = whole[3], whole[50], whole[100]
-    ga = doc["CityObjects"][a]["geometry"][0]             # MultiSurface [surface][ring][vertex]
-    ga["boundaries"][0][0][0] = 10 ** 9                  # bad vertex index
+    ga = doc["CityObjects"][a]["geometry"][0]  # MultiSurface [surface][ring][vertex]
+    ga["boundaries"][0][0][0] = 10**9  # bad vertex index
     gb = doc["CityObjects"][b]["geometry"][0]
-    gb["semantics"]["values"] = [99]                     # bad semantics
+    gb["semantics"]["values"] = [99]  # bad semantics
     doc["CityObjects"][c]["geometry"] = {"not": "an array"}
     doc["CityObjects"]["junk"] = ["not", "an", "object"]
     doc["CityObjects"]["typeless"] = {"type": ["Building"]}
@@ -319,14 +381,19 @@ def test_broken_objects_of_a_document_are_skipped(data_dir, tmp_path, caplog):
     assert "not an object" in errors["junk"] and '"type"' in errors["typeless"]
     warned = [r.getMessage() for r in caplog.records if "skipped (the others are read)" in r.getMessage()]
     assert len(warned) == 5 and all(w.startswith(p + ":") for w in warned)
-    assert any("5 CityObject(s) could not be read" in r.getMessage() and "158 buildings read" in r.getMessage()
-               for r in caplog.records)
+    assert any(
+        "5 CityObject(s) could not be read" in r.getMessage() and "158 buildings read" in r.getMessage()
+        for r in caplog.records
+    )
 
 
 def test_broken_installation_leaves_its_building(tmp_path):
     doc = _cube(extra_obj={"children": ["inst"]})
-    doc["CityObjects"]["inst"] = {"type": "BuildingInstallation", "parents": ["abc"],
-                                  "geometry": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[0, 1, 77]]]}]}
+    doc["CityObjects"]["inst"] = {
+        "type": "BuildingInstallation",
+        "parents": ["abc"],
+        "geometry": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[0, 1, 77]]]}],
+    }
     s = cms.open_stream(_write(tmp_path, "inst.city.json", doc))
     (m,) = list(s)
     assert m.id == "abc" and len(m.polygons) == 6 and "installations" not in m.attributes

@@ -1,4 +1,5 @@
 """CityJSONStream: CityJSON / CityJSONSeq written building by building (issue 13)."""
+
 from __future__ import annotations
 
 import json
@@ -21,7 +22,7 @@ BAG = "3dbag/5870_ext.jsonl"
 
 
 def _chunks(items, n):
-    return [items[i:i + n] for i in range(0, len(items), n)]
+    return [items[i : i + n] for i in range(0, len(items), n)]
 
 
 def _leftovers(folder) -> list:
@@ -106,7 +107,7 @@ def test_ids_are_unique_across_writes_and_parts_follow_their_parent(data_dir, tm
     out = tmp_path / "twice.city.json"
     with caplog.at_level(logging.WARNING), cio.open_writer(out) as s:
         s.write(meshes)
-        s.write(meshes)        # the same file twice
+        s.write(meshes)  # the same file twice
     doc = json.loads(out.read_text())
     check_cityjson(doc)
     objs = doc["CityObjects"]
@@ -131,6 +132,7 @@ def test_crs_of_the_first_building_wins_and_others_are_reprojected(tmp_path, cap
     assert doc["metadata"]["referenceSystem"].endswith("/25832")
     back = {m.id: m for m in cms.read(out)}
     from citymesh_seg import georef
+
     expect = georef.transform(b.real_vertices, b.crs, a.crs)
     got = back["b"].real_vertices
     np.testing.assert_allclose(got[np.lexsort(got.T)], expect[np.lexsort(expect.T)], atol=1e-3)
@@ -150,7 +152,7 @@ def test_abort_and_exceptions_leave_no_file(tmp_path):
         s.write([_cube_mesh()])
         raise RuntimeError("interrupted")
     assert os.listdir(tmp_path) == []
-    with pytest.raises(ValueError):   # a class that is not CityJSON, in the second write
+    with pytest.raises(ValueError):  # a class that is not CityJSON, in the second write
         with cio.open_writer(tmp_path / "y.city.jsonl", classes=lambda m: ["Nope"] * len(m.polygons)) as s:
             s.write([])
             s.write([_cube_mesh()])

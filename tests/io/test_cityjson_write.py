@@ -7,6 +7,7 @@ and hierarchy (parents without geometry included), installations, and a
 check of every output against the rules of the CityJSON 2.0 specification; the
 official validator (cjio + cjvalpy) is used when it is installed.
 """
+
 from __future__ import annotations
 
 import collections
@@ -41,8 +42,15 @@ ROUND_TRIP = [BAG, ROTTERDAM, ZURICH, DENHAAG, MULTILOD, C4J]
 #: CityJSON 2.0 schema: metadata.referenceSystem pattern
 REFSYS = re.compile(r"^(http|https)://www.opengis.net/def/crs/")
 LOD = re.compile(r"^\d(\.\d)?$")
-SECOND_LEVEL = {"BuildingPart", "BuildingInstallation", "BuildingConstructiveElement", "BuildingFurniture",
-                "BuildingStorey", "BuildingRoom", "BuildingUnit"}
+SECOND_LEVEL = {
+    "BuildingPart",
+    "BuildingInstallation",
+    "BuildingConstructiveElement",
+    "BuildingFurniture",
+    "BuildingStorey",
+    "BuildingRoom",
+    "BuildingUnit",
+}
 BUILDING_GEOMETRIES = {"Solid", "CompositeSolid", "MultiSurface"}
 DEPTH = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2}
 
@@ -112,8 +120,10 @@ def validate_officially(doc: dict, tmp_path) -> None:
         assert f"EPSG = {int(rs.rsplit('/', 1)[1])}" in info.stdout
     has_cjval = subprocess.run([sys.executable, "-c", "import cjvalpy"], capture_output=True).returncode == 0
     if not has_cjval:
-        pytest.skip("cjio's validate needs cjvalpy (the cjval validator's Python binding), which has "
-                    "no wheel for this platform on PyPI; the structural check and cjio info ran instead")
+        pytest.skip(
+            "cjio's validate needs cjvalpy (the cjval validator's Python binding), which has "
+            "no wheel for this platform on PyPI; the structural check and cjio info ran instead"
+        )
     val = subprocess.run([exe, str(path), "validate"], capture_output=True, text=True, timeout=300)
     out = val.stdout + val.stderr
     assert val.returncode == 0 and "invalid" not in out.lower(), out
@@ -144,15 +154,17 @@ def _class_areas(meshes) -> dict:
 
 def _cube_mesh(mid="b1", crs="EPSG:25832", attributes=None, origin=(500000.0, 5700000.0, 40.0), source_crs=None):
     """A 10 m cube BuildingMesh made without any reader (classes per face), its corner at ``origin``."""
-    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0],
-                  [0, 0, 10], [10, 0, 10], [10, 10, 10], [0, 10, 10]], float)
+    v = np.array(
+        [[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0], [0, 0, 10], [10, 0, 10], [10, 10, 10], [0, 10, 10]], float
+    )
     faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
     cls = ["GroundSurface", "RoofSurface"] + ["WallSurface"] * 4
     v = v + np.asarray(origin)  # real coordinates: the cube's south-west bottom corner at origin
     polys = [SourcePolygon(f"{mid}_p{k}", (v[f],), c, f"{mid}_{c}") for k, (f, c) in enumerate(zip(faces, cls))]
     crs = crs if crs is None or isinstance(crs, pyproj.CRS) else pyproj.CRS(crs)
-    return BuildingMesh.from_polygons(mid, polys, origin=np.asarray(origin), crs=crs, source_crs=source_crs,
-                                      attributes=attributes or {})
+    return BuildingMesh.from_polygons(
+        mid, polys, origin=np.asarray(origin), crs=crs, source_crs=source_crs, attributes=attributes or {}
+    )
 
 
 # ============================================================== LoD
@@ -169,8 +181,9 @@ def test_lod_strings_are_written_as_read(data_dir, tmp_path):
         bag = list(cms.read(_cj(data_dir, BAG), lod=lod))
         write_cityjson(bag, tmp_path / "bag.city.json")
         doc = json.loads((tmp_path / "bag.city.json").read_text())
-        lods = collections.Counter((o["type"], g["lod"]) for o in doc["CityObjects"].values()
-                                   for g in o.get("geometry", []))
+        lods = collections.Counter(
+            (o["type"], g["lod"]) for o in doc["CityObjects"].values() for g in o.get("geometry", [])
+        )
         assert lods == want, lod
     # an explicit lod= wins; lod=1.3 (a number) is the string "1.3"
     for lod, want in (("1.3", "1.3"), (1.3, "1.3"), (2, "2")):
@@ -178,8 +191,7 @@ def test_lod_strings_are_written_as_read(data_dir, tmp_path):
         doc = json.loads(out.read_text())
         assert {g["lod"] for o in doc["CityObjects"].values() for g in o["geometry"]} == {want}
     # a mesh read from CityGML carries an int; a mesh of no city model carries none: "2"
-    write_cityjson([_cube_mesh("a", attributes={"lod": 1}), _cube_mesh("b", origin=(500020.0, 5700000.0, 40.0))],
-                   out)
+    write_cityjson([_cube_mesh("a", attributes={"lod": 1}), _cube_mesh("b", origin=(500020.0, 5700000.0, 40.0))], out)
     doc = json.loads(out.read_text())
     assert {k: o["geometry"][0]["lod"] for k, o in doc["CityObjects"].items()} == {"a": "1", "b": "2"}
     with pytest.raises(ValueError, match="not a CityJSON LoD"):
@@ -205,8 +217,9 @@ def test_a_closed_input_shell_is_written_as_a_solid_with_semantics(data_dir, tmp
     # a MultiSurface input stays a MultiSurface; geometry= still forces either
     zurich = list(cms.read(_cj(data_dir, ZURICH)))[:5]
     write_cityjson(zurich, out)
-    assert {g["type"] for o in json.loads(out.read_text())["CityObjects"].values() for g in o.get("geometry", [])} \
-        == {"MultiSurface"}
+    assert {g["type"] for o in json.loads(out.read_text())["CityObjects"].values() for g in o.get("geometry", [])} == {
+        "MultiSurface"
+    }
     for forced, meshes in (("MultiSurface", c4j), ("Solid", zurich)):
         write_cityjson(meshes, out, geometry=forced)
         doc = json.loads(out.read_text())
@@ -221,18 +234,25 @@ def test_solid_beside_a_complementary_multisurface_keeps_both(tmp_path):
     from tests.io.test_cityjson_geometries import FACES, V, _doc, _solid
 
     verts = V + [[0, 0, 10000], [0, -2000, 10000], [10000, -2000, 10000], [10000, 0, 10000]]
-    canopy = {"type": "MultiSurface", "lod": "2", "boundaries": [[[8, 9, 10, 11]]],
-              "semantics": {"surfaces": [{"type": "OuterCeilingSurface"}], "values": [0]}}
+    canopy = {
+        "type": "MultiSurface",
+        "lod": "2",
+        "boundaries": [[[8, 9, 10, 11]]],
+        "semantics": {"surfaces": [{"type": "OuterCeilingSurface"}], "values": [0]},
+    }
     src = tmp_path / "canopy.city.json"
-    src.write_text(json.dumps(_doc({"b": {"type": "Building", "geometry": [_solid([[f] for f in FACES]), canopy]}},
-                                   verts)))
+    src.write_text(
+        json.dumps(_doc({"b": {"type": "Building", "geometry": [_solid([[f] for f in FACES]), canopy]}}, verts))
+    )
     (m,) = cms.read(src)
     out = tmp_path / "canopy_out.city.json"
     write_cityjson(m, out)
     doc = json.loads(out.read_text())
     check_cityjson(doc)
-    assert [(g["type"], len(g["boundaries"][0]) if g["type"] == "Solid" else len(g["boundaries"]))
-            for g in doc["CityObjects"]["b"]["geometry"]] == [("Solid", 6), ("MultiSurface", 1)]
+    assert [
+        (g["type"], len(g["boundaries"][0]) if g["type"] == "Solid" else len(g["boundaries"]))
+        for g in doc["CityObjects"]["b"]["geometry"]
+    ] == [("Solid", 6), ("MultiSurface", 1)]
     (b,) = cms.read(out)
     assert [p.truth for p in b.polygons] == [p.truth for p in m.polygons]
     assert b.attributes["geometry_types"] == ["Solid", "MultiSurface"]
@@ -300,14 +320,30 @@ def test_meshes_of_any_reader_carry_the_same_keys(tmp_path):
     """What the CityGML reader gives (int LoD, "Solid" geometry type, typed attributes, a
     parent known only by its type and attributes): written the same way."""
     pa = {"name": "Rathaus", "address": {"street": "Marktplatz", "number": "1"}}
-    keys = {"type": "BuildingPart", "parent": "B1", "parent_type": "Building", "parent_attributes": pa,
-            "lod": 2, "geometry_types": ["Solid"], "format": "CityGML"}
-    m1 = _cube_mesh("B1_p1", attributes={**keys, "attributes": {"roofType": "1030", "measuredHeight": 10.0,
-                                                                  "storeysAboveGround": 3}})
+    keys = {
+        "type": "BuildingPart",
+        "parent": "B1",
+        "parent_type": "Building",
+        "parent_attributes": pa,
+        "lod": 2,
+        "geometry_types": ["Solid"],
+        "format": "CityGML",
+    }
+    m1 = _cube_mesh(
+        "B1_p1",
+        attributes={**keys, "attributes": {"roofType": "1030", "measuredHeight": 10.0, "storeysAboveGround": 3}},
+    )
     m2 = _cube_mesh("B1_p2", origin=(500010.0, 5700000.0, 40.0), attributes={**keys, "attributes": {}})
-    lone = _cube_mesh("B2", origin=(500040.0, 5700000.0, 40.0),
-                      attributes={"type": "Building", "lod": 1, "geometry_types": ["MultiSurface"],
-                                  "attributes": {"yearOfConstruction": 1911, "gen:height": 9.5}})
+    lone = _cube_mesh(
+        "B2",
+        origin=(500040.0, 5700000.0, 40.0),
+        attributes={
+            "type": "Building",
+            "lod": 1,
+            "geometry_types": ["MultiSurface"],
+            "attributes": {"yearOfConstruction": 1911, "gen:height": 9.5},
+        },
+    )
     out = tmp_path / "gml.city.json"
     write_cityjson([m1, m2, lone], out)
     doc = json.loads(out.read_text())
@@ -331,9 +367,17 @@ def test_installations_are_written_as_their_own_objects(tmp_path):
     doc = _cube(extra_obj={"children": ["inst"]})
     doc["vertices"] += [[0, 0, 10000], [0, -2000, 10000], [10000, -2000, 10000], [10000, 0, 10000]]
     doc["CityObjects"]["inst"] = {
-        "type": "BuildingInstallation", "parents": ["abc"],
-        "geometry": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[8, 9, 10, 11]]],
-                      "semantics": {"surfaces": [{"type": "OuterCeilingSurface"}], "values": [0]}}]}
+        "type": "BuildingInstallation",
+        "parents": ["abc"],
+        "geometry": [
+            {
+                "type": "MultiSurface",
+                "lod": "2",
+                "boundaries": [[[8, 9, 10, 11]]],
+                "semantics": {"surfaces": [{"type": "OuterCeilingSurface"}], "values": [0]},
+            }
+        ],
+    }
     src = tmp_path / "inst.city.json"
     src.write_text(json.dumps(doc))
     (m,) = cms.read(src)
@@ -353,22 +397,27 @@ def test_installations_are_written_as_their_own_objects(tmp_path):
 
 
 # ============================================================== referenceSystem
-_COMPOUND_DHHN = CompoundCRS(name="ETRS89 / UTM 32N + DHHN2016",
-                             components=[pyproj.CRS.from_epsg(25832), pyproj.CRS.from_epsg(7837)])
+_COMPOUND_DHHN = CompoundCRS(
+    name="ETRS89 / UTM 32N + DHHN2016", components=[pyproj.CRS.from_epsg(25832), pyproj.CRS.from_epsg(7837)]
+)
 _COMPOUND_RDNAP = CompoundCRS(name="RD New + NAP", components=[pyproj.CRS.from_epsg(28992), pyproj.CRS.from_epsg(5709)])
 _UTM_3D = georef.metric_crs_for(georef._WGS84_3D, 13.4, 52.5)  # what Collada / KML placement makes
 _NO_CODE = pyproj.CRS.from_proj4("+proj=tmerc +lat_0=0 +lon_0=10.3 +k=1 +x_0=0 +y_0=0 +ellps=GRS80 +units=m")
 
 
-@pytest.mark.parametrize("crs, code, warns", [
-    (pyproj.CRS.from_epsg(25832), 25832, False),
-    (pyproj.CRS.from_epsg(7415), 7415, False),           # registered compound: its own code
-    (_COMPOUND_RDNAP, 7415, False),                      # built from its parts, found in the registry
-    (_COMPOUND_DHHN, 25832, True),                       # no code of its own: horizontal, vertical warned
-    (_UTM_3D, 32633, False),                             # 3D UTM without code: its horizontal code
-    (pyproj.CRS.from_epsg(4979), 4979, False),
-    (_NO_CODE, None, True),
-], ids=["epsg", "7415", "28992+5709", "25832+7837", "utm3d", "4979", "no-code"])
+@pytest.mark.parametrize(
+    "crs, code, warns",
+    [
+        (pyproj.CRS.from_epsg(25832), 25832, False),
+        (pyproj.CRS.from_epsg(7415), 7415, False),  # registered compound: its own code
+        (_COMPOUND_RDNAP, 7415, False),  # built from its parts, found in the registry
+        (_COMPOUND_DHHN, 25832, True),  # no code of its own: horizontal, vertical warned
+        (_UTM_3D, 32633, False),  # 3D UTM without code: its horizontal code
+        (pyproj.CRS.from_epsg(4979), 4979, False),
+        (_NO_CODE, None, True),
+    ],
+    ids=["epsg", "7415", "28992+5709", "25832+7837", "utm3d", "4979", "no-code"],
+)
 def test_reference_system_for_every_crs(tmp_path, caplog, crs, code, warns):
     with caplog.at_level(logging.WARNING, logger="citymesh_seg.io.cityjson"):
         url = epsg_url(crs)
@@ -436,8 +485,9 @@ def test_round_trip_keeps_objects_hierarchy_attributes_and_geometry(round_trips,
         if m.attributes.get("parent_type") != "BuildingZ":
             assert b.attributes.get("parent_type") == m.attributes.get("parent_type"), m.id
         assert ("Solid" in b.attributes["geometry_types"]) == ("Solid" in m.attributes["geometry_types"]), m.id
-        assert [g["type"] for g in objs[m.id]["geometry"]] == \
-            ["Solid" if "Solid" in m.attributes["geometry_types"] else "MultiSurface"]
+        assert [g["type"] for g in objs[m.id]["geometry"]] == [
+            "Solid" if "Solid" in m.attributes["geometry_types"] else "MultiSurface"
+        ]
         assert len(b.polygons) == len(m.polygons) and not b.skipped, m.id
         assert [p.truth for p in b.polygons] == [p.truth for p in m.polygons], m.id
         assert b.crs == m.crs
@@ -449,9 +499,14 @@ def test_round_trip_keeps_objects_hierarchy_attributes_and_geometry(round_trips,
 
 def test_round_trip_figures(round_trips):
     """What the four public models amount to (so a regression in what is read shows)."""
-    got = {n: (len(d["CityObjects"]), sum(len(m.polygons) for m in ms),
-               collections.Counter(g["type"] for o in d["CityObjects"].values() for g in o.get("geometry", [])))
-           for n, (_, ms, d, _) in round_trips.items()}
+    got = {
+        n: (
+            len(d["CityObjects"]),
+            sum(len(m.polygons) for m in ms),
+            collections.Counter(g["type"] for o in d["CityObjects"].values() for g in o.get("geometry", [])),
+        )
+        for n, (_, ms, d, _) in round_trips.items()
+    }
     assert got[BAG] == (109, 1959, {"Solid": 54, "MultiSurface": 1})
     assert got[ROTTERDAM] == (16, 236, {"MultiSurface": 16})
     assert got[ZURICH] == (210, 2039, {"MultiSurface": 161})
@@ -509,8 +564,11 @@ def test_writing_is_immune_to_a_library_that_changes_json_floats(tmp_path, monke
     monkeypatch.setattr(enc, "float", SixDecimals, raising=False)
     monkeypatch.setattr(enc, "c_make_encoder", None)
     lon, lat = 8.5, 47.4
-    m = _cube_mesh(crs=georef.metric_crs_for(pyproj.CRS.from_epsg(4979), lon, lat), origin=(464000.0, 5250000.0, 500.0),
-                   source_crs=pyproj.CRS.from_epsg(4979))
+    m = _cube_mesh(
+        crs=georef.metric_crs_for(pyproj.CRS.from_epsg(4979), lon, lat),
+        origin=(464000.0, 5250000.0, 500.0),
+        source_crs=pyproj.CRS.from_epsg(4979),
+    )
     out = tmp_path / "geo.city.json"
     write_cityjson(m, out)
     assert enc.float is SixDecimals and enc.c_make_encoder is None  # put back as it was

@@ -1,4 +1,5 @@
 """COLLADA reader and writer: real models under shared/data/collada and generated files."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -6,12 +7,11 @@ import pyproj
 import pytest
 from scipy.spatial import cKDTree
 
-from citymesh_seg import BuildingMesh, SourcePolygon
+from citymesh_seg import BuildingMesh, SourcePolygon, georef
 from citymesh_seg.errors import CRSError, InputError
-from citymesh_seg.io import open_stream, read
 from citymesh_seg.georef import crs_to_enu
+from citymesh_seg.io import open_stream, read
 from citymesh_seg.io.collada import UP_AXIS_ROTATION, write_collada
-from citymesh_seg import georef
 
 NS14 = "http://www.collada.org/2005/11/COLLADASchema"
 NS15 = "http://www.collada.org/2008/03/COLLADASchema"
@@ -20,39 +20,74 @@ NS15 = "http://www.collada.org/2008/03/COLLADASchema"
 # ----------------------------------------------------------------- helpers
 def house(w=4.0, d=3.0, h=2.0, ridge=1.5):
     """A closed gable-roof house, Z up, outward winding: (points (n, 3), polygons list of index lists)."""
-    p = np.array([[0, 0, 0], [w, 0, 0], [w, d, 0], [0, d, 0],
-                  [0, 0, h], [w, 0, h], [w, d, h], [0, d, h],
-                  [0, d / 2, h + ridge], [w, d / 2, h + ridge]], float)
-    polys = [[0, 3, 2, 1],            # ground (down)
-             [0, 1, 5, 4],            # south wall
-             [1, 2, 6, 9, 5],         # east gable wall
-             [2, 3, 7, 6],            # north wall
-             [3, 0, 4, 8, 7],         # west gable wall
-             [4, 5, 9, 8],            # south roof
-             [6, 7, 8, 9]]            # north roof
+    p = np.array(
+        [
+            [0, 0, 0],
+            [w, 0, 0],
+            [w, d, 0],
+            [0, d, 0],
+            [0, 0, h],
+            [w, 0, h],
+            [w, d, h],
+            [0, d, h],
+            [0, d / 2, h + ridge],
+            [w, d / 2, h + ridge],
+        ],
+        float,
+    )
+    polys = [
+        [0, 3, 2, 1],  # ground (down)
+        [0, 1, 5, 4],  # south wall
+        [1, 2, 6, 9, 5],  # east gable wall
+        [2, 3, 7, 6],  # north wall
+        [3, 0, 4, 8, 7],  # west gable wall
+        [4, 5, 9, 8],  # south roof
+        [6, 7, 8, 9],
+    ]  # north roof
     return p, polys
 
 
-def dae(points, polys, *, up="Z_UP", unit=None, ns=NS14, version="1.4.1", geo=None, prim="polylist",
-        node_xml=None, extra_asset="", extra_libs=""):
+def dae(
+    points,
+    polys,
+    *,
+    up="Z_UP",
+    unit=None,
+    ns=NS14,
+    version="1.4.1",
+    geo=None,
+    prim="polylist",
+    node_xml=None,
+    extra_asset="",
+    extra_libs="",
+):
     """COLLADA text of one geometry (and a scene instancing it once unless ``node_xml``)."""
     pts = " ".join(repr(float(x)) for x in np.asarray(points).ravel())
     if prim == "polylist":
-        body = (f'<polylist count="{len(polys)}"><input semantic="VERTEX" source="#g-v" offset="0"/>'
-                f'<vcount>{" ".join(str(len(q)) for q in polys)}</vcount>'
-                f'<p>{" ".join(str(i) for q in polys for i in q)}</p></polylist>')
+        body = (
+            f'<polylist count="{len(polys)}"><input semantic="VERTEX" source="#g-v" offset="0"/>'
+            f"<vcount>{' '.join(str(len(q)) for q in polys)}</vcount>"
+            f"<p>{' '.join(str(i) for q in polys for i in q)}</p></polylist>"
+        )
     elif prim == "polygons":
-        body = (f'<polygons count="{len(polys)}"><input semantic="VERTEX" source="#g-v" offset="0"/>'
-                + "".join(f'<p>{" ".join(map(str, q))}</p>' for q in polys) + "</polygons>")
+        body = (
+            f'<polygons count="{len(polys)}"><input semantic="VERTEX" source="#g-v" offset="0"/>'
+            + "".join(f"<p>{' '.join(map(str, q))}</p>" for q in polys)
+            + "</polygons>"
+        )
     else:  # triangles (fan)
         tris = [(q[0], q[k], q[k + 1]) for q in polys for k in range(1, len(q) - 1)]
-        body = (f'<triangles count="{len(tris)}"><input semantic="VERTEX" source="#g-v" offset="0"/>'
-                f'<p>{" ".join(str(i) for t in tris for i in t)}</p></triangles>')
+        body = (
+            f'<triangles count="{len(tris)}"><input semantic="VERTEX" source="#g-v" offset="0"/>'
+            f"<p>{' '.join(str(i) for t in tris for i in t)}</p></triangles>"
+        )
     unit_xml = f'<unit meter="{unit}" name="u"/>' if unit is not None else ""
     geo_xml = ""
     if geo is not None:
-        geo_xml = (f"<coverage><geographic_location><longitude>{geo[0]}</longitude><latitude>{geo[1]}</latitude>"
-                   f'<altitude mode="absolute">{geo[2]}</altitude></geographic_location></coverage>')
+        geo_xml = (
+            f"<coverage><geographic_location><longitude>{geo[0]}</longitude><latitude>{geo[1]}</latitude>"
+            f'<altitude mode="absolute">{geo[2]}</altitude></geographic_location></coverage>'
+        )
     node_xml = node_xml or '<node id="n0" name="House"><instance_geometry url="#g"/></node>'
     return f"""<?xml version="1.0" encoding="utf-8"?>
 <COLLADA xmlns="{ns}" version="{version}">
@@ -102,6 +137,7 @@ def used_vertices(m: BuildingMesh) -> np.ndarray:
 # ------------------------------------------------------------ real data
 def _daes():
     from tests.conftest import DATA
+
     return sorted((DATA / "collada").rglob("*.dae"))
 
 
@@ -132,20 +168,27 @@ def test_house_1_inches_to_metres(data_dir):
 def test_house_1_node_transforms_match_pycollada(data_dir):
     """The float64 scene walk gives pycollada's (float32) world positions."""
     import collada
+
     path = data_dir / "collada/gazebo/house_1.dae"
     c = collada.Collada(str(path))
-    ref = np.concatenate([p.vertex[p.vertex_index].reshape(-1, 3) for g in c.scene.objects("geometry")
-                          for p in g.primitives()]) * 0.0254
+    ref = (
+        np.concatenate(
+            [p.vertex[p.vertex_index].reshape(-1, 3) for g in c.scene.objects("geometry") for p in g.primitives()]
+        )
+        * 0.0254
+    )
     m = one(path, split="scene")
     assert hausdorff(used_vertices(m), ref) < 1e-4
 
 
 def test_virtualcity_y_up_becomes_z_up(data_dir):
     import collada
+
     path = data_dir / "collada/cityengine/virtualCity.dae"
     c = collada.Collada(str(path))
-    raw = np.concatenate([p.vertex[p.vertex_index].reshape(-1, 3) for g in c.scene.objects("geometry")
-                          for p in g.primitives()]).astype(np.float64)
+    raw = np.concatenate(
+        [p.vertex[p.vertex_index].reshape(-1, 3) for g in c.scene.objects("geometry") for p in g.primitives()]
+    ).astype(np.float64)
     m = one(path, split="scene")
     v = m.real_vertices
     # z is the file's y (the building heights, ground at ~0.2), y is minus the file's z
@@ -174,11 +217,20 @@ def test_virtualcity_y_up_becomes_z_up(data_dir):
 def test_cu_macky_instance_nodes(data_dir):
     """CU-Macky places library nodes with <instance_node> under matrices (SketchUp components)."""
     import collada
+
     path = data_dir / "collada/kml-samples/geometry/CU-Macky.dae"
     c = collada.Collada(str(path))
-    ref = np.concatenate([p.vertex[p.vertex_index].reshape(-1, 3) for g in c.scene.objects("geometry")
-                          for p in g.primitives() if hasattr(p, "vertex_index") and p.vertex_index is not None
-                          and type(p).__name__ != "BoundLineSet"]) * 0.0254
+    ref = (
+        np.concatenate(
+            [
+                p.vertex[p.vertex_index].reshape(-1, 3)
+                for g in c.scene.objects("geometry")
+                for p in g.primitives()
+                if hasattr(p, "vertex_index") and p.vertex_index is not None and type(p).__name__ != "BoundLineSet"
+            ]
+        )
+        * 0.0254
+    )
     m = one(path)
     assert m.id == "Model"
     d_ours = cKDTree(ref).query(used_vertices(m))[0]
@@ -198,6 +250,7 @@ def test_split_modes_on_real_scene(data_dir):
     assert len(comps) > 1 and all(m.id.startswith("virtualCity/") for m in comps)
     # a component is connected: its face adjacency graph has one component
     from scipy.sparse.csgraph import connected_components
+
     for m in comps[:50]:
         k, _ = connected_components(_vertex_face_graph(m), directed=False)
         assert k == 1
@@ -205,6 +258,7 @@ def test_split_modes_on_real_scene(data_dir):
 
 def _vertex_face_graph(m):
     from scipy.sparse import coo_matrix
+
     f = m.faces
     rows = np.repeat(np.arange(len(f)), 3)
     n = len(f) + m.n_vertices
@@ -230,8 +284,8 @@ def test_up_axis_rotations_agree(tmp_path):
     x, y, z = p.T
     files = {
         "Z_UP": p,
-        "Y_UP": np.stack([x, z, -y], axis=1),      # right x, up y, toward viewer z
-        "X_UP": np.stack([z, -x, -y], axis=1),     # right -y, up x, toward viewer z
+        "Y_UP": np.stack([x, z, -y], axis=1),  # right x, up y, toward viewer z
+        "X_UP": np.stack([z, -x, -y], axis=1),  # right -y, up x, toward viewer z
     }
     got = {}
     for up, pts in files.items():
@@ -249,12 +303,16 @@ def test_up_axis_rotations_agree(tmp_path):
 
 def test_node_transforms_instance_node_and_mirror(tmp_path):
     p, polys = house()
-    lib = ('<library_nodes><node id="comp" name="comp"><translate>0 0 1</translate>'
-           '<instance_geometry url="#g"/></node></library_nodes>')
-    nodes = ('<node id="a" name="A"><translate>10 0 0</translate><rotate>0 0 1 90</rotate>'
-             '<instance_node url="#comp"/></node>'
-             '<node id="b" name="B"><matrix>1 0 0 0  0 1 0 20  0 0 1 0  0 0 0 1</matrix>'
-             '<node><scale>-1 1 1</scale><instance_node url="#comp"/></node></node>')
+    lib = (
+        '<library_nodes><node id="comp" name="comp"><translate>0 0 1</translate>'
+        '<instance_geometry url="#g"/></node></library_nodes>'
+    )
+    nodes = (
+        '<node id="a" name="A"><translate>10 0 0</translate><rotate>0 0 1 90</rotate>'
+        '<instance_node url="#comp"/></node>'
+        '<node id="b" name="B"><matrix>1 0 0 0  0 1 0 20  0 0 1 0  0 0 0 1</matrix>'
+        '<node><scale>-1 1 1</scale><instance_node url="#comp"/></node></node>'
+    )
     ms = list(read(write(tmp_path, "t.dae", dae(p, polys, node_xml=nodes, extra_libs=lib))))
     a, b = ms
     assert (a.id, b.id) == ("A", "B")
@@ -270,9 +328,11 @@ def test_split_node_scene_component(tmp_path):
     p, polys = house()
     q = [list(np.array(poly) + 10) for poly in polys]
     pts = np.concatenate([p, p + [20, 0, 0]])  # two disjoint houses in one geometry
-    nodes = ('<node name="one"><instance_geometry url="#g"/></node>'
-             '<node name="two"><translate>0 50 0</translate><instance_geometry url="#g"/></node>'
-             '<node name="light"/>')
+    nodes = (
+        '<node name="one"><instance_geometry url="#g"/></node>'
+        '<node name="two"><translate>0 50 0</translate><instance_geometry url="#g"/></node>'
+        '<node name="light"/>'
+    )
     path = write(tmp_path, "city.dae", dae(pts, polys + q, node_xml=nodes))
     node = list(read(path))
     assert [m.id for m in node] == ["one", "two"]
@@ -289,9 +349,11 @@ def test_split_node_scene_component(tmp_path):
 
 def test_duplicate_and_missing_node_names(tmp_path):
     p, polys = house()
-    nodes = ('<node name="x"><instance_geometry url="#g"/></node>'
-             '<node name="x"><instance_geometry url="#g"/></node>'
-             '<node><instance_geometry url="#g"/></node>')
+    nodes = (
+        '<node name="x"><instance_geometry url="#g"/></node>'
+        '<node name="x"><instance_geometry url="#g"/></node>'
+        '<node><instance_geometry url="#g"/></node>'
+    )
     ms = list(read(write(tmp_path, "dup.dae", dae(p, polys, node_xml=nodes))))
     assert [m.id for m in ms] == ["x", "x/1", "dup/2"]
 
@@ -300,10 +362,8 @@ def test_collada_15_geographic_location(tmp_path):
     """A COLLADA 1.5 file (1.5 namespace, 1.5 image syntax) placed by <geographic_location>."""
     lon, lat, alt = 8.4037, 49.0069, 115.0  # Karlsruhe, UTM 32N
     p, polys = house()
-    images = ('<library_images><image id="img"><init_from><ref>missing.jpg</ref></init_from></image>'
-              '</library_images>')
-    path = write(tmp_path, "geo15.dae", dae(p, polys, ns=NS15, version="1.5.0", geo=(lon, lat, alt),
-                                             extra_libs=images))
+    images = '<library_images><image id="img"><init_from><ref>missing.jpg</ref></init_from></image></library_images>'
+    path = write(tmp_path, "geo15.dae", dae(p, polys, ns=NS15, version="1.5.0", geo=(lon, lat, alt), extra_libs=images))
     s = open_stream(path)
     (m,) = list(s)
     assert s.meta["version"] == "1.5.0" and m.attributes["georef"] == "collada_geographic_location"
@@ -355,15 +415,22 @@ def test_material_names_give_truth(tmp_path):
     body_roof = [polys[5], polys[6]]
     body_rest = polys[:5]
     text = dae(p, body_rest)
-    roof = (f'<polylist count="2" material="r"><input semantic="VERTEX" source="#g-v" offset="0"/>'
-            f'<vcount>4 4</vcount><p>{" ".join(str(i) for q in body_roof for i in q)}</p></polylist>')
+    roof = (
+        f'<polylist count="2" material="r"><input semantic="VERTEX" source="#g-v" offset="0"/>'
+        f"<vcount>4 4</vcount><p>{' '.join(str(i) for q in body_roof for i in q)}</p></polylist>"
+    )
     text = text.replace("</polylist>", "</polylist>" + roof, 1)
-    text = text.replace('<instance_geometry url="#g"/>',
-                        '<instance_geometry url="#g"><bind_material><technique_common>'
-                        '<instance_material symbol="r" target="#m-roof"/></technique_common></bind_material>'
-                        '</instance_geometry>')
-    text = text.replace("<library_geometries>", '<library_materials><material id="m-roof" name="RoofSurface">'
-                        '<instance_effect url="#nowhere"/></material></library_materials><library_geometries>')
+    text = text.replace(
+        '<instance_geometry url="#g"/>',
+        '<instance_geometry url="#g"><bind_material><technique_common>'
+        '<instance_material symbol="r" target="#m-roof"/></technique_common></bind_material>'
+        "</instance_geometry>",
+    )
+    text = text.replace(
+        "<library_geometries>",
+        '<library_materials><material id="m-roof" name="RoofSurface">'
+        '<instance_effect url="#nowhere"/></material></library_materials><library_geometries>',
+    )
     m = one(write(tmp_path, "mat.dae", text))
     roof_faces = m.truth == "RoofSurface"
     assert roof_faces.sum() == 4 and (m.face_normals[roof_faces, 2] > 0.5).all()
@@ -376,8 +443,10 @@ def test_material_names_give_truth(tmp_path):
 # ------------------------------------------------------------------ writer
 def utm_house(offset=(512345.678, 5432109.876, 101.25), crs=None):
     p, polys = house()
-    polys_sp = [SourcePolygon(None, (p[q] + offset,), truth=t)
-                for q, t in zip(polys, ["GroundSurface"] + ["WallSurface"] * 4 + ["RoofSurface"] * 2)]
+    polys_sp = [
+        SourcePolygon(None, (p[q] + offset,), truth=t)
+        for q, t in zip(polys, ["GroundSurface"] + ["WallSurface"] * 4 + ["RoofSurface"] * 2)
+    ]
     crs = crs or pyproj.CRS.from_epsg(32632).to_3d()
     return BuildingMesh.from_polygons("bldg-1", polys_sp, crs=crs)
 
@@ -398,13 +467,16 @@ def test_writer_georeferences_by_default(tmp_path):
         write_collada(r, path)
 
 
-@pytest.mark.parametrize("kw", [
-    dict(geographic_location=None),
-    dict(up_axis="Y_UP", unit_meter=0.01, geographic_location=None),
-    dict(up_axis="X_UP", unit_meter=0.0254, geographic_location=None),
-    dict(geographic_location=(9.17, 49.02, 250.0)),
-    dict(geographic_location=(9.17, 49.02, 250.0), up_axis="Y_UP", unit_meter=0.01),
-])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(geographic_location=None),
+        dict(up_axis="Y_UP", unit_meter=0.01, geographic_location=None),
+        dict(up_axis="X_UP", unit_meter=0.0254, geographic_location=None),
+        dict(geographic_location=(9.17, 49.02, 250.0)),
+        dict(geographic_location=(9.17, 49.02, 250.0), up_axis="Y_UP", unit_meter=0.01),
+    ],
+)
 def test_writer_round_trip(tmp_path, kw):
     m = utm_house()
     path = tmp_path / "rt.dae"
@@ -454,8 +526,9 @@ def test_writer_keeps_each_face_winding(tmp_path):
 def test_writer_round_trip_real_model(tmp_path, data_dir):
     """Macky placed by its KML, written with a geographic location, read back within 1 mm."""
     (m,) = list(read(data_dir / "collada/kml-samples/macky-normal.kml"))
-    write_collada([m], tmp_path / "macky.dae", geographic_location=(-105.2728, 40.0100, 1655.0),
-                  up_axis="Y_UP", unit_meter=0.0254)
+    write_collada(
+        [m], tmp_path / "macky.dae", geographic_location=(-105.2728, 40.0100, 1655.0), up_axis="Y_UP", unit_meter=0.0254
+    )
     (r,) = list(read(tmp_path / "macky.dae"))
     assert hausdorff(used_vertices(r), used_vertices(m)) < 1e-3
     assert abs(r.n_faces - m.n_faces) <= 5  # near-zero-area slivers may be judged differently
@@ -508,8 +581,9 @@ def test_bad_input_not_collada_root(tmp_path, data_dir):
 
 def test_bad_input_missing_geometry_source(tmp_path):
     p, polys = house()
-    text = dae(p, polys).replace('<input semantic="POSITION" source="#g-p"/>',
-                                 '<input semantic="POSITION" source="#nowhere"/>')
+    text = dae(p, polys).replace(
+        '<input semantic="POSITION" source="#g-p"/>', '<input semantic="POSITION" source="#nowhere"/>'
+    )
     with pytest.raises(InputError, match=r"bad.dae.*geometry 'g' cannot be read.*nowhere"):
         list(read(write(tmp_path, "bad.dae", text)))
 
@@ -529,8 +603,10 @@ def test_bad_input_broken_instance_url(tmp_path):
 
 
 def test_bad_input_no_geometry(tmp_path):
-    text = (f'<COLLADA xmlns="{NS14}" version="1.4.1"><asset/><library_visual_scenes>'
-            '<visual_scene id="s"/></library_visual_scenes></COLLADA>')
+    text = (
+        f'<COLLADA xmlns="{NS14}" version="1.4.1"><asset/><library_visual_scenes>'
+        '<visual_scene id="s"/></library_visual_scenes></COLLADA>'
+    )
     with pytest.raises(InputError, match="nogeom.dae.*no <geometry>"):
         list(read(write(tmp_path, "nogeom.dae", text)))
 
@@ -539,8 +615,10 @@ def test_bad_input_external_entity_is_refused(tmp_path):
     secret = tmp_path / "secret.txt"
     secret.write_text("TOP-SECRET-CONTENT")
     p, polys = house()
-    text = dae(p, polys).replace('<?xml version="1.0" encoding="utf-8"?>',
-                                 f'<?xml version="1.0"?>\n<!DOCTYPE COLLADA [<!ENTITY x SYSTEM "file://{secret}">]>')
+    text = dae(p, polys).replace(
+        '<?xml version="1.0" encoding="utf-8"?>',
+        f'<?xml version="1.0"?>\n<!DOCTYPE COLLADA [<!ENTITY x SYSTEM "file://{secret}">]>',
+    )
     text = text.replace("<created>", "<created>&x;")
     with pytest.raises(InputError, match="xxe.dae.*entit") as exc:
         list(read(write(tmp_path, "xxe.dae", text)))

@@ -6,6 +6,7 @@ mesh urls must be local ``#id`` references. These tests guard that (they passed
 before issue 11 too: nothing needed to change in the COLLADA reader) with an
 audit hook that fails on any open() of the folder the hrefs point at.
 """
+
 from __future__ import annotations
 
 import zipfile
@@ -18,17 +19,20 @@ from tests.io.test_collada import NS15, dae, house
 
 from ..support import audited_read
 
+
 def image_libs(*hrefs, ns15=False) -> str:
     """``<library_images>`` and an effect that use each href as a texture."""
     init = (lambda h: f"<init_from><ref>{h}</ref></init_from>") if ns15 else (lambda h: f"<init_from>{h}</init_from>")
     images = "".join(f'<image id="img{i}" name="img{i}">{init(h)}</image>' for i, h in enumerate(hrefs))
-    effect = ('<library_effects><effect id="fx"><profile_COMMON>'
-              '<newparam sid="surf"><surface type="2D"><init_from>img0</init_from></surface></newparam>'
-              '<newparam sid="samp"><sampler2D><source>surf</source></sampler2D></newparam>'
-              '<technique sid="t"><lambert><diffuse><texture texture="samp" texcoord="UV"/></diffuse></lambert>'
-              '</technique></profile_COMMON></effect></library_effects>'
-              '<library_materials><material id="RoofSurface" name="RoofSurface">'
-              '<instance_effect url="#fx"/></material></library_materials>')
+    effect = (
+        '<library_effects><effect id="fx"><profile_COMMON>'
+        '<newparam sid="surf"><surface type="2D"><init_from>img0</init_from></surface></newparam>'
+        '<newparam sid="samp"><sampler2D><source>surf</source></sampler2D></newparam>'
+        '<technique sid="t"><lambert><diffuse><texture texture="samp" texcoord="UV"/></diffuse></lambert>'
+        "</technique></profile_COMMON></effect></library_effects>"
+        '<library_materials><material id="RoofSurface" name="RoofSurface">'
+        '<instance_effect url="#fx"/></material></library_materials>'
+    )
     return f"<library_images>{''.join(images)}</library_images>{effect}"
 
 
@@ -43,8 +47,13 @@ def tree(in_and_out):
 @pytest.mark.parametrize("ns15", [False, True], ids=["1.4.1", "1.5"])
 def test_image_init_from_is_never_opened(tree, ns15):
     inside, outside = tree
-    hrefs = ["../out/secret.jpg", str(outside / "secret.jpg"), (outside / "secret.jpg").as_uri(),
-             "../../../../../../etc/shadow", "http://127.0.0.1:9/t.jpg"]
+    hrefs = [
+        "../out/secret.jpg",
+        str(outside / "secret.jpg"),
+        (outside / "secret.jpg").as_uri(),
+        "../../../../../../etc/shadow",
+        "http://127.0.0.1:9/t.jpg",
+    ]
     p, polys = house()
     kw = dict(ns=NS15, version="1.5.0") if ns15 else {}
     text = dae(p, polys, extra_libs=image_libs(*hrefs, ns15=ns15), **kw)
@@ -65,29 +74,41 @@ def test_kmz_member_textures_are_never_opened(tree):
     p, polys = house()
     kmz = inside / "t.kmz"
     with zipfile.ZipFile(kmz, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("doc.kml", '<kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><Model>'
-                              "<Location><longitude>8.4</longitude><latitude>49</latitude></Location>"
-                              "<Link><href>models/m.dae</href></Link></Model></Placemark></kml>")
-        z.writestr("models/m.dae", dae(p, polys, extra_libs=image_libs("../../out/secret.jpg",
-                                                                       str(outside / "secret.jpg"))))
+        z.writestr(
+            "doc.kml",
+            '<kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><Model>'
+            "<Location><longitude>8.4</longitude><latitude>49</latitude></Location>"
+            "<Link><href>models/m.dae</href></Link></Model></Placemark></kml>",
+        )
+        z.writestr(
+            "models/m.dae", dae(p, polys, extra_libs=image_libs("../../out/secret.jpg", str(outside / "secret.jpg")))
+        )
     log = audited_read(kmz, outside, under=inside.parent)
     assert log["opened"] == [] and set(log["under"]) == {str(kmz)}, log  # (its magic, then the archive)
     assert log["result"] == "read" and log["faces"] > 0, log
 
 
-@pytest.mark.parametrize("what, old, new", [
-    ("<instance_geometry>", 'url="#g"', 'url="{ref}#g"'),
-    ("<instance_visual_scene>", 'url="#s"', 'url="{ref}#s"'),
-    ("<instance_node>", '<instance_geometry url="#g"/>', '<instance_node url="{ref}#n"/>'),
-])
+@pytest.mark.parametrize(
+    "what, old, new",
+    [
+        ("<instance_geometry>", 'url="#g"', 'url="{ref}#g"'),
+        ("<instance_visual_scene>", 'url="#s"', 'url="{ref}#s"'),
+        ("<instance_node>", '<instance_geometry url="#g"/>', '<instance_node url="{ref}#n"/>'),
+    ],
+)
 def test_scene_urls_to_other_files_are_refused_unread(tree, what, old, new):
     """Whether the other file exists or not, the same message; the file is not opened."""
     inside, outside = tree
     p, polys = house()
     (outside / "other.dae").write_text(dae(p, polys))
     texts = set()
-    for ref in ("../out/other.dae", "../out/nothing.dae", str(outside / "other.dae"),
-                (outside / "other.dae").as_uri(), "http://127.0.0.1:9/x.dae"):
+    for ref in (
+        "../out/other.dae",
+        "../out/nothing.dae",
+        str(outside / "other.dae"),
+        (outside / "other.dae").as_uri(),
+        "http://127.0.0.1:9/x.dae",
+    ):
         path = inside / "ext.dae"
         text = dae(p, polys)
         assert old in text
@@ -109,8 +130,11 @@ def test_mesh_input_source_in_another_file_is_refused(tree):
     texts = set()
     for ref in ("../out/other.dae#g-p", "../out/nothing.dae#g-p"):
         path = inside / "src.dae"
-        path.write_text(dae(p, polys).replace('<input semantic="POSITION" source="#g-p"/>',
-                                              f'<input semantic="POSITION" source="{ref}"/>'))
+        path.write_text(
+            dae(p, polys).replace(
+                '<input semantic="POSITION" source="#g-p"/>', f'<input semantic="POSITION" source="{ref}"/>'
+            )
+        )
         with pytest.raises(InputError) as exc:
             list(read(path))
         assert "which is not a <source> or <vertices> of its mesh" in str(exc.value)

@@ -1,4 +1,5 @@
 """KML / KMZ reader: COLLADA models placed by <Model><Location>/<Orientation>/<Scale>."""
+
 from __future__ import annotations
 
 import shutil
@@ -25,29 +26,44 @@ def hausdorff(a, b) -> float:
     return float(max(cKDTree(a).query(b)[0].max(), cKDTree(b).query(a)[0].max()))
 
 
-def macky_kml(data_dir, href=None, heading=0, tilt=0, roll=0, scale=(1, 1, 1), mode="relativeToGround",
-              lon=MACKY_LON, lat=MACKY_LAT, alt=0):
+def macky_kml(
+    data_dir,
+    href=None,
+    heading=0,
+    tilt=0,
+    roll=0,
+    scale=(1, 1, 1),
+    mode="relativeToGround",
+    lon=MACKY_LON,
+    lat=MACKY_LAT,
+    alt=0,
+):
     """The text of macky-normal.kml with other placement values (href geometry/CU-Macky.dae unless given)."""
     text = (data_dir / "collada/kml-samples/macky-normal.kml").read_text()
     if href:
         text = text.replace("<href>geometry/CU-Macky.dae</href>", f"<href>{href}</href>")
-    text = text.replace("<heading>0</heading>\n        <tilt>0</tilt>\n        <roll>0</roll>",
-                        f"<heading>{heading}</heading><tilt>{tilt}</tilt><roll>{roll}</roll>")
-    text = text.replace("<x>1</x>\n        <y>1</y>\n        <z>1</z>",
-                        f"<x>{scale[0]}</x><y>{scale[1]}</y><z>{scale[2]}</z>")
+    text = text.replace(
+        "<heading>0</heading>\n        <tilt>0</tilt>\n        <roll>0</roll>",
+        f"<heading>{heading}</heading><tilt>{tilt}</tilt><roll>{roll}</roll>",
+    )
+    text = text.replace(
+        "<x>1</x>\n        <y>1</y>\n        <z>1</z>", f"<x>{scale[0]}</x><y>{scale[1]}</y><z>{scale[2]}</z>"
+    )
     text = text.replace("<altitudeMode>relativeToGround</altitudeMode>", f"<altitudeMode>{mode}</altitudeMode>")
-    text = text.replace(f"<longitude>{MACKY_LON}</longitude>\n        <latitude>{MACKY_LAT}</latitude>\n"
-                        "        <altitude>0</altitude>",
-                        f"<longitude>{lon}</longitude><latitude>{lat}</latitude><altitude>{alt}</altitude>")
+    text = text.replace(
+        f"<longitude>{MACKY_LON}</longitude>\n        <latitude>{MACKY_LAT}</latitude>\n        <altitude>0</altitude>",
+        f"<longitude>{lon}</longitude><latitude>{lat}</latitude><altitude>{alt}</altitude>",
+    )
     return text
 
 
 def write(tmp_path, name, text):
     """``tmp_path / name`` holding ``text``, with geometry/CU-Macky.dae beside it (links stay in the folder)."""
     from tests.conftest import DATA
+
     dae = tmp_path / "geometry" / "CU-Macky.dae"
     src = DATA / "collada/kml-samples/geometry/CU-Macky.dae"
-    if not dae.exists() and src.exists():     # without the shared data: tests that need it skip
+    if not dae.exists() and src.exists():  # without the shared data: tests that need it skip
         dae.parent.mkdir(exist_ok=True)
         shutil.copyfile(src, dae)
     p = tmp_path / name
@@ -58,6 +74,7 @@ def write(tmp_path, name, text):
 # ------------------------------------------------------------- real data
 def _kmls():
     from tests.conftest import DATA
+
     return sorted((DATA / "collada").rglob("*.kml"))
 
 
@@ -105,7 +122,7 @@ def test_heading_rotates_clockwise_from_north(tmp_path, data_dir):
     m90 = next(read(write(tmp_path, "h90.kml", macky_kml(data_dir, heading=90))))
     e, n = pyproj.Transformer.from_crs(4326, 32613, always_xy=True).transform(MACKY_LON, MACKY_LAT)
     d0, d90 = used(m0) - [e, n, 0], used(m90) - [e, n, 0]
-    cw = np.c_[d0[:, 1], -d0[:, 0], d0[:, 2]]   # north -> east
+    cw = np.c_[d0[:, 1], -d0[:, 0], d0[:, 2]]  # north -> east
     ccw = np.c_[-d0[:, 1], d0[:, 0], d0[:, 2]]
     assert hausdorff(d90, cw) < 0.01
     assert hausdorff(d90, ccw) > 5
@@ -115,7 +132,7 @@ def test_orientation_matrix_conventions():
     north, east, up = np.eye(3)[1], np.eye(3)[0], np.eye(3)[2]
     np.testing.assert_allclose(orientation_matrix(90, 0, 0) @ north, east, atol=1e-12)
     np.testing.assert_allclose(orientation_matrix(0, 90, 0) @ up, north, atol=1e-12)  # tilt cw about x
-    np.testing.assert_allclose(orientation_matrix(0, 0, 90) @ east, up, atol=1e-12)   # roll cw about y
+    np.testing.assert_allclose(orientation_matrix(0, 0, 90) @ east, up, atol=1e-12)  # roll cw about y
     R = orientation_matrix(30, 20, 10)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1)
@@ -123,11 +140,13 @@ def test_orientation_matrix_conventions():
 
 def test_scale_and_several_models(tmp_path, data_dir):
     base = macky_kml(data_dir)
-    pm = base[base.index("<Placemark>"): base.index("</Placemark>") + len("</Placemark>")]
+    pm = base[base.index("<Placemark>") : base.index("</Placemark>") + len("</Placemark>")]
     assert "<x>1</x><y>1</y><z>1</z>" in pm
-    second = (pm.replace("<Placemark>", '<Placemark id="twice">')
-                .replace("<x>1</x><y>1</y><z>1</z>", "<x>2</x><y>2</y><z>0.5</z>")
-                .replace(f"<longitude>{MACKY_LON}</longitude>", f"<longitude>{MACKY_LON + 0.002}</longitude>"))
+    second = (
+        pm.replace("<Placemark>", '<Placemark id="twice">')
+        .replace("<x>1</x><y>1</y><z>1</z>", "<x>2</x><y>2</y><z>0.5</z>")
+        .replace(f"<longitude>{MACKY_LON}</longitude>", f"<longitude>{MACKY_LON + 0.002}</longitude>")
+    )
     third = pm.replace("<name>SketchUp Model of Macky Auditorium</name>", "")
     text = base.replace("</Placemark>", "</Placemark><Folder>" + second + third + "</Folder>", 1)
     s = open_stream(write(tmp_path, "three.kml", text))
@@ -175,8 +194,7 @@ def test_railway_scene_network_links(data_dir):
     assert (v[:, 1] > y0 - 5).all() and (v[:, 1] < y1 + 5).all()
     assert 0 < v[:, 2].min() and v[:, 2].max() < 80  # metres above sea level in Potsdam
     # the same as reading the tile KML directly
-    tile = list(read(data_dir / "collada/railway/Tiles/0/0/Railway_Scene_LoD3_Tile_0_0_collada.kml",
-                     missing="skip"))
+    tile = list(read(data_dir / "collada/railway/Tiles/0/0/Railway_Scene_LoD3_Tile_0_0_collada.kml", missing="skip"))
     assert [m.id for m in tile] == [m.id for m in ms]
     assert not follow_links_models(path)
 
@@ -235,8 +253,10 @@ def test_bad_kmz_without_kml(tmp_path):
 
 
 def test_bad_network_link_target(tmp_path):
-    text = ('<kml xmlns="http://www.opengis.net/kml/2.2"><Document><NetworkLink><Link>'
-            '<href>tiles\\missing.kml</href></Link></NetworkLink></Document></kml>')
+    text = (
+        '<kml xmlns="http://www.opengis.net/kml/2.2"><Document><NetworkLink><Link>'
+        "<href>tiles\\missing.kml</href></Link></NetworkLink></Document></kml>"
+    )
     with pytest.raises(InputError, match=r"links.kml.*tiles\\\\missing.kml"):
         list(read(write(tmp_path, "links.kml", text)))
 
@@ -249,7 +269,9 @@ def test_bad_broken_dae_names_the_dae(tmp_path, data_dir):
 
 
 def test_bad_entity_refused(tmp_path):
-    text = ('<?xml version="1.0"?><!DOCTYPE kml [<!ENTITY e SYSTEM "file:///etc/passwd">]>'
-            '<kml xmlns="http://www.opengis.net/kml/2.2"><Document><name>&e;</name></Document></kml>')
+    text = (
+        '<?xml version="1.0"?><!DOCTYPE kml [<!ENTITY e SYSTEM "file:///etc/passwd">]>'
+        '<kml xmlns="http://www.opengis.net/kml/2.2"><Document><name>&e;</name></Document></kml>'
+    )
     with pytest.raises(InputError, match="xxe.kml.*entit"):
         list(read(write(tmp_path, "xxe.kml", text)))

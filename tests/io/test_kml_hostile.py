@@ -4,6 +4,7 @@ Before issue 11 a 2 MB KMZ whose .dae expands to 2 GiB took 4.3 GB of memory (th
 member was read whole), and a ``<Link><href>`` was resolved to any local file
 (``..``, absolute paths, symbolic links), with an error that told whether it existed.
 """
+
 from __future__ import annotations
 
 import bz2
@@ -15,11 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from ..support import audited_read, read_limited
-
 from citymesh_seg.errors import InputError
-from citymesh_seg.io import open_stream, read
 from citymesh_seg.io import kml as kml_mod
+from citymesh_seg.io import open_stream, read
+
+from ..support import audited_read, read_limited
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 
@@ -29,7 +30,9 @@ def model_kml(*hrefs, network=()) -> str:
     pms = "".join(
         f'<Placemark id="m{i}"><Model><altitudeMode>relativeToGround</altitudeMode>'
         f"<Location><longitude>8.4</longitude><latitude>49.0</latitude><altitude>0</altitude></Location>"
-        f"<Link><href>{h}</href></Link></Model></Placemark>" for i, h in enumerate(hrefs))
+        f"<Link><href>{h}</href></Link></Model></Placemark>"
+        for i, h in enumerate(hrefs)
+    )
     nls = "".join(f"<NetworkLink><Link><href>{h}</href></Link></NetworkLink>" for h in network)
     return f'<kml xmlns="{KML_NS}"><Document>{pms}{nls}</Document></kml>'
 
@@ -64,12 +67,18 @@ def refusal(path, **options) -> str:
 def outside_hrefs(outside: Path) -> dict:
     """name -> href that leaves tmp/in; the *_x ones name files that do not exist."""
     return {
-        "dotdot": "../out/secret.dae", "dotdot_x": "../out/nothing.dae",
-        "abs": str(outside / "secret.dae"), "abs_x": str(outside / "nothing.dae"),
-        "file_url": (outside / "secret.dae").as_uri(), "file_url_x": (outside / "nothing.dae").as_uri(),
-        "backslash": "..\\out\\secret.dae", "percent": "%2e%2e/out/secret.dae",
+        "dotdot": "../out/secret.dae",
+        "dotdot_x": "../out/nothing.dae",
+        "abs": str(outside / "secret.dae"),
+        "abs_x": str(outside / "nothing.dae"),
+        "file_url": (outside / "secret.dae").as_uri(),
+        "file_url_x": (outside / "nothing.dae").as_uri(),
+        "backslash": "..\\out\\secret.dae",
+        "percent": "%2e%2e/out/secret.dae",
         "deep": "sub/../../out/secret.dae",
-        "shadow": "/etc/shadow", "environ": "/proc/self/environ", "passwd_x": "/etc/no-such-passwd",
+        "shadow": "/etc/shadow",
+        "environ": "/proc/self/environ",
+        "passwd_x": "/etc/no-such-passwd",
         "drive": "C:/Windows/win.ini",
     }
 
@@ -103,13 +112,16 @@ def test_network_link_outside_the_folder_is_refused_with_one_message(tree):
     assert len(list(read(inside / "nl.kml", follow_network_links=False))) == 1
 
 
-@pytest.mark.parametrize("href, what", [
-    ("http://example.invalid/m.dae", "a http: address"),
-    ("https://example.invalid/m.dae", "a https: address"),
-    ("ftp://example.invalid/m.dae", "a ftp: address"),
-    ("HTTP://example.invalid/m.dae", "a http: address"),
-    ("file://fileserver/share/m.dae", "a file on the host 'fileserver'"),
-])
+@pytest.mark.parametrize(
+    "href, what",
+    [
+        ("http://example.invalid/m.dae", "a http: address"),
+        ("https://example.invalid/m.dae", "a https: address"),
+        ("ftp://example.invalid/m.dae", "a ftp: address"),
+        ("HTTP://example.invalid/m.dae", "a http: address"),
+        ("file://fileserver/share/m.dae", "a file on the host 'fileserver'"),
+    ],
+)
 def test_web_hrefs_are_refused_never_fetched(tree, href, what):
     inside, _ = tree
     for kind, text in (("<Model>", model_kml("in.dae", href)), ("<NetworkLink>", model_kml("in.dae", network=[href]))):
@@ -122,10 +134,10 @@ def test_web_hrefs_are_refused_never_fetched(tree, href, what):
 
 def test_symlinks_leaving_the_folder_count_as_outside(tree, box_dae):
     inside, outside = tree
-    os.symlink(outside / "secret.dae", inside / "link.dae")        # file link to outside
-    os.symlink(outside, inside / "sub")                              # folder link to outside
-    os.symlink(outside / "nothing.dae", inside / "dangling.dae")    # link to a missing file outside
-    os.symlink(outside / "other.kml", inside / "other.kml")         # a NetworkLink target
+    os.symlink(outside / "secret.dae", inside / "link.dae")  # file link to outside
+    os.symlink(outside, inside / "sub")  # folder link to outside
+    os.symlink(outside / "nothing.dae", inside / "dangling.dae")  # link to a missing file outside
+    os.symlink(outside / "other.kml", inside / "other.kml")  # a NetworkLink target
     (inside / "mine").mkdir()
     (inside / "mine" / "real.dae").write_bytes(box_dae)
     os.symlink(inside / "mine" / "real.dae", inside / "alias.dae")  # a link that stays inside: fine
@@ -185,8 +197,14 @@ def test_kmz_links_stay_in_the_archive_or_its_folder(tree, box_dae):
     ms = list(s)
     assert [m.attributes["dae"] for m in ms] == [f"{inside / 't.kmz'}!models/m.dae"] * 2 + [str(inside / "beside.dae")]
     texts = set()
-    for href in ("../out/secret.dae", "../out/nothing.dae", str(outside / "secret.dae"), "/etc/shadow",
-                 "models/../../out/secret.dae", (outside / "secret.dae").as_uri()):
+    for href in (
+        "../out/secret.dae",
+        "../out/nothing.dae",
+        str(outside / "secret.dae"),
+        "/etc/shadow",
+        "models/../../out/secret.dae",
+        (outside / "secret.dae").as_uri(),
+    ):
         msg = refusal(kmz("models/m.dae", href))
         assert msg.startswith(f"{inside / 't.kmz'}!doc.kml: <Model> of Placemark m1") and "outside the folder" in msg
         texts.add(msg.replace(repr(href), "HREF"))
@@ -196,10 +214,13 @@ def test_kmz_links_stay_in_the_archive_or_its_folder(tree, box_dae):
 def test_refused_targets_are_never_opened(tree):
     """In a child process an audit hook fails on any open() of tmp/out and on any socket."""
     inside, outside = tree
-    cases = [model_kml("in.dae", "../out/secret.dae"), model_kml("in.dae", str(outside / "secret.dae")),
-             model_kml("in.dae", network=["../out/other.kml"]),
-             model_kml("in.dae", "http://127.0.0.1:9/m.dae"),
-             model_kml("in.dae", network=["https://127.0.0.1:9/x.kml"])]
+    cases = [
+        model_kml("in.dae", "../out/secret.dae"),
+        model_kml("in.dae", str(outside / "secret.dae")),
+        model_kml("in.dae", network=["../out/other.kml"]),
+        model_kml("in.dae", "http://127.0.0.1:9/m.dae"),
+        model_kml("in.dae", network=["https://127.0.0.1:9/x.kml"]),
+    ]
     os.symlink(outside / "secret.dae", inside / "link.dae")
     cases.append(model_kml("in.dae", "link.dae"))
     for i, text in enumerate(cases):
@@ -207,8 +228,9 @@ def test_refused_targets_are_never_opened(tree):
         p.write_text(text)
         log = audited_read(p, outside, missing="skip")
         assert log["opened"] == [] and log["network"] == [], log
-        assert log["result"].startswith("package error: ") and ("outside the folder" in log["result"]
-                                                             or "nothing is fetched" in log["result"]), log
+        assert log["result"].startswith("package error: ") and (
+            "outside the folder" in log["result"] or "nothing is fetched" in log["result"]
+        ), log
     # control: the hook does see a read of tmp/out when the folder allows it
     (outside / "ok.kml").write_text(model_kml("secret.dae"))
     log = audited_read(outside / "ok.kml", outside / "secret", missing="skip")
@@ -241,8 +263,10 @@ def test_kmz_bomb_is_refused_at_the_default_ratio_in_bounded_memory(tmp_path):
     out = run_limited(p)
     assert out["result"] == "package error", out
     limit_mb = kml_mod.KMZ_MAX_EXPANSION_RATIO * info.compress_size / 2**20
-    assert out["message"].startswith(f"{p}: KMZ member bomb.dae expands beyond {limit_mb:.0f} MB, "
-                                     f"more than 100 times its {info.compress_size} compressed bytes"), out
+    assert out["message"].startswith(
+        f"{p}: KMZ member bomb.dae expands beyond {limit_mb:.0f} MB, "
+        f"more than 100 times its {info.compress_size} compressed bytes"
+    ), out
     assert "max_member_mb=" in out["message"] and "max_expansion_ratio=" in out["message"]
     # bounded by the cap, not by the member's 1.25 GiB: the chunks read (at most the cap,
     # joined once) plus the imports (~250 MB with Open3D); 4.3 GB before
@@ -256,11 +280,13 @@ def test_kmz_member_past_the_absolute_cap(tmp_path):
     # the KML itself is a member too
     p = bomb_kmz(tmp_path / "doc.kmz", 3 * 2**20, member="doc.kml")
     assert refusal(p, max_member_mb=2, max_expansion_ratio=10**6).startswith(
-        f"{p}: KMZ member doc.kml expands beyond 2 MB (")
+        f"{p}: KMZ member doc.kml expands beyond 2 MB ("
+    )
     # the absolute cap applies whatever the ratio allows
     assert kml_mod.KMZ_MAX_MEMBER_MB == 256
     assert refusal(p, max_member_mb=0.5, max_expansion_ratio=10**9).startswith(
-        f"{p}: KMZ member doc.kml expands beyond 0.5 MB (")
+        f"{p}: KMZ member doc.kml expands beyond 0.5 MB ("
+    )
 
 
 def test_kmz_member_that_lies_about_its_size(tmp_path):
@@ -299,7 +325,7 @@ def test_kmz_member_corrupt_or_encrypted(tmp_path, box_dae):
     info = zipfile.ZipFile(p).getinfo("m.dae")
     data = bytearray(p.read_bytes())
     start = info.header_offset + 30 + len(info.filename) + len(info.extra)
-    data[start: start + 40] = b"\xff" * 40  # invalid block type
+    data[start : start + 40] = b"\xff" * 40  # invalid block type
     p.write_bytes(bytes(data))
     assert refusal(p).startswith(f"{p}!m.dae: cannot be read (Error -3 while decompressing data")  # zlib.error
     with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED) as z:

@@ -1,4 +1,5 @@
 """OBJ / PLY / OFF / STL reader: Princeton benchmark meshes and generated files."""
+
 from __future__ import annotations
 
 import time
@@ -13,6 +14,7 @@ from citymesh_seg.io import open_stream, read
 
 def _psb():
     from tests.conftest import DATA
+
     return sorted((DATA / "psb/off").glob("*.off"), key=lambda p: int(p.stem))
 
 
@@ -20,8 +22,8 @@ def off_arrays(path):
     """(vertices, faces) of a triangle OFF file, parsed independently of the reader."""
     lines = path.read_text().split("\n")
     nv, nf = map(int, lines[1].split()[:2])
-    v = np.loadtxt(lines[2:2 + nv], dtype=np.float64).reshape(-1, 3)
-    f = np.loadtxt(lines[2 + nv:2 + nv + nf], dtype=np.int64).reshape(nf, -1)
+    v = np.loadtxt(lines[2 : 2 + nv], dtype=np.float64).reshape(-1, 3)
+    f = np.loadtxt(lines[2 + nv : 2 + nv + nf], dtype=np.int64).reshape(nf, -1)
     assert (f[:, 0] == 3).all()
     return v, f[:, 1:4]
 
@@ -39,15 +41,14 @@ def test_all_19_psb_meshes_match_their_seg_files(data_dir):
         assert s.meta["format"] == "Mesh" and s.meta["subformat"] == "OFF"
 
 
-@pytest.mark.parametrize("path", _psb()[:: 6], ids=lambda p: p.name)
+@pytest.mark.parametrize("path", _psb()[::6], ids=lambda p: p.name)
 def test_psb_faces_in_file_order(path):
     v, f = off_arrays(path)
     (m,) = list(read(path))
     np.testing.assert_array_equal(m.faces, f)
     np.testing.assert_allclose(m.real_vertices, v, atol=1e-12)
     np.testing.assert_array_equal(m.face_polygon, np.arange(len(f)))
-    assert len(m.polygons) == len(f) and all(isinstance(p, SourcePolygon) and p.id is None
-                                             for p in m.polygons[:10])
+    assert len(m.polygons) == len(f) and all(isinstance(p, SourcePolygon) and p.id is None for p in m.polygons[:10])
     k = len(f) // 2
     np.testing.assert_allclose(m.polygons[k].rings[0], m.vertices[f[k]])
 
@@ -65,15 +66,17 @@ def test_largest_psb_mesh_is_fast(data_dir):
 
 def test_obj_polygons_negative_indices_and_order(tmp_path):
     p = tmp_path / "house.obj"
-    p.write_text("# a box with a quad floor\n"
-                 "o house\n"
-                 "v 500000.25 5700000.5 10\nv 500004.25 5700000.5 10\nv 500004.25 5700003.5 10\n"
-                 "v 500000.25 5700003.5 10\n"
-                 "vt 0 0\nvn 0 0 -1\n"
-                 "f 1/1/1 4/1/1 3/1/1 2/1/1\n"
-                 "v 500002.25 5700002 13.5\n"
-                 "f -5 -4 -1\n"       # 1 2 5
-                 "f 2//1 3//1 5//1\n")
+    p.write_text(
+        "# a box with a quad floor\n"
+        "o house\n"
+        "v 500000.25 5700000.5 10\nv 500004.25 5700000.5 10\nv 500004.25 5700003.5 10\n"
+        "v 500000.25 5700003.5 10\n"
+        "vt 0 0\nvn 0 0 -1\n"
+        "f 1/1/1 4/1/1 3/1/1 2/1/1\n"
+        "v 500002.25 5700002 13.5\n"
+        "f -5 -4 -1\n"  # 1 2 5
+        "f 2//1 3//1 5//1\n"
+    )
     s = open_stream(p)
     (m,) = list(s)
     assert s.meta["subformat"] == "OBJ"
@@ -110,8 +113,12 @@ def test_bad_truncated_off(tmp_path, data_dir):
 
 
 def test_bad_empty_and_junk(tmp_path):
-    for name, data in [("empty.off", b""), ("junk.ply", b"hello"), ("junk.stl", b"\x00" * 10),
-                       ("junk.obj", b"nothing here\n")]:
+    for name, data in [
+        ("empty.off", b""),
+        ("junk.ply", b"hello"),
+        ("junk.stl", b"\x00" * 10),
+        ("junk.obj", b"nothing here\n"),
+    ]:
         p = tmp_path / name
         p.write_bytes(data)
         with pytest.raises(InputError, match=name):
@@ -130,10 +137,12 @@ def test_bad_face_index(tmp_path):
 
 
 def test_bad_obj_lines(tmp_path):
-    cases = {"two.obj": ("v 0 0 0\nv 1 0 0\nf 1 2\n", "2 vertices"),
-             "zero.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "start at 1"),
-             "word.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf a b c\n", "not integers"),
-             "nan.obj": ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "not finite")}
+    cases = {
+        "two.obj": ("v 0 0 0\nv 1 0 0\nf 1 2\n", "2 vertices"),
+        "zero.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "start at 1"),
+        "word.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf a b c\n", "not integers"),
+        "nan.obj": ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "not finite"),
+    }
     for name, (text, msg) in cases.items():
         p = tmp_path / name
         p.write_text(text)

@@ -2,6 +2,7 @@
 anything is allocated (Open3D reserves the memory a header asks for: a 44-byte OFF
 header announcing 10^8 vertices made it allocate 2.5 GB, 2*10^9 gave
 ``MemoryError: std::bad_alloc``)."""
+
 from __future__ import annotations
 
 import struct
@@ -9,15 +10,16 @@ import struct
 import numpy as np
 import pytest
 
-from ..support import read_limited
-
 from citymesh_seg.errors import InputError
 from citymesh_seg.io import read
 
+from ..support import read_limited
 
 TRI = "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
-PLY_HEAD = ("ply\nformat {fmt} 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
-            "element face {nf}\nproperty list uchar int vertex_indices\nend_header\n")
+PLY_HEAD = (
+    "ply\nformat {fmt} 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
+    "element face {nf}\nproperty list uchar int vertex_indices\nend_header\n"
+)
 
 
 def _bombs(tmp_path) -> dict:
@@ -29,8 +31,8 @@ def _bombs(tmp_path) -> dict:
         p.write_bytes(data if isinstance(data, bytes) else data.encode())
         out[name] = (p, count)
 
-    put("v1e8.off", f"OFF\n{10**8} 1 0\n" + TRI, 10**8)                 # the 44-byte header of the issue
-    put("v2e9.off", f"OFF\n{2 * 10**9} 1 0\n" + TRI, 2 * 10**9)         # std::bad_alloc today
+    put("v1e8.off", f"OFF\n{10**8} 1 0\n" + TRI, 10**8)  # the 44-byte header of the issue
+    put("v2e9.off", f"OFF\n{2 * 10**9} 1 0\n" + TRI, 2 * 10**9)  # std::bad_alloc today
     put("f1e8.off", f"# comment\nOFF\n3 {10**8} 0\n" + TRI, 10**8)
     put("v1e8.ply", PLY_HEAD.format(fmt="ascii", nv=10**8, nf=1) + TRI, 10**8)
     put("v2e9.ply", PLY_HEAD.format(fmt="ascii", nv=2 * 10**9, nf=1) + TRI, 2 * 10**9)
@@ -57,8 +59,9 @@ def test_header_bomb_ends_with_package_error_under_1gb_address_space(tmp_path, n
     assert out["maxrss_mb"] < 600, out  # open3d + the package are ~240 MB; nothing was reserved
 
 
-@pytest.mark.parametrize("name", ["v1e8.off", "v2e9.off", "f1e8.off", "v1e8.ply", "v2e9.ply", "v1e8_bin.ply",
-                                  "t4e9.stl"])
+@pytest.mark.parametrize(
+    "name", ["v1e8.off", "v2e9.off", "f1e8.off", "v1e8.ply", "v2e9.ply", "v1e8_bin.ply", "t4e9.stl"]
+)
 def test_header_counts_checked_against_size(tmp_path, name):
     path, count = _bombs(tmp_path)[name]
     with pytest.raises(InputError) as ei:

@@ -1,4 +1,5 @@
 """CityGML / CityJSON / seg export of segmentations: schema-valid, round trips."""
+
 from __future__ import annotations
 
 import json
@@ -8,6 +9,8 @@ import pytest
 from lxml import etree
 
 import citymesh_seg as cms
+from citymesh_seg.classify import classify
+from citymesh_seg.io.segfile import read_seg
 
 
 def assert_same_polygon_classes(a_mesh, a_classes, b_mesh, b_classes):
@@ -21,8 +24,6 @@ def assert_same_polygon_classes(a_mesh, a_classes, b_mesh, b_classes):
     assert d.max() < 1e-3
     assert len(set(idx)) == len(cb)
     assert [str(c) for c in np.asarray(a_classes)[idx]] == [str(c) for c in b_classes]
-from citymesh_seg.classify import classify
-from citymesh_seg.io.segfile import read_seg
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +32,12 @@ def schemas(citygml_schemas):
     return citygml_schemas
 
 
-SOURCES = ["citygml/berlin/berlin_open_data_sample_data.citygml", "citygml/plateau/52397519_bldg_6697_op.gml",
-           "cityjson/zurich/zurich_subset_lod2.json", "collada/cityengine/virtualCity.dae"]
+SOURCES = [
+    "citygml/berlin/berlin_open_data_sample_data.citygml",
+    "citygml/plateau/52397519_bldg_6697_op.gml",
+    "cityjson/zurich/zurich_subset_lod2.json",
+    "collada/cityengine/virtualCity.dae",
+]
 
 
 @pytest.mark.parametrize("version", ["2.0", "3.0"])
@@ -55,7 +60,7 @@ def test_citygml_export_validates_and_round_trips(data_dir, tmp_path, schemas, n
         pc, _ = seg.polygon_classes()
         # coordinates are written in mm: a sliver that rounds to zero area is reported on re-reading
         assert len(b.polygons) + len(b.skipped) == len(seg.mesh.polygons)
-        if version == "2.0" and b.attributes["lod"] < 2:   # 2.0 has no LoD 0/1 thematic surfaces
+        if version == "2.0" and b.attributes["lod"] < 2:  # 2.0 has no LoD 0/1 thematic surfaces
             assert all(p.truth is None for p in b.polygons)
         elif not (b.source_crs is not None and cms.georef.is_geographic(b.source_crs)):
             assert_same_polygon_classes(seg.mesh, pc, b, [p.truth for p in b.polygons])
@@ -104,8 +109,12 @@ def test_cityjson_export_semantics(data_dir, tmp_path):
         for g in obj.get("geometry", []):
             sem = g["semantics"]
             assert len(sem["values"]) == len(g["boundaries"])
-            assert {s["type"] for s in sem["surfaces"]} <= {"RoofSurface", "WallSurface", "GroundSurface",
-                                                           "OuterCeilingSurface"}
+            assert {s["type"] for s in sem["surfaces"]} <= {
+                "RoofSurface",
+                "WallSurface",
+                "GroundSurface",
+                "OuterCeilingSurface",
+            }
     back = list(cms.read(out))
     for seg, b in zip(segs, back):
         assert_same_polygon_classes(seg.mesh, seg.polygon_classes()[0], b, [p.truth for p in b.polygons])
@@ -150,12 +159,15 @@ def test_cli_citygml_version(sample_dir, tmp_path, schemas, capsys):
     assert "--citygml-version does not apply to GeoPackage output" in capsys.readouterr().err and not bad.exists()
 
 
-@pytest.mark.parametrize("flags, out, words", [
-    (["--level", "face"], "x.gml", "--level does not apply to CityGML output"),
-    (["--level", "face"], "x.city.json", "--level does not apply to CityJSON output"),
-    (["--to-crs", "EPSG:4326"], "x.dae", "--to-crs does not apply to Collada output"),
-    (["--attributes"], "x.seg", "--attributes does not apply to seg output"),
-])
+@pytest.mark.parametrize(
+    "flags, out, words",
+    [
+        (["--level", "face"], "x.gml", "--level does not apply to CityGML output"),
+        (["--level", "face"], "x.city.json", "--level does not apply to CityJSON output"),
+        (["--to-crs", "EPSG:4326"], "x.dae", "--to-crs does not apply to Collada output"),
+        (["--attributes"], "x.seg", "--attributes does not apply to seg output"),
+    ],
+)
 def test_output_flags_of_another_format_are_refused_before_reading(sample_dir, tmp_path, capsys, flags, out, words):
     """Each writer takes only its own options: a flag meant for another format is an
     error naming the formats it applies to, given before anything is segmented."""
@@ -170,8 +182,12 @@ def test_output_flags_of_another_format_are_refused_before_reading(sample_dir, t
 
 def test_save_refuses_an_option_the_writer_does_not_take(sample_dir, tmp_path):
     meshes = list(cms.read(str(sample_dir / "neighbourhood.gml")))[:1]
-    for out, option in (("a.gml", {"level": "face"}), ("a.city.json", {"levle": "x"}),
-                        ("a.gpkg", {"version": "3.0"}), ("a.seg", {"to_crs": "EPSG:25832"})):
+    for out, option in (
+        ("a.gml", {"level": "face"}),
+        ("a.city.json", {"levle": "x"}),
+        ("a.gpkg", {"version": "3.0"}),
+        ("a.seg", {"to_crs": "EPSG:25832"}),
+    ):
         with pytest.raises(ValueError, match=f"takes no option {next(iter(option))}; its options"):
             cms.save(meshes, str(tmp_path / out), **option)
     assert list(tmp_path.iterdir()) == []

@@ -1,4 +1,5 @@
 """GeoPackage / GeoJSON / FlatGeobuf export of segmentations."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,9 +36,11 @@ def test_layers_crs_type_and_areas(berlin, tmp_path, suffix, level):
     assert set(COLUMNS) <= set(g.columns)
     # one feature per (segment, class), (polygon piece, class) or face; classify() without
     # labels makes one segment per source polygon, some of whose faces have two classes
-    expect = {"segment": sum(len(set(zip(s.labels, s.classes))) for s in berlin),
-              "polygon": sum(len(set(zip(s.mesh.face_polygon, s.labels, s.classes))) for s in berlin),
-              "face": sum(s.mesh.n_faces for s in berlin)}[level]
+    expect = {
+        "segment": sum(len(set(zip(s.labels, s.classes))) for s in berlin),
+        "polygon": sum(len(set(zip(s.mesh.face_polygon, s.labels, s.classes))) for s in berlin),
+        "face": sum(s.mesh.n_faces for s in berlin),
+    }[level]
     assert len(g) == expect and expect >= (1125 if level != "face" else 4879)
     assert g["surface_id"].is_unique
     # per building the rows sum to the building's area
@@ -105,7 +108,7 @@ def test_pieces_of_a_polygon_out_of_plane_keep_their_vertices(data_dir, tmp_path
     m = next(cms.read(data_dir / "citygml/lyon/LYON_1ER_BATI_2015_small_house.gml"))
     poly = m.polygons[0]
     assert poly.planarity > 0.02 and (m.face_polygon == 0).sum() == 2
-    seg = classify(m, np.arange(m.n_faces))          # every triangle its own segment
+    seg = classify(m, np.arange(m.n_faces))  # every triangle its own segment
     out = tmp_path / "lyon.gpkg"
     cms.save([seg], out, level="polygon")
     g = gpd.read_file(out)
@@ -142,6 +145,7 @@ def test_geographic_input_written_back_in_its_crs_or_to_crs(data_dir, tmp_path):
 
 def test_never_overwrites_input(data_dir, tmp_path):
     import shutil
+
     src = tmp_path / "in.gpkg"
     shutil.copy(data_dir / "citygml/sig3d/v2/Building_LOD2-EPSG25832.gml", tmp_path / "x.gml")
     m = next(cms.read(tmp_path / "x.gml"))
@@ -168,7 +172,10 @@ def test_one_layer_one_crs_for_buildings_from_two_crs(data_dir, sample_dir, tmp_
 
 def test_polygon_level_planar_on_berlin(data_dir, tmp_path):
     from citymesh_seg.pipeline import segment_mesh
-    segs = [segment_mesh(m, "planar") for m in cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml")]
+
+    segs = [
+        segment_mesh(m, "planar") for m in cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml")
+    ]
     out = tmp_path / "p.gpkg"
     cms.save(segs, out, level="polygon")
     g = gpd.read_file(out)
@@ -186,7 +193,7 @@ def test_a_mesh_as_read_is_a_layer_with_the_files_classes(data_dir, tmp_path):
     meshes = list(cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"))
     out = tmp_path / "asread.gpkg"
     cms.save(meshes, out, level="polygon")
-    cms.save(meshes[0], tmp_path / "one.geojson")           # a single mesh too
+    cms.save(meshes[0], tmp_path / "one.geojson")  # a single mesh too
     g = pyogrio.read_dataframe(out)
     assert len(g) == sum(len(m.polygons) for m in meshes)
     want = {}

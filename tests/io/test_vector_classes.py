@@ -1,5 +1,6 @@
 """GIS layers say what the classification found: the layer's area per class equals the
 faces' area per class, on every labeled file in ../shared/data (kmeans++, the default)."""
+
 from __future__ import annotations
 
 import logging
@@ -7,6 +8,7 @@ import logging
 import numpy as np
 import pyogrio
 import pytest
+import shapely
 
 import citymesh_seg as cms
 from citymesh_seg import georef
@@ -15,8 +17,6 @@ from citymesh_seg.polygons import _ring_newell_vectors
 from citymesh_seg.sample_data import neighbourhood
 
 from ..support import class_areas
-
-import shapely
 
 #: at most this many labeled buildings per file (spread over the file) keep the test fast
 PER_FILE = 40
@@ -30,7 +30,7 @@ def _model_files(data):
 
 def _labeled(path):
     """The labeled buildings of a file (those with semantic surfaces), at most PER_FILE, evenly spread."""
-    logging.disable(logging.WARNING)   # "no CRS in the file" is expected for some of them
+    logging.disable(logging.WARNING)  # "no CRS in the file" is expected for some of them
     try:
         meshes = [m for m in cms.read(path) if m.truth is not None]
     finally:

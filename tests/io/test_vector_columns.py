@@ -1,4 +1,5 @@
 """Layer columns type / parent_id / lod, and the input's own attributes (attributes=True)."""
+
 from __future__ import annotations
 
 import json
@@ -24,7 +25,7 @@ def test_type_parent_and_lod_columns(bag, tmp_path):
     out = tmp_path / "bag.gpkg"
     cms.save(bag, out)
     info = pyogrio.read_info(out)
-    assert list(info["fields"]) == COLUMNS          # no attribute columns unless asked
+    assert list(info["fields"]) == COLUMNS  # no attribute columns unless asked
     g = pyogrio.read_dataframe(out)
     meshes = {s.mesh.id: s.mesh for s in bag}
     for bid, rows in g.groupby("building_id"):
@@ -45,7 +46,7 @@ def test_bag_attributes_as_typed_columns(bag, tmp_path, suffix):
     cms.save(bag, out, attributes=True)
     info = pyogrio.read_info(out)
     fields = dict(zip(info["fields"], info["dtypes"]))
-    assert list(info["fields"])[:len(COLUMNS)] == COLUMNS
+    assert list(info["fields"])[: len(COLUMNS)] == COLUMNS
     # numbers stay numbers, booleans booleans, strings strings
     assert fields["oorspronkelijkbouwjaar"].startswith("int") and fields["gid"].startswith("int")
     assert fields["h_dak_50p"] == "float64" and fields["rmse_lod22"] == "float64"
@@ -84,11 +85,15 @@ def test_attribute_named_like_a_column_gets_the_prefix(data_dir, tmp_path):
 def test_mixed_nested_and_clashing_attributes(bag):
     """Mixed types become strings, nested values JSON, clashing names attr_<name>."""
     a, b, c = (s.mesh for s in bag[:3])
-    given = [{"class": "house", "Area": 5, "height": 3, "tags": ["a", "b"], "mixed": 1, "obj": {"k": 1}},
-             {"height": 3.5, "mixed": "one", "obj": {"k": [2]}},
-             {"attr_class": "clash", "mixed": True}]
-    segs = [classify(m.replace(attributes={**m.attributes, "attributes": d, "parent_attributes": {}}))
-            for m, d in zip((a, b, c), given)]
+    given = [
+        {"class": "house", "Area": 5, "height": 3, "tags": ["a", "b"], "mixed": 1, "obj": {"k": 1}},
+        {"height": 3.5, "mixed": "one", "obj": {"k": [2]}},
+        {"attr_class": "clash", "mixed": True},
+    ]
+    segs = [
+        classify(m.replace(attributes={**m.attributes, "attributes": d, "parent_attributes": {}}))
+        for m, d in zip((a, b, c), given)
+    ]
     gdf = to_geodataframe(segs, attributes=True)
     extra = [col for col in gdf.columns if col not in COLUMNS and col != "geometry"]
     # "attr_class" is an attribute's own name: it keeps it, and "class" becomes attr_class_2
@@ -108,4 +113,5 @@ def test_mixed_nested_and_clashing_attributes(bag):
 
 def pd_isna(v) -> bool:
     import pandas as pd
+
     return bool(pd.isna(v))

@@ -1,4 +1,5 @@
 """GIS layers from every reader, their CRS, layer names, GeoPackage version and RFC 7946 GeoJSON."""
+
 from __future__ import annotations
 
 import json
@@ -17,7 +18,7 @@ from citymesh_seg.cli import main
 from citymesh_seg.io.vector import to_geodataframe
 
 SUFFIXES = [".gpkg", ".geojson", ".fgb"]
-GPKG_APPLICATION_ID = 0x47504B47          # "GPKG"
+GPKG_APPLICATION_ID = 0x47504B47  # "GPKG"
 
 
 def _epsg(info) -> int | None:
@@ -46,7 +47,7 @@ def test_collada_cli_writes_every_gis_format_in_the_utm_zone(sample_dir, tmp_pat
     pts = shapely.get_coordinates(g.geometry.values, include_z=True)
     np.testing.assert_allclose(pts.min(axis=0), lo, atol=1e-6)
     np.testing.assert_allclose(pts.max(axis=0), hi, atol=1e-6)
-    assert 500 < lo[2] < 501         # the model's altitude (500.48 m above the ellipsoid)
+    assert 500 < lo[2] < 501  # the model's altitude (500.48 m above the ellipsoid)
 
 
 def _reader_samples(sample_dir, data_dir):
@@ -62,7 +63,7 @@ def _reader_samples(sample_dir, data_dir):
 @pytest.mark.parametrize("reader", ["CityGML", "CityJSON", "Collada", "KML", "Mesh"])
 def test_every_reader_sample_through_every_gis_writer(sample_dir, data_dir, tmp_path, reader, caplog):
     path, epsg = _reader_samples(sample_dir, data_dir)[reader]
-    logging.disable(logging.WARNING)            # "no CRS in the file" for the mesh
+    logging.disable(logging.WARNING)  # "no CRS in the file" for the mesh
     try:
         segs = [classify(m) for m in cms.read(path)]
     finally:
@@ -102,8 +103,7 @@ def test_geojson_and_flatgeobuf_layers_named_after_the_file(segs, tmp_path, suff
 
 def _gpkg_header(path):
     with sqlite3.connect(path) as con:
-        return (con.execute("PRAGMA application_id").fetchone()[0],
-                con.execute("PRAGMA user_version").fetchone()[0])
+        return (con.execute("PRAGMA application_id").fetchone()[0], con.execute("PRAGMA user_version").fetchone()[0])
 
 
 def test_geopackage_is_version_1_3_unless_asked(segs, tmp_path):
@@ -148,8 +148,13 @@ def test_geojson_in_wgs84_is_rfc7946_and_keeps_every_point(data_dir, tmp_path, t
     assert seen.sum() > 100 and shapely.is_ccw(ext[seen]).all()
 
 
-@pytest.mark.parametrize("source, epsg", [("citygml/berlin/berlin_open_data_sample_data.citygml", 25833),
-                                          ("citygml/plateau/52397519_bldg_6697_op.gml", 6697)])
+@pytest.mark.parametrize(
+    "source, epsg",
+    [
+        ("citygml/berlin/berlin_open_data_sample_data.citygml", 25833),
+        ("citygml/plateau/52397519_bldg_6697_op.gml", 6697),
+    ],
+)
 def test_geojson_in_other_crs_keeps_the_crs_member(data_dir, tmp_path, source, epsg):
     segs = [classify(m) for m in cms.read(data_dir / source)]
     out = tmp_path / "o.geojson"
@@ -159,5 +164,9 @@ def test_geojson_in_other_crs_keeps_the_crs_member(data_dir, tmp_path, source, e
     assert _epsg(pyogrio.read_info(out)) == epsg
     # full precision (not RFC 7946's 7 decimals)
     ref = to_geodataframe(segs)
-    np.testing.assert_allclose(shapely.get_coordinates(pyogrio.read_dataframe(out).geometry.values, include_z=True),
-                               shapely.get_coordinates(ref.geometry.values, include_z=True), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        shapely.get_coordinates(pyogrio.read_dataframe(out).geometry.values, include_z=True),
+        shapely.get_coordinates(ref.geometry.values, include_z=True),
+        rtol=0,
+        atol=1e-9,
+    )

@@ -1,6 +1,7 @@
 """One id rule for the XML writers (io/xmlids.py): ids that collide after sanitizing
 ("a b" and "a_b") get suffixes, so CityGML stays schema-valid and COLLADA references
 stay unambiguous."""
+
 from __future__ import annotations
 
 import re
@@ -27,8 +28,9 @@ def box(bid, k, poly_ids=(None,) * 6):
     p += [500000.0 + 3 * k, 5400000.0, 100.0]
     quads = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
     cls = ["GroundSurface", "RoofSurface"] + ["WallSurface"] * 4
-    return BuildingMesh.from_polygons(bid, [SourcePolygon(pid, (p[q],), truth=c)
-                                            for pid, q, c in zip(poly_ids, quads, cls)], crs=CRS)
+    return BuildingMesh.from_polygons(
+        bid, [SourcePolygon(pid, (p[q],), truth=c) for pid, q, c in zip(poly_ids, quads, cls)], crs=CRS
+    )
 
 
 def ids_of(doc) -> list:
@@ -36,8 +38,15 @@ def ids_of(doc) -> list:
 
 
 def test_xml_id_rule():
-    assert [xml_id(s) for s in ("a b", "a_b", "1x", "", "é-1", "_x", "x.y-z")] == \
-        ["a_b", "a_b", "id_1x", "id_", "_-1", "_x", "x.y-z"]
+    assert [xml_id(s) for s in ("a b", "a_b", "1x", "", "é-1", "_x", "x.y-z")] == [
+        "a_b",
+        "a_b",
+        "id_1x",
+        "id_",
+        "_-1",
+        "_x",
+        "x.y-z",
+    ]
     ids = XmlIds(["Scene"])
     taken = [ids.take(s) for s in ["Scene", *COLLIDING, "a b"]]
     assert taken == ["Scene_2", "a_b", "a_b_2", "a_b_2_2", "id_1", "id_1_2", "a_b_3", "a_b_4"]
@@ -73,10 +82,20 @@ def test_collada_ids_unique_and_references_resolve(tmp_path):
     ids = ids_of(doc)
     assert len(ids) == len(set(ids)) and all(NCNAME.match(i) for i in ids)
     by_id = {el.get("id"): el for el in doc.iter() if el.get("id")}
-    refs = [(el, v[1:]) for el in doc.iter() for k, v in el.attrib.items()
-            if k in ("url", "source", "target") and v.startswith("#")]
-    kinds = {"instance_geometry": "geometry", "instance_effect": "effect", "instance_material": "material",
-             "instance_visual_scene": "visual_scene", "input": ("source", "vertices"), "accessor": "float_array"}
+    refs = [
+        (el, v[1:])
+        for el in doc.iter()
+        for k, v in el.attrib.items()
+        if k in ("url", "source", "target") and v.startswith("#")
+    ]
+    kinds = {
+        "instance_geometry": "geometry",
+        "instance_effect": "effect",
+        "instance_material": "material",
+        "instance_visual_scene": "visual_scene",
+        "input": ("source", "vertices"),
+        "accessor": "float_array",
+    }
     for el, ref in refs:
         want = kinds[etree.QName(el).localname]
         assert etree.QName(by_id[ref]).localname in (want if isinstance(want, tuple) else (want,)), ref
@@ -87,5 +106,6 @@ def test_collada_ids_unique_and_references_resolve(tmp_path):
     assert [m.id for m in back] == names
     classes = ["GroundSurface", "RoofSurface", "WallSurface"]
     assert [sorted(set(m.truth.tolist())) for m in back] == [classes] * len(names)
-    assert all(np.allclose(b.real_vertices.min(axis=0), m.real_vertices.min(axis=0), atol=1e-3)
-               for b, m in zip(back, meshes))
+    assert all(
+        np.allclose(b.real_vertices.min(axis=0), m.real_vertices.min(axis=0), atol=1e-3) for b, m in zip(back, meshes)
+    )

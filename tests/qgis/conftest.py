@@ -5,6 +5,7 @@ Without an importable ``qgis`` the QGIS tests are skipped with a message saying
 why -- unless ``CITYMESH_REQUIRE_QGIS=1`` (set by ``make test`` whenever QGIS is
 installed) or ``CI`` is set: then they fail.
 """
+
 from __future__ import annotations
 
 import os
@@ -24,13 +25,14 @@ PLUGIN_NAME = "citymesh_seg_qgis"
 SAMPLE_GML = ROOT / "sample_data" / "neighbourhood.gml"
 SHARED = Path(os.environ.get("CITYMESH_SHARED", ROOT.parent / "shared")).resolve()
 BERLIN = SHARED / "data" / "citygml" / "berlin" / "berlin_open_data_sample_data.citygml"
-QGIS_PLUGINS = Path("/usr/share/qgis/python/plugins")      # Debian: processing lives here
+QGIS_PLUGINS = Path("/usr/share/qgis/python/plugins")  # Debian: processing lives here
 
 REQUIRED = os.environ.get("CITYMESH_REQUIRE_QGIS") == "1" or bool(os.environ.get("CI"))
 try:
     import qgis.core  # noqa: F401
+
     QGIS_ERROR = None
-except Exception as exc:          # ImportError, or a broken binding
+except Exception as exc:  # ImportError, or a broken binding
     QGIS_ERROR = exc
 
 #: test modules that need no QGIS (they run, and check things, everywhere)
@@ -40,9 +42,11 @@ if QGIS_ERROR is not None:
 
 
 def qgis_missing_message() -> str:
-    return (f"QGIS cannot be imported by {sys.executable} ({QGIS_ERROR!r}): the QGIS plugin tests need "
-            f"Debian's QGIS (apt-get install --no-install-recommends qgis python3-qgis qgis-providers) and "
-            f"the venv made by `make qgis-venv` (build/qgis-venv); `make test` does both on Debian")
+    return (
+        f"QGIS cannot be imported by {sys.executable} ({QGIS_ERROR!r}): the QGIS plugin tests need "
+        f"Debian's QGIS (apt-get install --no-install-recommends qgis python3-qgis qgis-providers) and "
+        f"the venv made by `make qgis-venv` (build/qgis-venv); `make test` does both on Debian"
+    )
 
 
 def qgis_process_exe() -> str | None:
@@ -62,6 +66,7 @@ def pythonpath_for_qgis(*first) -> str:
     root goes first (unless ``first`` replaces it).
     """
     import sysconfig
+
     paths = [str(p) for p in first] if first else [str(ROOT)]
     paths += [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
     return os.pathsep.join(dict.fromkeys(paths))
@@ -75,6 +80,7 @@ def qgis_app(tmp_path_factory):
             pytest.fail(qgis_missing_message())
         pytest.skip(qgis_missing_message())
     from qgis.core import QgsApplication
+
     profile = tmp_path_factory.mktemp("qgis-profile")
     app = QgsApplication.instance()
     if app is None:
@@ -83,6 +89,7 @@ def qgis_app(tmp_path_factory):
     if str(QGIS_PLUGINS) not in sys.path and QGIS_PLUGINS.is_dir():
         sys.path.append(str(QGIS_PLUGINS))
     from processing.core.Processing import Processing
+
     Processing.initialize()
     yield app
     # no exitQgis(): tearing QGIS down while Python still holds layers can crash the interpreter
@@ -101,6 +108,7 @@ class FakeIface:
 
     def __init__(self):
         from qgis.PyQt.QtWidgets import QMainWindow
+
         self.window = QMainWindow()
         self.plugin_menu, self.vector_menu, self.toolbar = [], [], []
         self.bar = FakeMessageBar()
@@ -135,6 +143,7 @@ def plugin_module(qgis_app):
     if str(PLUGIN_DIR) not in sys.path:
         sys.path.insert(0, str(PLUGIN_DIR))
     import citymesh_seg_qgis
+
     return citymesh_seg_qgis
 
 
@@ -153,8 +162,10 @@ def plugin(plugin_module):
 @pytest.fixture(scope="session")
 def berlin() -> Path:
     if not BERLIN.is_file():
-        msg = (f"the shared test data is expected at {BERLIN.parents[2]} (make test SHARED=/path/to/shared, "
-               f"or CITYMESH_SHARED=/path/to/shared for pytest)")
+        msg = (
+            f"the shared test data is expected at {BERLIN.parents[2]} (make test SHARED=/path/to/shared, "
+            f"or CITYMESH_SHARED=/path/to/shared for pytest)"
+        )
         if os.environ.get("CI"):
             pytest.fail(msg)
         pytest.skip(msg)
@@ -164,4 +175,5 @@ def berlin() -> Path:
 @pytest.fixture
 def feedback():
     from qgis.core import QgsProcessingFeedback
+
     return QgsProcessingFeedback()

@@ -1,4 +1,5 @@
 """Cancel through the feedback object: the run stops early and leaves no output behind."""
+
 from __future__ import annotations
 
 import pytest
@@ -45,6 +46,7 @@ class CancelingFeedback(QgsProcessingFeedback):
 
 def run(params, feedback):
     import processing
+
     with pytest.raises(QgsProcessingException) as err:
         processing.run("citymesh_seg:segment", params, feedback=feedback)
     assert "Canceled" in str(err.value)
@@ -58,7 +60,7 @@ def leftovers(tmp_path):
 def test_cancel_between_buildings(plugin, tmp_path):
     fb = CancelingFeedback(lambda kind, v: kind == "info" and str(v).startswith("building 3/"))
     run({"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
-    assert len(fb.buildings_started()) == 3          # of 15: it stopped at once
+    assert len(fb.buildings_started()) == 3  # of 15: it stopped at once
     assert max(fb.progresses) < 50
     assert leftovers(tmp_path) == []
 
@@ -66,8 +68,10 @@ def test_cancel_between_buildings(plugin, tmp_path):
 def test_cancel_inside_a_segmentation(plugin, tmp_path):
     """Canceled while the first building is being segmented: the segmenter's own progress
     callback stops it, before the second building starts."""
+
     def inside_first(kind, v):
         return kind == "debug" and str(v).startswith("bldg_01: ") and "segments" not in str(v)
+
     fb = CancelingFeedback(inside_first)
     run({"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
     assert len(fb.buildings_started()) == 1
@@ -86,7 +90,7 @@ def test_cancel_while_reading(plugin, tmp_path, berlin):
 def test_cancel_while_writing_removes_the_file(plugin, tmp_path):
     """Canceled once features are being written (face level: thousands): the file goes away."""
     out = tmp_path / "faces.gpkg"
-    fb = CancelingFeedback(lambda kind, v: kind == "progress" and v > 90.0)   # 0-90 %: segmenting
+    fb = CancelingFeedback(lambda kind, v: kind == "progress" and v > 90.0)  # 0-90 %: segmenting
     run({"INPUT": [str(SAMPLE_GML)], "LEVEL": 2, "OUTPUT": str(out)}, fb)
     assert len(fb.buildings_started()) == 15
     assert "building the face layer" in fb.texts
@@ -96,10 +100,12 @@ def test_cancel_while_writing_removes_the_file(plugin, tmp_path):
 
 def test_cancel_export_writes_nothing(plugin, tmp_path):
     import processing
+
     fb = CancelingFeedback(lambda kind, v: kind == "info" and str(v).startswith("building 2/"))
     with pytest.raises(QgsProcessingException, match="Canceled"):
-        processing.run("citymesh_seg:export", {"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "x.gml")},
-                       feedback=fb)
+        processing.run(
+            "citymesh_seg:export", {"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "x.gml")}, feedback=fb
+        )
     assert leftovers(tmp_path) == []
 
 
@@ -108,7 +114,6 @@ def test_cancel_stops_the_worker_processes(plugin, tmp_path, berlin):
     import multiprocessing
 
     fb = CancelingFeedback(lambda kind, v: kind == "progress" and v > 0)
-    run({"INPUT": [str(SAMPLE_GML), str(berlin), str(SAMPLE_GML)], "JOBS": 2,
-         "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
+    run({"INPUT": [str(SAMPLE_GML), str(berlin), str(SAMPLE_GML)], "JOBS": 2, "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
     assert not multiprocessing.active_children()
     assert leftovers(tmp_path) == []

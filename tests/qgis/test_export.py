@@ -1,4 +1,5 @@
 """citymesh_seg:export: models to CityGML / CityJSON with semantic surfaces."""
+
 from __future__ import annotations
 
 from collections import Counter
@@ -13,11 +14,13 @@ DAE = ROOT / "sample_data" / "neighbourhood.dae"
 
 def export(params, feedback=None):
     import processing
+
     return processing.run("citymesh_seg:export", params, feedback=feedback)
 
 
 def classes_of(path):
     import citymesh_seg as cms
+
     meshes = list(cms.read(str(path)))
     return meshes, Counter(p.truth for m in meshes for p in m.polygons)
 
@@ -34,12 +37,14 @@ def test_collada_gets_semantic_surfaces(plugin, tmp_path, suffix):
     assert sum(classes.values()) == sum(len(m.polygons) for m in meshes)
     assert classes[""] == 0, "every polygon has a class"
     from citymesh_seg.api import segment_files
+
     results, _ = segment_files([DAE], "kmeans++", random_state=0)
     assert classes == Counter(c for r in results for c in r.polygon_classes()[0])
 
 
 def test_export_target_crs(plugin, tmp_path):
     import citymesh_seg as cms
+
     out = tmp_path / "wgs84.gml"
     export({"INPUT": [str(SAMPLE_GML)], "TARGET_CRS": "EPSG:4326", "OUTPUT": str(out)})
     meshes = list(cms.read(str(out)))

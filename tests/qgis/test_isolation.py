@@ -1,5 +1,6 @@
 """The package never imports qgis; the plugin imports only the public citymesh_seg API;
 CityGML, CityJSON and Collada work without open3d. (No QGIS needed to run these.)"""
+
 from __future__ import annotations
 
 import ast
@@ -31,12 +32,14 @@ sys.meta_path.insert(0, _Block(BLOCKED))
 def run_blocked(blocked: list[str], code: str, tmp_path=None) -> subprocess.CompletedProcess:
     """Run ``code`` in a fresh interpreter where importing ``blocked`` fails."""
     src = f"BLOCKED = {blocked!r}\n" + BLOCKER + textwrap.dedent(code)
-    return subprocess.run([sys.executable, "-c", src], cwd=str(tmp_path or ROOT), capture_output=True,
-                          text=True, timeout=600, env=_env())
+    return subprocess.run(
+        [sys.executable, "-c", src], cwd=str(tmp_path or ROOT), capture_output=True, text=True, timeout=600, env=_env()
+    )
 
 
 def _env():
     import os
+
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env
@@ -46,29 +49,37 @@ IMPORT_QT = re.compile(r"^\s*(?:import|from)\s+(qgis|PyQt[56]?|sip|processing)\b
 
 
 def test_package_source_never_imports_qgis():
-    offenders = [f"{p.relative_to(ROOT)}: {m.group(0).strip()}"
-                 for p in sorted(PACKAGE.rglob("*.py")) for m in IMPORT_QT.finditer(p.read_text())]
+    offenders = [
+        f"{p.relative_to(ROOT)}: {m.group(0).strip()}"
+        for p in sorted(PACKAGE.rglob("*.py"))
+        for m in IMPORT_QT.finditer(p.read_text())
+    ]
     assert not offenders, offenders
 
 
 def test_package_works_with_qgis_blocked():
-    r = run_blocked(["qgis", "PyQt5", "PyQt6", "processing"], f"""
+    r = run_blocked(
+        ["qgis", "PyQt5", "PyQt6", "processing"],
+        f"""
         import citymesh_seg, citymesh_seg.api, citymesh_seg.cli
         from citymesh_seg.api import segment_files, to_layer
-        results, failures = segment_files([{str(SAMPLE / 'neighbourhood.gml')!r}])
+        results, failures = segment_files([{str(SAMPLE / "neighbourhood.gml")!r}])
         gdf = to_layer(results)
         assert len(results) == 15 and not failures and len(gdf) > 15, (len(results), failures, len(gdf))
         bad = sorted(m for m in sys.modules if m.split('.')[0] in ('qgis', 'PyQt5', 'PyQt6', 'processing'))
         assert not bad, bad
         print("ok", len(gdf))
-    """)
+    """,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.startswith("ok")
 
 
 @pytest.mark.parametrize("name", ["neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"])
 def test_model_formats_work_without_open3d(name):
-    r = run_blocked(["open3d"], f"""
+    r = run_blocked(
+        ["open3d"],
+        f"""
         from citymesh_seg.api import segment_files, to_layer, save
         import tempfile, os
         results, failures = segment_files([{str(SAMPLE / name)!r}], method="kmeans++", k=4)
@@ -79,7 +90,8 @@ def test_model_formats_work_without_open3d(name):
         save(results, os.path.join(d, "x.gml")); save(results, os.path.join(d, "x.city.json"))
         assert "open3d" not in sys.modules
         print("ok")
-    """)
+    """,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
 
 
@@ -91,17 +103,20 @@ def test_obj_reads_without_open3d_and_ply_off_stl_name_it(tmp_path):
     """OBJ has the package's own reader; PLY/OFF/STL need open3d and say so (pip command included)."""
     (tmp_path / "t.obj").write_text(TETRA_OBJ)
     (tmp_path / "t.off").write_text(TETRA_OFF)
-    r = run_blocked(["open3d"], f"""
+    r = run_blocked(
+        ["open3d"],
+        f"""
         import citymesh_seg as cms
-        assert len(list(cms.read({str(tmp_path / 't.obj')!r}))) == 1
+        assert len(list(cms.read({str(tmp_path / "t.obj")!r}))) == 1
         try:
-            list(cms.read({str(tmp_path / 't.off')!r}))
+            list(cms.read({str(tmp_path / "t.off")!r}))
         except ImportError as exc:
             print("ImportError:", exc)
         else:
             raise SystemExit("read an OFF without open3d?")
         assert "open3d" not in sys.modules
-    """)
+    """,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     # the package's MissingDependencyError (an ImportError too) names the extra to install
     assert "open3d" in r.stdout and "pip install 'citymesh_seg[pointcloud]'" in r.stdout, r.stdout
@@ -116,8 +131,12 @@ def _citymesh_imports(path: Path):
             for a in node.names:
                 if a.name.split(".")[0] == "citymesh_seg":
                     yield a.name, None
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
-                and node.module.split(".")[0] == "citymesh_seg":
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.level == 0
+            and node.module
+            and node.module.split(".")[0] == "citymesh_seg"
+        ):
             yield node.module, [a.name for a in node.names]
 
 
@@ -130,8 +149,10 @@ def _all_of(module: Path) -> set[str]:
 
 
 def test_plugin_imports_only_public_api():
-    public = {"citymesh_seg": _all_of(PACKAGE / "__init__.py") | {"__version__"},
-              "citymesh_seg.api": _all_of(PACKAGE / "api.py")}
+    public = {
+        "citymesh_seg": _all_of(PACKAGE / "__init__.py") | {"__version__"},
+        "citymesh_seg.api": _all_of(PACKAGE / "api.py"),
+    }
     seen, bad = 0, []
     for path in sorted(PLUGIN.rglob("*.py")):
         if "vendor" in path.parts:
@@ -151,13 +172,24 @@ def test_plugin_imports_only_public_api():
 
 def test_plugin_imports_citymesh_seg_only_lazily():
     """No module-level import of citymesh_seg (or its dependencies) in the plugin: it must start without them."""
-    heavy = {"citymesh_seg", "numpy", "scipy", "pyproj", "shapely", "lxml", "geopandas", "pandas", "collada",
-             "open3d", "mapbox_earcut"}
+    heavy = {
+        "citymesh_seg",
+        "numpy",
+        "scipy",
+        "pyproj",
+        "shapely",
+        "lxml",
+        "geopandas",
+        "pandas",
+        "collada",
+        "open3d",
+        "mapbox_earcut",
+    }
     bad = []
     for path in sorted(PLUGIN.rglob("*.py")):
         if "vendor" in path.parts:
             continue
-        for node in ast.parse(path.read_text()).body:        # module level only
+        for node in ast.parse(path.read_text()).body:  # module level only
             names = []
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
@@ -169,6 +201,7 @@ def test_plugin_imports_citymesh_seg_only_lazily():
 
 def test_dependency_table_covers_pyproject():
     import tomllib
+
     sys.path.insert(0, str(PLUGIN.parent))
     try:
         from citymesh_seg_qgis import deps
@@ -176,7 +209,8 @@ def test_dependency_table_covers_pyproject():
         sys.path.remove(str(PLUGIN.parent))
     deps_ = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     names = {re.split(r"[<>=!~;\[ ]", d, maxsplit=1)[0].strip().lower().replace("_", "-") for d in deps_}
-    known = {pip.lower().replace("_", "-")
-             for imp, pip in (*deps.CORE, *deps.LAYERS, *deps.COLLADA, *deps.MESH, *deps.METHODS,
-                                    *deps.NOT_NEEDED)}
+    known = {
+        pip.lower().replace("_", "-")
+        for imp, pip in (*deps.CORE, *deps.LAYERS, *deps.COLLADA, *deps.MESH, *deps.METHODS, *deps.NOT_NEEDED)
+    }
     assert names <= known, f"dependencies the plugin's deps.py does not know: {sorted(names - known)}"

@@ -1,5 +1,6 @@
 """The plugin in real QGIS: it loads, registers its provider, adds its menus, opens its dialog,
 and says exactly what is missing when packages are not installed."""
+
 from __future__ import annotations
 
 import os
@@ -35,13 +36,16 @@ def test_provider_registered_with_its_algorithms(plugin):
 def test_algorithms_come_from_one_list(plugin_module):
     from citymesh_seg_qgis.algorithms import ALGORITHMS
     from citymesh_seg_qgis.provider import CityMeshSegProvider
+
     assert [cls().name() for cls in ALGORITHMS] == ["segment", "export"]
-    assert len(CityMeshSegProvider.loadAlgorithms.__code__.co_names) < 10   # a loop over ALGORITHMS
+    assert len(CityMeshSegProvider.loadAlgorithms.__code__.co_names) < 10  # a loop over ALGORITHMS
 
 
 def test_segment_parameters(plugin):
-    from citymesh_seg.api import available_methods
     from qgis.core import QgsProcessing, QgsProcessingParameterMultipleLayers
+
+    from citymesh_seg.api import available_methods
+
     alg = QgsApplication.processingRegistry().algorithmById("citymesh_seg:segment")
     names = [p.name() for p in alg.parameterDefinitions()]
     for n in ["INPUT", "METHOD", "K", "LOD", "LEVEL", "TARGET_CRS", "OUTPUT"]:
@@ -69,6 +73,7 @@ def test_menus_and_toolbar(plugin):
 
 def test_actions_open_the_processing_dialog(plugin, monkeypatch):
     import processing
+
     opened = []
     monkeypatch.setattr(processing, "execAlgorithmDialog", lambda alg_id, params={}: opened.append(alg_id))
     plugin.fake_iface.toolbar[0].trigger()
@@ -80,6 +85,7 @@ def test_actions_open_the_processing_dialog(plugin, monkeypatch):
 def test_dialog_builds(plugin):
     """The Processing dialog (what the menu opens) builds its widgets for our parameters."""
     from processing.gui.AlgorithmDialog import AlgorithmDialog
+
     for alg_id in ALGS:
         alg = QgsApplication.processingRegistry().algorithmById(alg_id)
         dlg = AlgorithmDialog(alg.create(), parent=plugin.fake_iface.mainWindow())
@@ -102,18 +108,23 @@ def test_unload_and_reload(plugin):
 # --------------------------------------------------------- missing packages
 def test_missing_format_package_is_named_with_pip_command(plugin, monkeypatch, tmp_path):
     """Collada without pycollada: canExecute is fine (CityGML works), the run says what to install."""
-    from citymesh_seg_qgis import deps
     import processing
+
+    from citymesh_seg_qgis import deps
+
     real = deps.is_available
     monkeypatch.setattr(deps, "is_available", lambda m: m != "collada" and real(m))
     with pytest.raises(QgsProcessingException) as err:
-        processing.run("citymesh_seg:segment", {"INPUT": [str(ROOT / "sample_data" / "neighbourhood.dae")],
-                                               "OUTPUT": str(tmp_path / "x.gpkg")})
+        processing.run(
+            "citymesh_seg:segment",
+            {"INPUT": [str(ROOT / "sample_data" / "neighbourhood.dae")], "OUTPUT": str(tmp_path / "x.gpkg")},
+        )
     msg = str(err.value)
     assert "'collada' (pip package 'pycollada')" in msg
     assert "-m pip install" in msg and "pycollada" in msg.split("pip install", 1)[1]
-    assert '"numpy<2"' in msg           # QGIS's numpy here is 1.x: the command keeps it
+    assert '"numpy<2"' in msg  # QGIS's numpy here is 1.x: the command keeps it
     from citymesh_seg_qgis.deps import externally_managed
+
     assert ("--break-system-packages" in msg) == externally_managed()
     assert "--no-binary" not in msg, "pycollada is pure Python: nothing to build"
     assert not (tmp_path / "x.gpkg").exists()
@@ -121,21 +132,25 @@ def test_missing_format_package_is_named_with_pip_command(plugin, monkeypatch, t
 
 def test_missing_core_package_blocks_the_algorithm(plugin, monkeypatch):
     from citymesh_seg_qgis import deps
+
     real = deps.is_available
     monkeypatch.setattr(deps, "is_available", lambda m: m not in ("geopandas", "shapely") and real(m))
     alg = QgsApplication.processingRegistry().algorithmById("citymesh_seg:segment")
     ok, msg = alg.canExecute()
     assert not ok
     assert "'geopandas'" in msg and "'shapely'" in msg and "pip install" in msg
-    if sys.platform.startswith("linux"):          # build against QGIS's GEOS / PROJ
+    if sys.platform.startswith("linux"):  # build against QGIS's GEOS / PROJ
         assert "--no-binary shapely" in msg and "--no-binary pyproj" in msg and "PROJ_DIR=/usr" in msg
-        assert '"pyproj>=3.5,<3.7"' in msg        # QGIS 3.22 on Debian 12 links PROJ 9.1
+        assert '"pyproj>=3.5,<3.7"' in msg  # QGIS 3.22 on Debian 12 links PROJ 9.1
 
 
 def test_plugin_starts_without_citymesh_seg_or_dependencies(qgis_app, tmp_path):
     """A fresh QGIS where citymesh_seg, open3d, pycollada and geopandas cannot be imported:
     the plugin loads, registers its algorithms, warns, and the run names the package."""
-    code = "BLOCKED = ['citymesh_seg', 'open3d', 'collada', 'geopandas']\n" + BLOCKER + textwrap.dedent(f"""
+    code = (
+        "BLOCKED = ['citymesh_seg', 'open3d', 'collada', 'geopandas']\n"
+        + BLOCKER
+        + textwrap.dedent(f"""
         import sys
         sys.path.insert(0, {str(PLUGIN_DIR)!r}); sys.path.append('/usr/share/qgis/python/plugins')
         from qgis.core import QgsApplication, QgsProcessingException
@@ -163,6 +178,7 @@ def test_plugin_starts_without_citymesh_seg_or_dependencies(qgis_app, tmp_path):
             print('RUN', str(exc).replace(chr(10), ' '))
         assert 'citymesh_seg' not in sys.modules
     """)
+    )
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -1,4 +1,5 @@
 """QGIS is there: the plugin tests run in real QGIS (skipped, saying why, only where it cannot be installed)."""
+
 import platform
 
 import pytest
@@ -16,6 +17,7 @@ def require_qgis():
 def test_qgis_importable():
     require_qgis()
     from qgis.core import Qgis
+
     major, minor = (int(x) for x in Qgis.QGIS_VERSION.split(".")[:2])
     assert (major, minor) >= (3, 22), Qgis.QGIS_VERSION
 
@@ -31,14 +33,19 @@ def test_numpy_and_geo_libraries_match_qgis():
     import numpy
     from osgeo import gdal_array  # noqa: F401  (compiled against Debian's numpy 1.24: fails under numpy 2)
     from qgis.core import Qgis, QgsProjUtils
+
     assert int(numpy.__version__.split(".")[0]) < 2, numpy.__version__
     if platform.system() != "Linux":
         return
     import pyproj
     import shapely
+
     geos = ".".join(map(str, shapely.geos_version))
-    assert geos == Qgis.geosVersion().split("-")[0], \
+    assert geos == Qgis.geosVersion().split("-")[0], (
         f"shapely uses GEOS {geos}, QGIS {Qgis.geosVersion()}: build it with --no-binary shapely (make qgis-venv)"
+    )
     qgis_proj = f"{QgsProjUtils.projVersionMajor()}.{QgsProjUtils.projVersionMinor()}"
-    assert pyproj.proj_version_str.startswith(qgis_proj + "."), \
-        f"pyproj uses PROJ {pyproj.proj_version_str}, QGIS {qgis_proj}: build it with --no-binary pyproj (make qgis-venv)"
+    assert pyproj.proj_version_str.startswith(qgis_proj + "."), (
+        f"pyproj uses PROJ {pyproj.proj_version_str}, QGIS {qgis_proj}: "
+        "build it with --no-binary pyproj (make qgis-venv)"
+    )

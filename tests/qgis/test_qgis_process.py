@@ -6,6 +6,7 @@ qgis_process.bin is called instead. QGIS finds the plugin through
 QGIS_PLUGINPATH, a throw-away profile (QGIS_CUSTOM_CONFIG_PATH) has it enabled,
 and PYTHONPATH gives QGIS's embedded Python the packages of the QGIS venv.
 """
+
 from __future__ import annotations
 
 import json
@@ -21,16 +22,26 @@ from .conftest import PLUGIN_DIR, PLUGIN_NAME, SAMPLE_GML, pythonpath_for_qgis, 
 def qgis_process_env(config_dir, plugin_dir=PLUGIN_DIR, pythonpath=None) -> dict:
     os.makedirs(config_dir, exist_ok=True)
     env = dict(os.environ)
-    env.update(QT_QPA_PLATFORM="offscreen", QGIS_CUSTOM_CONFIG_PATH=str(config_dir),
-               QGIS_PLUGINPATH=str(plugin_dir), PYTHONPATH=pythonpath or pythonpath_for_qgis())
+    env.update(
+        QT_QPA_PLATFORM="offscreen",
+        QGIS_CUSTOM_CONFIG_PATH=str(config_dir),
+        QGIS_PLUGINPATH=str(plugin_dir),
+        PYTHONPATH=pythonpath or pythonpath_for_qgis(),
+    )
     return env
 
 
 def qgis_process(env, *args, timeout=600, cwd=None) -> subprocess.CompletedProcess:
     exe = qgis_process_exe()
     assert exe, "qgis_process not found"
-    return subprocess.run([exe, *args], capture_output=True, text=True, env=env, timeout=timeout,
-                          cwd=str(cwd or env["QGIS_CUSTOM_CONFIG_PATH"]))
+    return subprocess.run(
+        [exe, *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        cwd=str(cwd or env["QGIS_CUSTOM_CONFIG_PATH"]),
+    )
 
 
 def enable_plugin(env):
@@ -63,6 +74,7 @@ def test_help(qp_env):
 
 def test_run_segment(qp_env, tmp_path, plugin):
     from citymesh_seg.api import segment_files, to_layer
+
     out = tmp_path / "qp.gpkg"
     r = qgis_process(qp_env, "run", "citymesh_seg:segment", "--", f"INPUT={SAMPLE_GML}", f"OUTPUT={out}")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
@@ -80,8 +92,18 @@ def test_run_json_two_inputs_and_method(qp_env, tmp_path, berlin, plugin):
     out = tmp_path / "both.gpkg"
     methods = __import__("citymesh_seg.api", fromlist=["available_methods"]).available_methods()
     planar = methods.index("planar")
-    r = qgis_process(qp_env, "--json", "run", "citymesh_seg:segment", "--", f"INPUT={SAMPLE_GML}",
-                     f"INPUT={berlin}", f"METHOD={planar}", "LEVEL=0", f"OUTPUT={out}")
+    r = qgis_process(
+        qp_env,
+        "--json",
+        "run",
+        "citymesh_seg:segment",
+        "--",
+        f"INPUT={SAMPLE_GML}",
+        f"INPUT={berlin}",
+        f"METHOD={planar}",
+        "LEVEL=0",
+        f"OUTPUT={out}",
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     doc = json.loads(r.stdout)
     res = doc["results"]
@@ -94,6 +116,7 @@ def test_run_json_two_inputs_and_method(qp_env, tmp_path, berlin, plugin):
 
 def test_run_export(qp_env, tmp_path, plugin):
     import citymesh_seg as cms
+
     out = tmp_path / "qp.city.json"
     dae = SAMPLE_GML.with_suffix(".dae")
     r = qgis_process(qp_env, "run", "citymesh_seg:export", "--", f"INPUT={dae}", f"OUTPUT={out}")

@@ -1,23 +1,46 @@
 """citymesh_seg:segment through processing.run on real files: the layer QGIS gets."""
+
 from __future__ import annotations
 
 import math
 from collections import Counter
 
 import pytest
-from qgis.core import (QgsApplication, QgsCategorizedSymbolRenderer, QgsProcessingException, QgsProject,
-                       QgsVectorLayer, QgsWkbTypes)
+from qgis.core import (
+    QgsApplication,
+    QgsCategorizedSymbolRenderer,
+    QgsProcessingException,
+    QgsProject,
+    QgsVectorLayer,
+    QgsWkbTypes,
+)
 
 from .conftest import SAMPLE_GML
 
-FIELDS = ["building_id", "surface_id", "segment", "class", "confidence", "area", "slope", "azimuth",
-          "z_min", "z_max", "method", "type", "parent_id", "lod", "polygon_id"]
+FIELDS = [
+    "building_id",
+    "surface_id",
+    "segment",
+    "class",
+    "confidence",
+    "area",
+    "slope",
+    "azimuth",
+    "z_min",
+    "z_max",
+    "method",
+    "type",
+    "parent_id",
+    "lod",
+    "polygon_id",
+]
 
 
 @pytest.fixture(scope="module")
 def package_frames():
     """What the package itself makes of the inputs (same method, seed, level): the reference."""
     from citymesh_seg.api import segment_files, to_layer
+
     cache = {}
 
     def get(path, level="segment", **kw):
@@ -27,11 +50,13 @@ def package_frames():
             assert not failures
             cache[key] = to_layer(results, level=level)
         return cache[key]
+
     return get
 
 
 def run_segment(params, feedback=None, context=None):
     import processing
+
     return processing.run("citymesh_seg:segment", params, feedback=feedback, context=context)
 
 
@@ -59,6 +84,7 @@ def check_layer(path, gdf, crs):
 
 def is_null(v) -> bool:
     from qgis.PyQt.QtCore import QVariant
+
     return v is None or (isinstance(v, QVariant) and v.isNull())
 
 
@@ -95,8 +121,7 @@ def test_levels(plugin, tmp_path, package_frames, level):
 def test_k_target_crs_and_two_files_in_two_crs(plugin, tmp_path, berlin, package_frames):
     """K=3 segments at most per building; both files into one WGS 84 layer."""
     out = tmp_path / "both.gpkg"
-    res = run_segment({"INPUT": [str(SAMPLE_GML), str(berlin)], "K": 3, "TARGET_CRS": "EPSG:4326",
-                       "OUTPUT": str(out)})
+    res = run_segment({"INPUT": [str(SAMPLE_GML), str(berlin)], "K": 3, "TARGET_CRS": "EPSG:4326", "OUTPUT": str(out)})
     layer = QgsVectorLayer(str(out), "both", "ogr")
     assert layer.isValid() and layer.crs().authid() == "EPSG:4326"
     n = len(package_frames(SAMPLE_GML, k=3)) + len(package_frames(berlin, k=3))
@@ -105,16 +130,19 @@ def test_k_target_crs_and_two_files_in_two_crs(plugin, tmp_path, berlin, package
     segments = {(f["building_id"], f["segment"]) for f in layer.getFeatures()}
     per_building = Counter(b for b, _ in segments)
     assert max(per_building.values()) <= 3
-    ext = layer.extent()        # Hesse-ish (sample) to Berlin, in degrees
+    ext = layer.extent()  # Hesse-ish (sample) to Berlin, in degrees
     assert 5 < ext.xMinimum() < ext.xMaximum() < 15 and 47 < ext.yMinimum() < ext.yMaximum() < 55
 
 
 def test_memory_output_loaded_with_class_style(plugin, package_frames):
     """Loaded into the project (as the dialog does), the layer gets the class style, 2D and 3D."""
     import processing
+
     from citymesh_seg.api import CLASS_COLORS
-    res = processing.runAndLoadResults("citymesh_seg:segment", {"INPUT": [str(SAMPLE_GML)],
-                                                                 "OUTPUT": "TEMPORARY_OUTPUT"})
+
+    res = processing.runAndLoadResults(
+        "citymesh_seg:segment", {"INPUT": [str(SAMPLE_GML)], "OUTPUT": "TEMPORARY_OUTPUT"}
+    )
     layer = QgsProject.instance().mapLayer(res["OUTPUT"])
     try:
         assert isinstance(layer, QgsVectorLayer) and layer.isValid()
@@ -175,6 +203,7 @@ def test_a_bad_file_is_reported_and_the_others_go_on(plugin, tmp_path, feedback,
 def test_runs_in_a_background_task(plugin, tmp_path):
     """What the dialog does: the algorithm runs in a QgsProcessingAlgRunnerTask (not on the GUI thread)."""
     from qgis.core import QgsProcessingAlgRunnerTask, QgsProcessingContext, QgsProcessingFeedback
+
     alg = QgsApplication.processingRegistry().algorithmById("citymesh_seg:segment")
     assert not (alg.flags() & alg.FlagNoThreading)
     out = tmp_path / "task.gpkg"
@@ -184,6 +213,7 @@ def test_runs_in_a_background_task(plugin, tmp_path):
     task.executed.connect(lambda ok, results: done.update(ok=ok, results=results))
     QgsApplication.taskManager().addTask(task)
     import time
+
     t0 = time.time()
     while "ok" not in done and time.time() - t0 < 120:
         QgsApplication.processEvents()
@@ -194,8 +224,9 @@ def test_runs_in_a_background_task(plugin, tmp_path):
 
 def test_polygon_level_with_sliver_pieces(plugin, tmp_path, berlin):
     methods = __import__("citymesh_seg.api", fromlist=["available_methods"]).available_methods()
-    res = run_segment({"INPUT": [str(berlin)], "METHOD": methods.index("planar"), "LEVEL": 1,
-                       "OUTPUT": str(tmp_path / "p.gpkg")})
+    res = run_segment(
+        {"INPUT": [str(berlin)], "METHOD": methods.index("planar"), "LEVEL": 1, "OUTPUT": str(tmp_path / "p.gpkg")}
+    )
     assert res["FEATURES"] > 0
 
 
@@ -208,8 +239,10 @@ def test_footprint_view_shows_roofs_on_top(plugin):
     from qgis.core import QgsMapRendererCustomPainterJob, QgsMapSettings
     from qgis.PyQt.QtCore import QSize
     from qgis.PyQt.QtGui import QColor, QImage, QPainter
-    res = processing.runAndLoadResults("citymesh_seg:segment", {"INPUT": [str(SAMPLE_GML)], "LEVEL": 1,
-                                                                 "OUTPUT": "TEMPORARY_OUTPUT"})
+
+    res = processing.runAndLoadResults(
+        "citymesh_seg:segment", {"INPUT": [str(SAMPLE_GML)], "LEVEL": 1, "OUTPUT": "TEMPORARY_OUTPUT"}
+    )
     layer = QgsProject.instance().mapLayer(res["OUTPUT"])
     try:
         settings = QgsMapSettings()
@@ -237,8 +270,8 @@ def test_footprint_view_shows_roofs_on_top(plugin):
                 elif max(c.red(), c.green(), c.blue()) < 110:
                     dark += 1
         assert drawn > 1000
-        assert roof / drawn > 0.7, (roof, dark, drawn)     # seen from above: roofs
-        assert dark / drawn < 0.1, (roof, dark, drawn)     # ground hidden under the roofs
+        assert roof / drawn > 0.7, (roof, dark, drawn)  # seen from above: roofs
+        assert dark / drawn < 0.1, (roof, dark, drawn)  # ground hidden under the roofs
     finally:
         QgsProject.instance().removeMapLayer(res["OUTPUT"])
 
@@ -258,13 +291,22 @@ def test_lod(plugin, tmp_path, package_frames):
 def test_in_a_processing_model(plugin, tmp_path, package_frames):
     """The algorithm as a step of a graphical model (model builder)."""
     import processing
-    from qgis.core import (QgsProcessingModelAlgorithm, QgsProcessingModelChildAlgorithm,
-                           QgsProcessingModelChildParameterSource, QgsProcessingModelOutput,
-                           QgsProcessingModelParameter, QgsProcessingParameterFeatureSink,
-                           QgsProcessingParameterMultipleLayers, QgsProcessing)
+    from qgis.core import (
+        QgsProcessing,
+        QgsProcessingModelAlgorithm,
+        QgsProcessingModelChildAlgorithm,
+        QgsProcessingModelChildParameterSource,
+        QgsProcessingModelOutput,
+        QgsProcessingModelParameter,
+        QgsProcessingParameterFeatureSink,
+        QgsProcessingParameterMultipleLayers,
+    )
+
     model = QgsProcessingModelAlgorithm("segment then buffer", "tests")
-    model.addModelParameter(QgsProcessingParameterMultipleLayers("models", "models", QgsProcessing.TypeFile),
-                            QgsProcessingModelParameter("models"))
+    model.addModelParameter(
+        QgsProcessingParameterMultipleLayers("models", "models", QgsProcessing.TypeFile),
+        QgsProcessingModelParameter("models"),
+    )
     seg = QgsProcessingModelChildAlgorithm("citymesh_seg:segment")
     seg.setChildId("segment")
     seg.addParameterSources("INPUT", [QgsProcessingModelChildParameterSource.fromModelParameter("models")])
@@ -278,8 +320,9 @@ def test_in_a_processing_model(plugin, tmp_path, package_frames):
     out.setChildOutputName("OUTPUT")
     count.setModelOutputs({"buffered": out})
     model.addChildAlgorithm(count)
-    model.addModelParameter(QgsProcessingParameterFeatureSink("buffer:buffered", "buffered"),
-                            QgsProcessingModelParameter("buffer:buffered"))
+    model.addModelParameter(
+        QgsProcessingParameterFeatureSink("buffer:buffered", "buffered"), QgsProcessingModelParameter("buffer:buffered")
+    )
     path = tmp_path / "buffered.gpkg"
     res = processing.run(model, {"models": [str(SAMPLE_GML)], "buffer:buffered": str(path)})
     layer = QgsVectorLayer(res["buffer:buffered"], "b", "ogr")
@@ -291,6 +334,7 @@ def test_every_registered_method_runs_in_qgis(plugin, tmp_path):
     (numpy < 2, QGIS's GEOS/PROJ): their own dependencies (pyamg, ...) work there too."""
     import citymesh_seg as cms
     from citymesh_seg.api import available_methods
+
     one = tmp_path / "one.gml"
     cms.save([next(iter(cms.read(str(SAMPLE_GML))))], str(one))
     for i, method in enumerate(available_methods()):
@@ -308,6 +352,7 @@ def test_jobs_give_the_layer_of_one_process(plugin, tmp_path, berlin):
         res = run_segment({"INPUT": [str(SAMPLE_GML), str(berlin)], "JOBS": jobs, "OUTPUT": str(out)})
         assert res["BUILDINGS"] == 15 + 61 and res["FAILED"] == 0
         layer = QgsVectorLayer(str(out), "segments", "ogr")
-        layers[jobs] = [(f["surface_id"], f["class"], round(f["area"], 9), f.geometry().asWkt(6))
-                        for f in layer.getFeatures()]
+        layers[jobs] = [
+            (f["surface_id"], f["class"], round(f["area"], 9), f.geometry().asWkt(6)) for f in layer.getFeatures()
+        ]
     assert len(layers[1]) > 100 and layers[1] == layers[2]

@@ -1,4 +1,5 @@
 """Hand-made meshes with known answers for the segmenter tests (voxel unions, a flat grid)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +11,7 @@ def voxel_quads(occupied) -> np.ndarray:
     """Outward quads (q, 4, 3) of the boundary of a union of unit voxels (integer corners)."""
     occ = set(map(tuple, occupied))
     quads = []
-    for (i, j, k) in sorted(occ):
+    for i, j, k in sorted(occ):
         for a in range(3):
             b, c = (a + 1) % 3, (a + 2) % 3
             for s in (1, -1):
@@ -22,7 +23,7 @@ def voxel_quads(occupied) -> np.ndarray:
                 if s > 0:
                     base[a] += 1
                 eb, ec = np.eye(3)[b], np.eye(3)[c]
-                q = [base, base + eb, base + eb + ec, base + ec]   # counter-clockwise seen from outside
+                q = [base, base + eb, base + eb + ec, base + ec]  # counter-clockwise seen from outside
                 quads.append(q if s > 0 else q[::-1])
     return np.array(quads)
 
@@ -41,7 +42,6 @@ def voxels(occupied, id="voxels") -> BuildingMesh:
 
 def block(nx, ny, nz, minus=()):
     return [(i, j, k) for i in range(nx) for j in range(ny) for k in range(nz) if (i, j, k) not in minus]
-
 
 
 def grid(nx, ny, h=0.5):

@@ -6,6 +6,7 @@ get/set_params, clone and pickling; ``fit`` returns self with labels
 ``(m,) int64`` numbered 0..k-1; determinism; progress and cancel; a
 one-triangle, a two-component and an empty mesh.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -44,7 +45,7 @@ def assert_valid_labels(seg, mesh):
     lab = seg.labels_
     assert isinstance(lab, np.ndarray) and lab.shape == (mesh.n_faces,) and lab.dtype == np.int64
     assert lab.flags.c_contiguous
-    np.testing.assert_array_equal(np.unique(lab), np.arange(lab.max() + 1))    # 0..k-1, all present
+    np.testing.assert_array_equal(np.unique(lab), np.arange(lab.max() + 1))  # 0..k-1, all present
     assert seg.n_segments_ == lab.max() + 1
 
 
@@ -54,8 +55,11 @@ def bad_values(spec: Param) -> list:
     if spec.none is None:
         out.append(None)
     if isinstance(spec, Int):
-        out += [2.5, True, "3"] + ([spec.low - 1] if spec.low is not None else []) \
+        out += (
+            [2.5, True, "3"]
+            + ([spec.low - 1] if spec.low is not None else [])
             + ([spec.high + 1] if spec.high is not None else [])
+        )
     elif isinstance(spec, Real):
         out += [True, "1"]
         if spec.low is not None:
@@ -90,7 +94,7 @@ def test_parameters_declared_once(method):
     assert set(cls.parameters) == set(cls._get_param_names())
     assert all(isinstance(p, Param) for p in cls.parameters.values())
     assert all(p.kind is p.KEYWORD_ONLY for name, p in sig.items() if name != "self")
-    cls()._validate_params()                                    # the defaults are allowed
+    cls()._validate_params()  # the defaults are allowed
     for name, spec in cls.parameters.items():
         default = sig[name].default
         assert (default is None and spec.none is not None) or spec.accepts(default), (name, default)
@@ -100,10 +104,10 @@ def test_parameters_declared_once(method):
 def test_init_stores_only(method):
     cls = cls_of(method)
     seg = cls()
-    assert vars(seg) == seg.get_params()                        # no derived attributes
+    assert vars(seg) == seg.get_params()  # no derived attributes
     for name, spec in cls.parameters.items():
         for bad in bad_values(spec):
-            s = cls(**{name: bad})                              # no validation in __init__
+            s = cls(**{name: bad})  # no validation in __init__
             assert getattr(s, name) is bad and vars(s).keys() == seg.get_params().keys()
 
 
@@ -122,7 +126,7 @@ def test_bad_parameters_fail_before_fit(method):
     mesh = l_block()
     name, spec = next(iter(cls.parameters.items()))
     with pytest.raises(ValueError, match=rf"\b{name}\b"):
-        cls(**{name: bad_values(spec)[0]}).fit(mesh)           # fit validates too
+        cls(**{name: bad_values(spec)[0]}).fit(mesh)  # fit validates too
 
 
 def test_sharp_vertex_weight_none_is_a_value_error():
@@ -145,7 +149,7 @@ def test_get_set_params_round_trip_and_clone(method):
     seg.fit(mesh)
     twin = sk.clone(seg)
     assert type(twin) is cls and twin is not seg and twin.get_params() == params
-    assert not hasattr(twin, "labels_")                         # a clone is unfitted
+    assert not hasattr(twin, "labels_")  # a clone is unfitted
     np.testing.assert_array_equal(twin.fit(mesh).labels_, seg.labels_)
 
 
@@ -166,7 +170,7 @@ def test_deterministic(method):
     a = cls(**fitted_kwargs(method)).fit(mesh).labels_
     b = cls(**fitted_kwargs(method)).fit(mesh).labels_
     np.testing.assert_array_equal(a, b)
-    if "random_state" in cls.parameters:                       # a seed or a Generator seeded alike
+    if "random_state" in cls.parameters:  # a seed or a Generator seeded alike
         g1 = cls(random_state=np.random.default_rng(7)).fit(mesh).labels_
         g2 = cls(random_state=np.random.default_rng(7)).fit(mesh).labels_
         np.testing.assert_array_equal(g1, g2)
@@ -194,12 +198,13 @@ def test_progress_reaches_one_and_cancel_raises(method):
     fr = [f for f, _ in calls]
     assert all(isinstance(m, str) for _, m in calls)
     assert fr and all(0.0 <= f <= 1.0 for f in fr) and fr == sorted(fr) and fr[-1] == 1.0
-    for stop_at in (0, len(calls) // 2):                        # at once, and half way
+    for stop_at in (0, len(calls) // 2):  # at once, and half way
         n = [0]
 
-        def cancel(f, msg, stop_at=stop_at):
+        def cancel(f, msg, stop_at=stop_at, n=n):
             n[0] += 1
             return n[0] <= stop_at
+
         fresh = cls_of(method)(**fitted_kwargs(method))
         with pytest.raises(Cancelled):
             fresh.fit(mesh, progress=cancel)

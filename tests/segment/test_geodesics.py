@@ -1,5 +1,6 @@
 """The edge table, dual graph, vertex graph and geodesic distances of ``features.py`` that the
 sharp-vertex method uses (once its own copies): equal to the arrays the copies gave, exact on grids."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,8 +42,10 @@ def test_edge_table_and_face_pairs_are_features(data_dir):
     human = next(iter(cms.read(data_dir / "psb/off/1.off")))
     assert edge_table is edge_face_incidence
     e, c = edge_table(human.faces, human.n_vertices)
-    for faces in (human.faces, np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [2, 1, 2], [0, 1, 2],
-                                         [5, 6, 7], [6, 5, 7], [7, 8, 9]])):
+    for faces in (
+        human.faces,
+        np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [2, 1, 2], [0, 1, 2], [5, 6, 7], [6, 5, 7], [7, 8, 9]]),
+    ):
         p1, s1 = face_adjacency(faces)
         p0, s0 = _face_adjacency_by_rows(faces)
         np.testing.assert_array_equal(p1, p0)
@@ -50,7 +53,7 @@ def test_edge_table_and_face_pairs_are_features(data_dir):
         p2, s2 = face_pairs(*edge_face_incidence(faces))
         np.testing.assert_array_equal(p2, p1)
         np.testing.assert_array_equal(s2, s1)
-        for (fa, fb), edge in zip(p1, s1):          # the shared edge is an edge of both faces
+        for (fa, fb), edge in zip(p1, s1):  # the shared edge is an edge of both faces
             assert set(edge) <= set(faces[fa]) and set(edge) <= set(faces[fb])
     assert len(e) == 3 * human.n_faces // 2 and c.shape == (human.n_faces, 3)
 
@@ -65,8 +68,9 @@ def test_geodesic_distances_flat_grid():
         dj = ij[:, 1] - ij[s, 1]
         same = np.sign(di) * np.sign(dj) >= 0
         # along the diagonals where both steps have the same sign, else only axis steps
-        exact = 0.5 * np.where(same, np.sqrt(2) * np.minimum(abs(di), abs(dj)) + abs(abs(di) - abs(dj)),
-                               abs(di) + abs(dj))
+        exact = 0.5 * np.where(
+            same, np.sqrt(2) * np.minimum(abs(di), abs(dj)) + abs(abs(di) - abs(dj)), abs(di) + abs(dj)
+        )
         np.testing.assert_allclose(D[r], exact, rtol=1e-12, atol=1e-12)
     # targets subset, symmetric, small chunks give the same
     tg = np.array([3, 0, 40])

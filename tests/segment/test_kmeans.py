@@ -1,4 +1,5 @@
 """K-means++ (kmeanspp-building-models-3dgeoinfo2016 §3.2): each step on hand-made input, then real buildings."""
+
 from __future__ import annotations
 
 import warnings
@@ -10,14 +11,12 @@ from scipy import stats
 import citymesh_seg as cms
 from citymesh_seg import BuildingMesh
 from citymesh_seg.errors import CityMeshError
-from citymesh_seg.segment import (SEGMENTERS, Cancelled, KMeansPP, available_methods,
-                                  contiguous_labels, get_segmenter)
-from citymesh_seg.segment.kmeans import (ConvergenceWarning, assign_labels, kmeans_pp,
-                                         seed_centers, update_centers)
+from citymesh_seg.segment import SEGMENTERS, Cancelled, KMeansPP, available_methods, contiguous_labels, get_segmenter
+from citymesh_seg.segment.kmeans import ConvergenceWarning, assign_labels, kmeans_pp, seed_centers, update_centers
 
 FZK = "citygml/fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml"
 BERLIN = "citygml/berlin/berlin_open_data_sample_data.citygml"
-BERLIN_ID = "BLDG_0003000e00531835"      # 60 faces: 4 roof, 8 wall, 1 ground polygon
+BERLIN_ID = "BLDG_0003000e00531835"  # 60 faces: 4 roof, 8 wall, 1 ground polygon
 
 
 # ------------------------------------------------------------------ helpers
@@ -35,8 +34,9 @@ def assert_fixed_point(X, labels, centers, weights=None, tol=1e-12):
     for j in range(len(centers)):
         members = labels == j
         assert members.any(), f"cluster {j} is empty"
-        np.testing.assert_allclose(centers[j], np.average(X[members], axis=0, weights=w[members]),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            centers[j], np.average(X[members], axis=0, weights=w[members]), rtol=1e-12, atol=1e-12
+        )
 
 
 def same_partition(a, b) -> bool:
@@ -57,10 +57,27 @@ def blobs(seed=0, n_per=100, sep=10.0, sigma=0.01):
 def box_mesh(size=(1.0, 1.0, 1.0), offset=(0.0, 0.0, 0.0), id="box"):
     """Axis-aligned box, 12 outward triangles."""
     sx, sy, sz = size
-    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
-                  [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float) * [sx, sy, sz] + offset
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
-                  [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    v = (
+        np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+        * [sx, sy, sz]
+        + offset
+    )
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ]
+    )
     return BuildingMesh(id, v, f)
 
 
@@ -89,10 +106,10 @@ def _seed_pair_counts(seeding, weights=None, draws=6000):
 
 def _expected_pairs(power, weights=None):
     w = np.ones(4) if weights is None else np.asarray(weights, float)
-    D = np.abs(LINE[:, None, 0] - LINE[None, :, 0])            # D(g_i, z) for z = first
+    D = np.abs(LINE[:, None, 0] - LINE[None, :, 0])  # D(g_i, z) for z = first
     p_first = w / w.sum()
-    p_second = (w * D ** power) / (w * D ** power).sum(axis=1, keepdims=True)
-    return p_first[:, None] * p_second                          # P(first=a, second=b)
+    p_second = (w * D**power) / (w * D**power).sum(axis=1, keepdims=True)
+    return p_first[:, None] * p_second  # P(first=a, second=b)
 
 
 @pytest.mark.parametrize("seeding,power", [("paper", 1), ("d2", 2)])
@@ -104,7 +121,7 @@ def test_first_centre_uniform_second_proportional_to_D_or_D2(seeding, power):
     # Steps 2-3: given the first, the second is drawn with P = D/ΣD ("paper") or D²/ΣD² ("d2")
     exp = _expected_pairs(power) * draws
     cells = exp > 0
-    assert (counts[~cells] == 0).all()                          # D = 0: never chosen again
+    assert (counts[~cells] == 0).all()  # D = 0: never chosen again
     assert stats.chisquare(counts[cells], exp[cells]).pvalue > 1e-3
     # ... and the other rule is clearly rejected: the test can tell D from D²
     other = _expected_pairs(3 - power) * draws
@@ -127,12 +144,12 @@ def test_area_weighted_seeding_is_proportional_to_area_times_D():
 def _literal_algorithm_1(X, k, rng, power):
     """Algorithm 1 lines 8-20 / Steps 1-4 transcribed with Python loops (with the 'break' of Step 3)."""
     n = len(X)
-    chosen = [int(rng.integers(n))]                             # Step 1
-    while len(chosen) < k:                                      # Step 4
+    chosen = [int(rng.integers(n))]  # Step 1
+    while len(chosen) < k:  # Step 4
         D = []
-        for g in X:                                             # Step 2, Eq. 6
+        for g in X:  # Step 2, Eq. 6
             D.append(min(np.sqrt(((g - X[c]) ** 2).sum()) for c in chosen) ** power)
-        V = (1.0 - rng.random()) * sum(D)                       # Step 3: V from (0, Sum]
+        V = (1.0 - rng.random()) * sum(D)  # Step 3: V from (0, Sum]
         for i in range(n):
             V -= D[i]
             if V <= 0:
@@ -151,7 +168,7 @@ def test_vectorized_seeding_equals_literal_algorithm(seeding, power):
 
 
 def test_seeding_stops_at_the_number_of_distinct_points():
-    X = np.repeat(np.array([[0.0, 0, 0], [1, 0, 0]]), 3, axis=0)    # 6 rows, 2 distinct
+    X = np.repeat(np.array([[0.0, 0, 0], [1, 0, 0]]), 3, axis=0)  # 6 rows, 2 distinct
     for s in range(20):
         idx = seed_centers(X, 4, rng=s)
         assert len(idx) == 2 and len({tuple(X[i]) for i in idx}) == 2
@@ -194,7 +211,7 @@ def test_well_separated_blobs_give_the_true_partition_quickly(seeding):
         X, truth = blobs(seed=s)
         res = kmeans_pp(X, 3, seeding=seeding, rng=s)
         assert res.converged and same_partition(res.labels, truth)
-        assert res.n_iter <= 3                 # seeds in every blob: one update, one unchanged pass
+        assert res.n_iter <= 3  # seeds in every blob: one update, one unchanged pass
         assert_fixed_point(X, res.labels, res.centers)
 
 
@@ -217,7 +234,7 @@ def test_area_weighted_means_and_inertia():
     rng = np.random.default_rng(2)
     X = rng.random((3000, 3))
     w = rng.random(3000) ** 3
-    w[:100] = 0.0                                   # zero-area faces: no say in the means
+    w[:100] = 0.0  # zero-area faces: no say in the means
     res = kmeans_pp(X, 6, weights=w, rng=1)
     assert res.converged
     assert_fixed_point(X, res.labels, res.centers, weights=w)
@@ -274,7 +291,7 @@ def test_features_are_the_normalized_centroids(fzk):
     res = kmeans_pp(normed.face_centroids, 5, rng=3)
     assert np.array_equal(seg.labels_, res.labels)
     np.testing.assert_allclose(seg.cluster_centers_, res.centers)
-    assert np.linalg.norm(seg.cluster_centers_, axis=1).max() <= 1.0      # inside the unit ball
+    assert np.linalg.norm(seg.cluster_centers_, axis=1).max() <= 1.0  # inside the unit ball
 
 
 def test_translated_and_scaled_building_gives_the_same_labels(fzk):
@@ -294,26 +311,27 @@ def test_random_state_reproducible_and_generator_accepted(fzk):
     g2 = KMeansPP(random_state=np.random.default_rng(9)).fit(fzk).labels_
     assert np.array_equal(g1, g2)
     distinct = {tuple(KMeansPP(random_state=s).fit(fzk).labels_) for s in range(20)}
-    assert len(distinct) > 1                      # the seeds matter: it is random
+    assert len(distinct) > 1  # the seeds matter: it is random
 
 
 def test_n_init_keeps_the_lowest_inertia(berlin):
     mesh = next(m for m in berlin if m.id == BERLIN_ID)
     X = KMeansPP().feature_matrix(mesh)[0]
     rng = np.random.default_rng(123)
-    singles = [kmeans_pp(X, 5, rng=rng) for _ in range(8)]       # the same stream n_init uses
+    singles = [kmeans_pp(X, 5, rng=rng) for _ in range(8)]  # the same stream n_init uses
     best = KMeansPP(n_init=8, random_state=123).fit(mesh)
     assert best.inertia_ == pytest.approx(min(r.inertia for r in singles), rel=1e-12)
     assert np.array_equal(best.labels_, singles[int(np.argmin([r.inertia for r in singles]))].labels)
     one = KMeansPP(n_init=1, random_state=123).fit(mesh)
     assert best.inertia_ <= one.inertia_
-    assert len({round(r.inertia, 9) for r in singles}) > 1       # the runs really differ
+    assert len({round(r.inertia, 9) for r in singles}) > 1  # the runs really differ
 
 
 def test_centroid_plus_normal_separates_the_sides_of_a_box():
     mesh = box_mesh(size=(2.0, 1.0, 1.0))
-    seg = KMeansPP(n_segments=6, features="centroid+normal", normal_weight=10.0,
-                   seeding="d2", n_init=5, random_state=0).fit(mesh)
+    seg = KMeansPP(
+        n_segments=6, features="centroid+normal", normal_weight=10.0, seeding="d2", n_init=5, random_state=0
+    ).fit(mesh)
     assert seg.cluster_centers_.shape == (6, 6)
     # every segment is one side: its two triangles share the normal
     for j in range(6):
@@ -337,8 +355,10 @@ def _report(mesh, labels, name):
         classes, inv = np.unique(mesh.truth[sel], return_inverse=True)
         share = np.bincount(inv, weights=a[sel])
         pure_area += share.max()
-        mix = ", ".join(f"{c[:-7] if c.endswith('Surface') else c} {s / share.sum():.0%}"
-                        for c, s in sorted(zip(classes, share), key=lambda t: -t[1]))
+        mix = ", ".join(
+            f"{c[:-7] if c.endswith('Surface') else c} {s / share.sum():.0%}"
+            for c, s in sorted(zip(classes, share), key=lambda t: -t[1])
+        )
         lines.append(f"  segment {j}: {sel.sum():3d} faces, {mix}")
     print(f"\n{name} {mesh.id}: area-weighted purity {pure_area / a.sum():.0%}")
     print("\n".join(lines))
@@ -386,15 +406,23 @@ def test_registry():
     with pytest.raises(ValueError, match=r"unknown segmentation method 'nope'; known methods: .*kmeans\+\+"):
         get_segmenter("nope")
     with pytest.raises(TypeError):
-        get_segmenter("kmeans++", 3)              # parameters are keyword-only
+        get_segmenter("kmeans++", 3)  # parameters are keyword-only
 
 
 def test_get_params_set_params_round_trip(fzk):
     seg = KMeansPP(n_segments=4, seeding="d2", random_state=7)
     params = seg.get_params()
-    assert params == {"area_weighted": False, "features": "centroid", "max_iter": 300, "n_init": 1,
-                      "n_segments": 4, "normal_weight": 1.0, "random_state": 7, "seeding": "d2",
-                      "tol": 0.0}
+    assert params == {
+        "area_weighted": False,
+        "features": "centroid",
+        "max_iter": 300,
+        "n_init": 1,
+        "n_segments": 4,
+        "normal_weight": 1.0,
+        "random_state": 7,
+        "seeding": "d2",
+        "tol": 0.0,
+    }
     clone = KMeansPP(**params)
     assert clone.get_params() == params
     assert np.array_equal(clone.fit_predict(fzk), seg.fit(fzk).labels_)
@@ -411,19 +439,22 @@ def test_fit_predict_equals_fit_labels(fzk):
     assert np.array_equal(a, b)
 
 
-@pytest.mark.parametrize("params,match", [
-    ({"n_segments": 0}, "n_segments must be an integer >= 1"),
-    ({"n_segments": 2.5}, "n_segments must be an integer"),
-    ({"n_segments": True}, "n_segments must be an integer"),
-    ({"seeding": "D2"}, "seeding='D2' is not one of 'paper', 'd2'"),
-    ({"n_init": 0}, "n_init must be"),
-    ({"max_iter": 0}, "max_iter must be"),
-    ({"features": "normal"}, "features='normal' is not one of"),
-    ({"normal_weight": -1.0}, "normal_weight must be"),
-    ({"tol": float("nan")}, "tol must be"),
-    ({"random_state": "seed"}, "random_state must be"),
-    ({"area_weighted": "yes"}, "area_weighted must be"),
-])
+@pytest.mark.parametrize(
+    "params,match",
+    [
+        ({"n_segments": 0}, "n_segments must be an integer >= 1"),
+        ({"n_segments": 2.5}, "n_segments must be an integer"),
+        ({"n_segments": True}, "n_segments must be an integer"),
+        ({"seeding": "D2"}, "seeding='D2' is not one of 'paper', 'd2'"),
+        ({"n_init": 0}, "n_init must be"),
+        ({"max_iter": 0}, "max_iter must be"),
+        ({"features": "normal"}, "features='normal' is not one of"),
+        ({"normal_weight": -1.0}, "normal_weight must be"),
+        ({"tol": float("nan")}, "tol must be"),
+        ({"random_state": "seed"}, "random_state must be"),
+        ({"area_weighted": "yes"}, "area_weighted must be"),
+    ],
+)
 def test_parameter_validation(fzk, params, match):
     with pytest.raises(ValueError, match=match):
         KMeansPP(**params).fit(fzk)
@@ -437,7 +468,7 @@ def test_input_checks(fzk):
         KMeansPP().fit(empty)
     with pytest.raises(TypeError, match="BuildingMesh"):
         KMeansPP().fit(np.zeros((10, 3)))
-    assert KMeansPP(n_segments=16, random_state=0).fit(fzk).n_segments_ == 16   # K = m works
+    assert KMeansPP(n_segments=16, random_state=0).fit(fzk).n_segments_ == 16  # K = m works
 
 
 def test_low_level_validation():
@@ -462,9 +493,11 @@ def test_progress_and_cancel(fzk):
     assert any("seeding" in msg for _, msg in seen)
     X = np.random.default_rng(11).random((4000, 3))
     calls = []
+
     def stop_at_third(f, msg):
         calls.append(f)
         return len(calls) < 3
+
     with pytest.raises(Cancelled):
         kmeans_pp(X, 7, rng=5, progress=stop_at_third)
     assert len(calls) == 3 and issubclass(Cancelled, CityMeshError)

@@ -2,6 +2,7 @@
 normalized copy) and ``classify`` share the input mesh's cached ``face_flip``.
 Every registered method is checked, so a new method that orients again fails here.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -50,9 +51,9 @@ def flipped_l_block() -> BuildingMesh:
 def test_segment_mesh_orients_once(method, orient_calls):
     mesh = flipped_l_block()
     seg = segment_mesh(mesh, method, random_state=0)
-    assert len(orient_calls) == 1 and orient_calls[0] is mesh.faces    # on the input, not a copy
+    assert len(orient_calls) == 1 and orient_calls[0] is mesh.faces  # on the input, not a copy
     np.testing.assert_array_equal(seg.normals, mesh.outward_normals)
-    assert (np.einsum("ij,ij->i", seg.normals, l_block().face_normals) > 0).all()   # repaired outward
+    assert (np.einsum("ij,ij->i", seg.normals, l_block().face_normals) > 0).all()  # repaired outward
 
 
 @pytest.mark.parametrize("method", available_methods())

@@ -1,4 +1,5 @@
 """Planar facets by region growing."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,6 @@
 """Sharp-vertex hierarchical segmentation (Yoo et al. 2009): each step on hand-made meshes
 with known answers, then real data (a CityGML building, a Princeton benchmark mesh)."""
+
 from __future__ import annotations
 
 import logging
@@ -15,17 +16,33 @@ import citymesh_seg.segment.sharp_marks as sharp_marks
 from citymesh_seg import BuildingMesh
 from citymesh_seg.features import face_adjacency
 from citymesh_seg.segment import SEGMENTERS, Cancelled, get_segmenter
-from citymesh_seg.segment.sharp_vertices import (Mark, SharpVertexHierarchical, approximate_convex_patches,
-                                                 choose_n_clusters, convex_edges, cut_tree, curvature_unit,
-                                                 geodesic_distances, medoids, merge_curve,
-                                                 nearest_member_distances, sharp_priorities, vertex_graph,
-                                                 vertex_marks)
+from citymesh_seg.segment.sharp_vertices import (
+    Mark,
+    SharpVertexHierarchical,
+    approximate_convex_patches,
+    choose_n_clusters,
+    convex_edges,
+    curvature_unit,
+    cut_tree,
+    geodesic_distances,
+    medoids,
+    merge_curve,
+    nearest_member_distances,
+    sharp_priorities,
+    vertex_graph,
+    vertex_marks,
+)
 from tests.segment.shapes import block, grid, mesh_from_quads, voxel_quads, voxels
 
 FZK = "citygml/fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml"
 
-E, P, H, LID, B = (int(Mark.EXTREME), int(Mark.IN_POCKET_FACE), int(Mark.IN_HULL_FACE),
-                   int(Mark.IN_LID_FACE), int(Mark.IN_BOUNDARY_EDGE))
+E, P, H, LID, B = (
+    int(Mark.EXTREME),
+    int(Mark.IN_POCKET_FACE),
+    int(Mark.IN_HULL_FACE),
+    int(Mark.IN_LID_FACE),
+    int(Mark.IN_BOUNDARY_EDGE),
+)
 
 
 # ------------------------------------------------------------------ shapes
@@ -35,10 +52,12 @@ def bar_quads(x0, x1, center, rings=9, half=0.5, bulge=0.5) -> np.ndarray:
     cy, cz = center
     r = half + bulge * np.sin(np.pi * np.linspace(0, 1, rings))
     corner = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
-    R = np.array([[[x, cy + ri * c[0], cz + ri * c[1]] for c in corner]
-                  for x, ri in zip(np.linspace(x0, x1, rings), r)])
-    return np.array([[R[i, j], R[i, (j + 1) % 4], R[i + 1, (j + 1) % 4], R[i + 1, j]]
-                     for i in range(rings - 1) for j in range(4)])
+    R = np.array(
+        [[[x, cy + ri * c[0], cz + ri * c[1]] for c in corner] for x, ri in zip(np.linspace(x0, x1, rings), r)]
+    )
+    return np.array(
+        [[R[i, j], R[i, (j + 1) % 4], R[i + 1, (j + 1) % 4], R[i + 1, j]] for i in range(rings - 1) for j in range(4)]
+    )
 
 
 def dumbbell(L=6.0, n=3, rings=9) -> BuildingMesh:
@@ -58,10 +77,23 @@ def dumbbell(L=6.0, n=3, rings=9) -> BuildingMesh:
 
 
 def cube12() -> BuildingMesh:
-    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
-                  [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
-                  [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ]
+    )
     return BuildingMesh("cube", v, f)
 
 
@@ -99,18 +131,39 @@ def test_registered():
     assert SEGMENTERS["sharp-vertex"] is SharpVertexHierarchical
     seg = get_segmenter("sharp-vertex", n_segments=4)
     assert isinstance(seg, SharpVertexHierarchical) and seg.n_segments == 4
-    assert seg.get_params() == {"n_segments": 4, "tolerance_angle": 10.0, "w1": 0.4, "w2": 0.6,
-                                "linkage": "average", "curvature": "mean", "curvature_scale": 0.95,
-                                "assignment": "nearest", "n_clusters_rule": "jump"}
+    assert seg.get_params() == {
+        "n_segments": 4,
+        "tolerance_angle": 10.0,
+        "w1": 0.4,
+        "w2": 0.6,
+        "linkage": "average",
+        "curvature": "mean",
+        "curvature_scale": 0.95,
+        "assignment": "nearest",
+        "n_clusters_rule": "jump",
+    }
 
 
-@pytest.mark.parametrize("params", [{"n_segments": 0}, {"n_segments": 2.5}, {"n_segments": True},
-                                    {"tolerance_angle": -1}, {"tolerance_angle": 180},
-                                    {"w1": -0.1}, {"w1": 0, "w2": 0}, {"linkage": "ward"},
-                                    {"curvature": "gauss"}, {"assignment": "medoid"},
-                                    {"curvature_scale": 0}, {"curvature_scale": 1.5},
-                                    {"curvature_scale": True}, {"curvature_scale": "p95"},
-                                    {"n_clusters_rule": "elbow"}])
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"n_segments": 0},
+        {"n_segments": 2.5},
+        {"n_segments": True},
+        {"tolerance_angle": -1},
+        {"tolerance_angle": 180},
+        {"w1": -0.1},
+        {"w1": 0, "w2": 0},
+        {"linkage": "ward"},
+        {"curvature": "gauss"},
+        {"assignment": "medoid"},
+        {"curvature_scale": 0},
+        {"curvature_scale": 1.5},
+        {"curvature_scale": True},
+        {"curvature_scale": "p95"},
+        {"n_clusters_rule": "elbow"},
+    ],
+)
 def test_bad_params(params):
     with pytest.raises(ValueError):
         SharpVertexHierarchical(**params).fit(cube12())
@@ -128,7 +181,7 @@ def test_convex_edges_and_tolerance():
     assert len(crease) == 1
     np.testing.assert_allclose(m.vertices[crease[0]][:, :2], [[1, 1], [1, 1]])
     n = m.face_normals[concave_pairs[0]]
-    assert abs(n[0] @ n[1]) < 1e-12                      # 90° between the two walls
+    assert abs(n[0] @ n[1]) < 1e-12  # 90° between the two walls
     # a tolerance above the crease's 90° makes it convex
     assert convex_edges(m.vertices, m.faces, pairs, shared, 91.0).all()
 
@@ -149,12 +202,12 @@ def test_slight_concavity_within_tolerance():
 @pytest.mark.parametrize("mesh", [cube12(), voxels(block(2, 2, 2), "cube8")], ids=["12 faces", "2x2x2 grid"])
 def test_cube_marks(mesh):
     acp, marks, on_hull = marks_of(mesh)
-    assert (acp == 0).all()                             # one ACP
-    assert on_hull.all()                                # no pocket
+    assert (acp == 0).all()  # one ACP
+    assert on_hull.all()  # no pocket
     corner = np.all(np.isin(mesh.vertices, [0.0, mesh.vertices.max()]), axis=1)
     assert corner.sum() == 8
-    np.testing.assert_array_equal(marks[corner], E | H)          # 8 extreme vertices, all hull, no lid
-    np.testing.assert_array_equal(marks[~corner], H)             # grid points on the faces: hull only
+    np.testing.assert_array_equal(marks[corner], E | H)  # 8 extreme vertices, all hull, no lid
+    np.testing.assert_array_equal(marks[~corner], H)  # grid points on the faces: hull only
     np.testing.assert_array_equal(sharp_priorities(marks), np.where(corner, 2, 0))
 
 
@@ -165,12 +218,16 @@ def test_corner_notch_marks():
     acp, marks, on_hull = marks_of(m)
     assert (acp == 0).all()
     pocket = m.face_centroids[~on_hull]
-    assert len(pocket) == 6                             # 3 inner faces, 2 triangles each
+    assert len(pocket) == 6  # 3 inner faces, 2 triangles each
     assert (np.isclose(pocket, 1.0).sum(axis=1) == 1).all() and (pocket >= 1 - 1e-12).all()
     expect = {
-        (1, 1, 1): P,                                   # inner corner: inside the hull
-        (2, 1, 1): P | H | LID, (1, 2, 1): P | H | LID, (1, 1, 2): P | H | LID,   # on a hull face, next to the lid
-        (2, 2, 1): E | P | H | LID, (2, 1, 2): E | P | H | LID, (1, 2, 2): E | P | H | LID,  # extreme, lid corners
+        (1, 1, 1): P,  # inner corner: inside the hull
+        (2, 1, 1): P | H | LID,
+        (1, 2, 1): P | H | LID,
+        (1, 1, 2): P | H | LID,  # on a hull face, next to the lid
+        (2, 2, 1): E | P | H | LID,
+        (2, 1, 2): E | P | H | LID,
+        (1, 2, 2): E | P | H | LID,  # extreme, lid corners
     }
     for p, mk in expect.items():
         assert marks[vertex_at(m, p)] == mk, p
@@ -180,7 +237,7 @@ def test_corner_notch_marks():
     for p in [(0, 0, 0), (2, 0, 0), (0, 2, 0), (0, 0, 2), (2, 2, 0), (2, 0, 2), (0, 2, 2)]:
         assert marks[vertex_at(m, p)] == E | H and prio[vertex_at(m, p)] == 2
     assert (prio > 0).sum() == 10
-    assert not (marks & B).any()                        # closed, one ACP: no boundary
+    assert not (marks & B).any()  # closed, one ACP: no boundary
 
 
 def test_pit_marks():
@@ -194,11 +251,14 @@ def test_pit_marks():
     assert walls.sum() == 8 and not (walls & floor).any()
     for x in (1, 2):
         for y in (1, 2):
-            assert marks[vertex_at(m, (x, y, 2))] == P | H | LID   # rim: on the top face, not extreme
-            assert marks[vertex_at(m, (x, y, 1))] == E | B         # floor corners: boundary of the floor ACP
+            assert marks[vertex_at(m, (x, y, 2))] == P | H | LID  # rim: on the top face, not extreme
+            assert marks[vertex_at(m, (x, y, 1))] == E | B  # floor corners: boundary of the floor ACP
     prio = sharp_priorities(marks)
-    corner = np.all(np.isin(m.vertices, [0.0, 3.0]) | np.isin(m.vertices[:, [2]], [2.0]), axis=1) & \
-        np.isin(m.vertices[:, 0], [0, 3]) & np.isin(m.vertices[:, 1], [0, 3])
+    corner = (
+        np.all(np.isin(m.vertices, [0.0, 3.0]) | np.isin(m.vertices[:, [2]], [2.0]), axis=1)
+        & np.isin(m.vertices[:, 0], [0, 3])
+        & np.isin(m.vertices[:, 1], [0, 3])
+    )
     assert corner.sum() == 8
     np.testing.assert_array_equal(prio, np.where(corner, 2, 0))
 
@@ -213,7 +273,7 @@ def test_flat_patch_2d_hull():
     marks, on_hull = vertex_marks(v, f, acp)
     assert on_hull.all()
     ext = np.flatnonzero(marks & E)
-    np.testing.assert_array_equal(ext, [0, 1, 2, 4, 5])      # (1, 1) is the reflex corner
+    np.testing.assert_array_equal(ext, [0, 1, 2, 4, 5])  # (1, 1) is the reflex corner
     # every vertex is on the patch's open boundary, so none carries hull / lid tags ...
     np.testing.assert_array_equal(marks, np.where(np.isin(np.arange(8), ext), E | B, B))
     # ... but the hull helper itself finds the lid
@@ -231,18 +291,19 @@ def test_priorities_table2():
 def test_nearest_member_distances_brute_force():
     """Eq. 4 to the nearest member of each cluster, chunked and reduced, equals the brute force."""
     v, f, _ = grid(9, 7, h=0.5)
-    v = v + np.c_[np.zeros((len(v), 2)), 0.1 * np.sin(v[:, 0])]     # not flat: curvature varies
+    v = v + np.c_[np.zeros((len(v), 2)), 0.1 * np.sin(v[:, 0])]  # not flat: curvature varies
     g = vertex_graph(v, f)
     rng = np.random.default_rng(5)
     members = rng.choice(len(v), 12, replace=False)
     labels = np.r_[np.arange(4), rng.integers(0, 4, 8)]
     C = rng.normal(size=len(v))
-    D = geodesic_distances(g, members)                              # (12, n)
-    brute = np.stack([(0.4 * D[labels == c] + 0.6 * abs(C[None] - C[members[labels == c], None])).min(0)
-                      for c in range(4)])
+    D = geodesic_distances(g, members)  # (12, n)
+    brute = np.stack(
+        [(0.4 * D[labels == c] + 0.6 * abs(C[None] - C[members[labels == c], None])).min(0) for c in range(4)]
+    )
     old = features.DIJKSTRA_CHUNK_ELEMENTS
     try:
-        for chunk in (old, 3 * len(v), 1):                          # one block, several, one row each
+        for chunk in (old, 3 * len(v), 1):  # one block, several, one row each
             features.DIJKSTRA_CHUNK_ELEMENTS = chunk
             got = nearest_member_distances(g, members, labels, 4, C, 0.4, 0.6)
             np.testing.assert_allclose(got, brute, rtol=1e-12, atol=1e-12)
@@ -260,11 +321,11 @@ def test_nearest_member_distances_brute_force():
 
 
 def test_curvature_unit():
-    C = np.r_[np.linspace(-1.0, 1.0, 101), 50.0, -80.0]              # two spikes at creases
+    C = np.r_[np.linspace(-1.0, 1.0, 101), 50.0, -80.0]  # two spikes at creases
     assert curvature_unit(C, 0.95) == pytest.approx(np.quantile(abs(C), 0.95))
     assert curvature_unit(C, 1.0) == 80.0
     assert curvature_unit(C, None) == 1.0
-    assert curvature_unit(np.zeros(10), 0.95) == 1.0                 # flat: no scaling
+    assert curvature_unit(np.zeros(10), 0.95) == 1.0  # flat: no scaling
     assert curvature_unit(np.array([np.nan, np.inf, 2.0]), 0.5) == 2.0
     # the fitted unit makes eq. 4 scale-free: the same for a mesh in mm and in m
     m = dumbbell(L=6.0)
@@ -284,7 +345,7 @@ def test_merge_curve_by_hand():
     G = merge_curve(D, Z)
     np.testing.assert_allclose(G[2:], [9.0, 2.6, 2.6, 1.0])
     assert np.isnan(G[:2]).all()
-    assert choose_n_clusters(G) == 2                    # jumps: h=2: 6.4, h=3: 0, h=4: 1.6
+    assert choose_n_clusters(G) == 2  # jumps: h=2: 6.4, h=3: 0, h=4: 1.6
     np.testing.assert_array_equal(cut_tree(Z, 5, 2), [0, 0, 0, 1, 1])
     np.testing.assert_array_equal(cut_tree(Z, 5, 3), [0, 0, 0, 1, 2])
     np.testing.assert_array_equal(medoids(D, cut_tree(Z, 5, 3), 3), [1, 3, 4])
@@ -342,7 +403,7 @@ def test_merge_curve_against_brute_force():
 def test_dumbbell_three_parts():
     """Two cubes joined by a bar, raw coordinates: the G rule finds 3 clusters, one per part."""
     m = dumbbell(L=6.0)
-    assert signed_volume(m) > 0 and len(face_adjacency(m.faces)[0]) * 2 == 3 * m.n_faces   # closed, outward
+    assert signed_volume(m) > 0 and len(face_adjacency(m.faces)[0]) * 2 == 3 * m.n_faces  # closed, outward
     seg = SharpVertexHierarchical().fit(m)
     assert seg.n_clusters_auto_ == 3 and seg.n_segments_ == 3
     # the knee reading stops where G stops being flat: both cubes and four pieces of the bar
@@ -351,7 +412,7 @@ def test_dumbbell_three_parts():
     x = m.vertices[:, 0]
     sharp = seg.sharp_
     parts = [x[sharp] <= 3 + 1e-9, (x[sharp] > 3 + 1e-9) & (x[sharp] < 9 - 1e-9), x[sharp] >= 9 - 1e-9]
-    assert [p.sum() for p in parts] == [8, 28, 8]       # cube corners; the bar's 7 inner rings
+    assert [p.sum() for p in parts] == [8, 28, 8]  # cube corners; the bar's 7 inner rings
     lab = [np.unique(seg.vertex_labels_[sharp[p]]) for p in parts]
     assert all(len(lb) == 1 for lb in lab) and len({int(lb[0]) for lb in lab}) == 3
     # faces: every part is one cluster but for the faces at the joints, in the preset (eq. 4 to
@@ -415,7 +476,7 @@ def test_n_segments_above_sharp_count_warns(caplog):
 
 
 def test_no_sharp_vertex_is_one_segment(caplog):
-    v, f, _ = grid(3, 3)                                # flat open patch: every extreme point on its boundary
+    v, f, _ = grid(3, 3)  # flat open patch: every extreme point on its boundary
     with caplog.at_level(logging.WARNING):
         labels = SharpVertexHierarchical().fit_predict(BuildingMesh("flat", v, f))
     assert (labels == 0).all() and "no sharp vertex" in caplog.text
@@ -439,7 +500,7 @@ def test_progress_and_cancel():
     assert fr == sorted(fr) and fr[-1] == 1.0 and len(seen) >= 8
     for stop in ("patches", "geodesics", "clusters", "vertices assigned"):
         with pytest.raises(Cancelled):
-            SharpVertexHierarchical().fit(m, progress=lambda fr, msg: stop not in msg)
+            SharpVertexHierarchical().fit(m, progress=lambda fr, msg, stop=stop: stop not in msg)
 
 
 # ------------------------------------------------------------------- real data
@@ -451,7 +512,7 @@ def test_fzk_house(fzk):
     np.testing.assert_array_equal(seg.marks_, E | H)
     np.testing.assert_array_equal(seg.priority_, 2)
     x = fzk.vertices[:, 0]
-    end = x > x.mean()                                  # the two gable ends: x = 0 and x = 12 m
+    end = x > x.mean()  # the two gable ends: x = 0 and x = 12 m
     assert set(np.unique(x[~end])) == {x.min()} and set(np.unique(x[end])) == {x.max()}
     assert len(np.unique(seg.vertex_labels_[end])) == 1 and len(np.unique(seg.vertex_labels_[~end])) == 1
     assert seg.vertex_labels_[end][0] != seg.vertex_labels_[~end][0]
@@ -469,6 +530,7 @@ def test_human_benchmark(data_dir, human):
     number of segments of the first human segmentation the Rand Index error is low."""
     from citymesh_seg.evaluate import psb_rand_index
     from citymesh_seg.io.segfile import read_seg
+
     segs = sorted((data_dir / "psb/seg/1").glob("*.seg"))
     k = len(np.unique(read_seg(data_dir / "psb/seg/1/1_0.seg")))
     seg = SharpVertexHierarchical(n_segments=k).fit(human)

@@ -1,4 +1,5 @@
 """Spectral segmentation from negative curvature and dihedral angles (Arhid et al.), step by step."""
+
 from __future__ import annotations
 
 import tracemalloc
@@ -11,8 +12,13 @@ import citymesh_seg as cms
 import citymesh_seg.segment.spectral as spectral  # registers "spectral"
 from citymesh_seg.evaluate import psb_rand_index, rand_index_error
 from citymesh_seg.segment import Cancelled, get_segmenter
-from citymesh_seg.segment.spectral import (SpectralNCC, affinity_matrix, fiedler_vector, ncc_sweep,
-                                           normalized_cheeger_cut)
+from citymesh_seg.segment.spectral import (
+    SpectralNCC,
+    affinity_matrix,
+    fiedler_vector,
+    ncc_sweep,
+    normalized_cheeger_cut,
+)
 from tests.test_curvature import box, cylinder, dumbbell, l_block
 
 
@@ -36,7 +42,7 @@ def test_box_has_convex_candidates_only():
     m = mesh(box(4, 4, 4, 0.25))
     seg = SpectralNCC()
     W = seg.affinity(m)
-    assert not seg.concave_.any()                       # a box has no concavity
+    assert not seg.concave_.any()  # a box has no concavity
     n_crease = faces_on_crease(m)
     # mean dihedral: one 90° edge of three = 30° in [9, 50]; two = 60°, none = 0°: outside
     np.testing.assert_array_equal(seg.convex_, n_crease == 1)
@@ -56,8 +62,12 @@ def test_l_block_concave_candidates_along_its_one_concave_edge():
     assert np.hypot(c[:, 0] - 1, c[:, 1] - 1).max() < 0.5
     # and the faces on the re-entrant edge itself are concave (away from its ends)
     mid = m.face_centroids
-    near = ((faces_on_crease(m) > 0) & (np.hypot(mid[:, 0] - 1, mid[:, 1] - 1) < 0.1)
-            & (mid[:, 2] > 0.3) & (mid[:, 2] < 0.7))
+    near = (
+        (faces_on_crease(m) > 0)
+        & (np.hypot(mid[:, 0] - 1, mid[:, 1] - 1) < 0.1)
+        & (mid[:, 2] > 0.3)
+        & (mid[:, 2] < 0.7)
+    )
     assert near.sum() >= 10 and seg.concave_[near].all()
 
 
@@ -76,12 +86,19 @@ def test_affinity_values_on_known_faces():
     assert (w[~both_cc & ~both_cv] == 1.0).all()
     # the two faces either side of the re-entrant edge at mid-height: both concave -> 0.1
     cen = m.face_centroids
-    crease = np.flatnonzero((crease_degrees(m) > 80) & (np.abs(cen[p[:, 0], 2] - 0.5) < 0.2)
-                            & (np.hypot(cen[p[:, 0], 0] - 1, cen[p[:, 0], 1] - 1) < 0.2))
+    crease = np.flatnonzero(
+        (crease_degrees(m) > 80)
+        & (np.abs(cen[p[:, 0], 2] - 0.5) < 0.2)
+        & (np.hypot(cen[p[:, 0], 0] - 1, cen[p[:, 0], 1] - 1) < 0.2)
+    )
     assert len(crease) and (w[crease] == 0.1).all()
     # two faces in the middle of the top, far from every edge: 1
-    top = np.flatnonzero((np.abs(cen[p[:, 0], 2] - 1) < 1e-9) & (np.abs(cen[p[:, 1], 2] - 1) < 1e-9)
-                         & (np.abs(cen[p[:, 0], 0] - 0.5) < 0.2) & (np.abs(cen[p[:, 0], 1] - 0.5) < 0.2))
+    top = np.flatnonzero(
+        (np.abs(cen[p[:, 0], 2] - 1) < 1e-9)
+        & (np.abs(cen[p[:, 1], 2] - 1) < 1e-9)
+        & (np.abs(cen[p[:, 0], 0] - 0.5) < 0.2)
+        & (np.abs(cen[p[:, 0], 1] - 0.5) < 0.2)
+    )
     assert len(top) and (w[top] == 1.0).all()
     # symmetric, zero off the dual graph, nothing on the diagonal
     assert abs(W - W.T).max() == 0 and W.nnz == 2 * len(p) and W.diagonal().max() == 0
@@ -126,7 +143,7 @@ def test_cylinder_cap_sign_concave_only_where_it_bends_inward():
     inner, outer = mid & (rad < 0.15), mid & (rad > 0.15) & (np.abs(m.face_normals[:, 2]) < 0.5)
     assert inner.sum() > 1000 and outer.sum() > 1000
     assert seg.concave_[inner].all() and not seg.concave_[outer].any()
-    assert seg.concave_[~mid].mean() < 0.5                     # the caps' annuli are flat
+    assert seg.concave_[~mid].mean() < 0.5  # the caps' annuli are flat
     # the same pipe with every face flipped is re-oriented outward first: same result
     flipped = cms.BuildingMesh("flipped", m.vertices, m.faces[:, ::-1])
     seg2 = SpectralNCC()
@@ -139,7 +156,7 @@ def test_small_candidate_components_are_dropped():
     m = cms.BuildingMesh("L", v, f)
     keep = SpectralNCC(min_boundary_area=0.0)
     keep.affinity(m)
-    drop = SpectralNCC(min_boundary_area=0.5)          # no boundary has half the area
+    drop = SpectralNCC(min_boundary_area=0.5)  # no boundary has half the area
     drop.affinity(m)
     assert keep.concave_.any() and keep.convex_.any()
     assert not drop.concave_.any() and not drop.convex_.any()
@@ -193,13 +210,13 @@ def test_fiedler_solvers_agree_and_the_sweep_finds_the_neck():
         d = np.asarray(W.sum(1)).ravel()
         assert abs(v @ d) < 1e-8 and v @ (d * v) == pytest.approx(1)
         ncc, side = ncc_sweep(W, v)
-        assert side.sum() == n * n and len(set(side[:n * n])) == 1
-        assert ncc == pytest.approx(1 / d[:n * n].sum())
+        assert side.sum() == n * n and len(set(side[: n * n])) == 1
+        assert ncc == pytest.approx(1 / d[: n * n].sum())
         side_ref = side if side_ref is None else side_ref
     # the dense path (small graphs) finds the same eigenvalue
     old = spectral.DENSE_MAX
     try:
-        spectral.DENSE_MAX = 10 ** 6
+        spectral.DENSE_MAX = 10**6
         v2, lam2 = fiedler_vector(W)
     finally:
         spectral.DENSE_MAX = old
@@ -211,7 +228,7 @@ def test_eigsh_is_reproducible_under_random_state(monkeypatch):
     seeded: two fits with the same seed used to give different cuts on PSB mesh 1)."""
     v, f = box(6, 6, 6, 1.0)
     m = cms.BuildingMesh("box", v, f)
-    monkeypatch.setattr(spectral, "DENSE_MAX", 8)                  # the sparse solver on every cut
+    monkeypatch.setattr(spectral, "DENSE_MAX", 8)  # the sparse solver on every cut
     a = SpectralNCC(n_segments=6, solver="eigsh", random_state=3).fit(m)
     b = SpectralNCC(n_segments=6, solver="eigsh", random_state=3).fit(m)
     np.testing.assert_array_equal(a.labels_, b.labels_)
@@ -224,7 +241,7 @@ def test_dumbbell_is_cut_at_the_neck():
     for preset in ("paper", "building"):
         lab = SpectralNCC(n_segments=2, preset=preset, random_state=0).fit_predict(m)
         x = m.face_centroids[:, 0]
-        left, right = x < 1.0 - 1e-9, x > xmid * 2 - 1.0 + 1e-9    # the two cubes' faces
+        left, right = x < 1.0 - 1e-9, x > xmid * 2 - 1.0 + 1e-9  # the two cubes' faces
         assert len(set(lab[left])) == 1 and len(set(lab[right])) == 1, preset
         assert lab[left][0] != lab[right][0], preset
 
@@ -236,9 +253,12 @@ def test_l_block_first_cut_goes_through_the_concave_edge():
     lab = seg.labels_
     c = m.face_centroids
     # the inner walls either side of the re-entrant edge end up in different segments
-    wall_a = (np.abs(c[:, 1] - 1) < 1e-9) & (c[:, 0] > 1.3)     # y = 1, x in [1, 2]
-    wall_b = (np.abs(c[:, 0] - 1) < 1e-9) & (c[:, 1] > 1.3)     # x = 1, y in [1, 2]
-    maj = lambda s: np.bincount(lab[s]).argmax()
+    wall_a = (np.abs(c[:, 1] - 1) < 1e-9) & (c[:, 0] > 1.3)  # y = 1, x in [1, 2]
+    wall_b = (np.abs(c[:, 0] - 1) < 1e-9) & (c[:, 1] > 1.3)  # x = 1, y in [1, 2]
+
+    def maj(s):
+        return np.bincount(lab[s]).argmax()
+
     assert maj(wall_a) != maj(wall_b)
 
 
@@ -259,7 +279,7 @@ def test_building_preset_on_cad_like_blocks():
     for k in (6, None):
         seg = SpectralNCC(n_segments=k, preset="building", random_state=0).fit(bx)
         assert seg.n_segments_ == 6 and rand_index_error(seg.labels_, sides) == 0.0
-        assert max(seg.cut_affinity_) == 0.2                   # every cut along convex creases
+        assert max(seg.cut_affinity_) == 0.2  # every cut along convex creases
     # the paper preset on the same box: 2 triangles per side carry no curvature
     # information, every cut crosses weight-1 edges, and automatic k makes no cut
     assert SpectralNCC(random_state=0).fit(bx).n_segments_ == 1
@@ -281,6 +301,7 @@ def test_disconnected_parts_are_segments_before_any_cut(monkeypatch, caplog):
 
     def boom(*args, **kw):
         raise AssertionError("no eigen-solve needed when the parts already give k segments")
+
     with monkeypatch.context() as mp:
         mp.setattr(spectral, "fiedler_vector", boom)
         seg = SpectralNCC(n_segments=2).fit(m)
@@ -288,14 +309,14 @@ def test_disconnected_parts_are_segments_before_any_cut(monkeypatch, caplog):
     three = SpectralNCC(n_segments=3, random_state=0).fit_predict(m)
     assert len(np.unique(three)) == 3
     assert all(len(np.unique(three[part == i])) in (1, 2) for i in (0, 1))
-    assert len(set(zip(three, part))) == 3                      # parts never share a segment
+    assert len(set(zip(three, part))) == 3  # parts never share a segment
     one = SpectralNCC(n_segments=1).fit(m)
     assert one.n_segments_ == 2
     assert "building two has 2 disconnected parts, more than n_segments=1" in caplog.text
 
 
 def test_k_reached_and_deterministic_on_a_benchmark_mesh(data_dir):
-    m = next(cms.read(data_dir / "psb/off/341.off"))             # bearing, 3322 faces
+    m = next(cms.read(data_dir / "psb/off/341.off"))  # bearing, 3322 faces
     a = SpectralNCC(n_segments=6, random_state=7).fit(m)
     b = SpectralNCC(n_segments=6, random_state=7).fit(m)
     assert a.n_segments_ == 6
@@ -315,6 +336,7 @@ def test_quality_on_two_benchmark_meshes(data_dir):
     single-segment baseline (0.84 on both)."""
     from citymesh_seg.evaluate import psb_meshes
     from citymesh_seg.io.segfile import read_seg
+
     got = {}
     for mid, off, segs in psb_meshes(data_dir):
         if mid in ("81", "121"):
@@ -334,7 +356,7 @@ def test_no_dense_matrix_for_a_50000_face_mesh(data_dir):
     _ = m.face_adjacency, m.face_areas
     tracemalloc.start()
     try:
-        probe = np.zeros((8000, 8000))                         # 512 MB, lazily mapped
+        probe = np.zeros((8000, 8000))  # 512 MB, lazily mapped
         assert tracemalloc.get_traced_memory()[0] >= probe.nbytes
         del probe
         tracemalloc.reset_peak()
@@ -342,7 +364,7 @@ def test_no_dense_matrix_for_a_50000_face_mesh(data_dir):
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert peak < 400e6, f"peak {peak / 1e6:.0f} MB"            # m² · 8 bytes = 20 437 MB
+    assert peak < 400e6, f"peak {peak / 1e6:.0f} MB"  # m² · 8 bytes = 20 437 MB
 
 
 def test_progress_and_cancel():
@@ -357,6 +379,7 @@ def test_progress_and_cancel():
     def stop_after_first_cut(f, msg):
         n[0] += 1
         return "cut 1" not in msg
+
     with pytest.raises(Cancelled):
         SpectralNCC(n_segments=3, random_state=0).fit(m, progress=stop_after_first_cut)
 
@@ -368,21 +391,35 @@ def test_registry_presets_and_parameter_errors():
     b = SpectralNCC(preset="building", theta_min=30)
     assert b.resolved_params()["theta_min"] == 30 and b.resolved_params()["affinity"] == "edges"
     m = mesh(box(2, 2, 2, 0.5))
-    for kw, match in [({"preset": "cad"}, "preset"), ({"theta_min": 60}, "exceeds"),
-                      ({"solver": "arpack"}, "solver"), ({"n_segments": 0}, "n_segments"),
-                      ({"mu": float("nan")}, "mu"), ({"min_boundary_area": 2}, "fraction"),
-                      ({"random_state": -1}, "random_state"), ({"warm_start": 1}, "warm_start")]:
+    for kw, match in [
+        ({"preset": "cad"}, "preset"),
+        ({"theta_min": 60}, "exceeds"),
+        ({"solver": "arpack"}, "solver"),
+        ({"n_segments": 0}, "n_segments"),
+        ({"mu": float("nan")}, "mu"),
+        ({"min_boundary_area": 2}, "fraction"),
+        ({"random_state": -1}, "random_state"),
+        ({"warm_start": 1}, "warm_start"),
+    ]:
         with pytest.raises(ValueError, match=match):
             SpectralNCC(**kw).fit(m)
 
 
 def test_cli_runs_on_every_labeled_building_file(data_dir, tmp_path, capsys):
     from citymesh_seg.cli import main
+
     files = sorted(p for p in (data_dir / "citygml").rglob("*") if p.suffix in (".gml", ".citygml"))
-    files += [data_dir / "cityjson" / n for n in
-              ("zurich/zurich_subset_lod2.json", "rotterdam/rotterdam_subset.json",
-               "citygml4j/lod2_buildings_v2.json", "denhaag/DH_01_subs.city.json",
-               "3dbag/5870_ext.jsonl", "multilod/multi_lod.json")]
+    files += [
+        data_dir / "cityjson" / n
+        for n in (
+            "zurich/zurich_subset_lod2.json",
+            "rotterdam/rotterdam_subset.json",
+            "citygml4j/lod2_buildings_v2.json",
+            "denhaag/DH_01_subs.city.json",
+            "3dbag/5870_ext.jsonl",
+            "multilod/multi_lod.json",
+        )
+    ]
     labeled = [p for p in files if any(b.truth is not None for b in cms.read(p))]
     assert len(labeled) >= 20
     for i, p in enumerate(labeled):

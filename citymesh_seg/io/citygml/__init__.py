@@ -20,10 +20,11 @@ read_citygml, write_citygml, srs_name_of``). The code is in topic modules:
 Each module's docstring describes its part of the format. All of them log to
 the logger ``citymesh_seg.io.citygml``.
 """
+
 from __future__ import annotations
 
 from .reader import read_citygml
-from .writer import srs_name_of, write_citygml
 from .stream import CityGMLStream  # noqa: E402  (registers the stream writer)
+from .writer import srs_name_of, write_citygml
 
 __all__ = ["read_citygml", "write_citygml", "srs_name_of", "CityGMLStream"]

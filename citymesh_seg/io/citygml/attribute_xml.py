@@ -2,6 +2,7 @@
 
 What is written is described in ``writer`` ("Attributes").
 """
+
 from __future__ import annotations
 
 import json
@@ -16,10 +17,32 @@ from .attributes import _REPEATED
 #: simple properties in the schema's order (2.0 bldg:_AbstractBuilding; 3.0 con:AbstractConstruction
 #: then bldg:AbstractBuilding)
 _ORDER = {
-    "2.0": ("class", "function", "usage", "yearOfConstruction", "yearOfDemolition", "roofType", "measuredHeight",
-            "storeysAboveGround", "storeysBelowGround", "storeyHeightsAboveGround", "storeyHeightsBelowGround"),
-    "3.0": ("dateOfConstruction", "dateOfDemolition", "measuredHeight", "class", "function", "usage", "roofType",
-            "storeysAboveGround", "storeysBelowGround", "storeyHeightsAboveGround", "storeyHeightsBelowGround"),
+    "2.0": (
+        "class",
+        "function",
+        "usage",
+        "yearOfConstruction",
+        "yearOfDemolition",
+        "roofType",
+        "measuredHeight",
+        "storeysAboveGround",
+        "storeysBelowGround",
+        "storeyHeightsAboveGround",
+        "storeyHeightsBelowGround",
+    ),
+    "3.0": (
+        "dateOfConstruction",
+        "dateOfDemolition",
+        "measuredHeight",
+        "class",
+        "function",
+        "usage",
+        "roofType",
+        "storeysAboveGround",
+        "storeysBelowGround",
+        "storeyHeightsAboveGround",
+        "storeyHeightsBelowGround",
+    ),
 }
 _NIL = {"inapplicable", "missing", "template", "unknown", "withheld"}
 _GYEAR = re.compile(r"-?\d{4,}(Z|[+-]\d\d:\d\d)?$")
@@ -53,8 +76,9 @@ def _attribute_xml(attrs: dict, version: str) -> dict:
     a = dict(attrs)
     names = a.pop("name", None)
     address = a.get("address")
-    if isinstance(address, dict) or (isinstance(address, list) and address
-                                     and all(isinstance(x, dict) for x in address)):
+    if isinstance(address, dict) or (
+        isinstance(address, list) and address and all(isinstance(x, dict) for x in address)
+    ):
         del a["address"]
     else:
         address = None  # not an address of fields: a generic attribute
@@ -72,10 +96,12 @@ def _attribute_xml(attrs: dict, version: str) -> dict:
                 props.append(xml)
                 del a[key]
     gml_names = names if isinstance(names, list) else ([] if names is None else [names])
-    return {"names": "".join(f"<gml:name>{_text(n)}</gml:name>" for n in gml_names),
-            "generic": "".join(_generic_xml(str(k), v, v3) for k, v in a.items()),
-            "props": "".join(props),
-            "address": _address_xml(address, v3)}
+    return {
+        "names": "".join(f"<gml:name>{_text(n)}</gml:name>" for n in gml_names),
+        "generic": "".join(_generic_xml(str(k), v, v3) for k, v in a.items()),
+        "props": "".join(props),
+        "address": _address_xml(address, v3),
+    }
 
 
 def _property_xml(key, value, v3):
@@ -98,9 +124,11 @@ def _property_xml(key, value, v3):
         if not _is_number(value):
             return None
         if v3:
-            return ("<con:height><con:Height><con:highReference>highestRoofEdge</con:highReference>"
-                    "<con:lowReference>lowestGroundPoint</con:lowReference><con:status>measured</con:status>"
-                    f'<con:value uom="m">{_double(value)}</con:value></con:Height></con:height>')
+            return (
+                "<con:height><con:Height><con:highReference>highestRoofEdge</con:highReference>"
+                "<con:lowReference>lowestGroundPoint</con:lowReference><con:status>measured</con:status>"
+                f'<con:value uom="m">{_double(value)}</con:value></con:Height></con:height>'
+            )
         return f'<bldg:measuredHeight uom="m">{_double(value)}</bldg:measuredHeight>'
     if key in ("storeysAboveGround", "storeysBelowGround"):
         return f"<{ns}:{key}>{int(value)}</{ns}:{key}>" if _is_int(value) and value >= 0 else None
@@ -123,12 +151,16 @@ def _generic_xml(key: str, value, v3: bool) -> str:
         if not inner:
             return ""
         if v3:
-            inner = inner.replace("<core:genericAttribute>", "<gen:genericAttribute>") \
-                         .replace("</core:genericAttribute>", "</gen:genericAttribute>")
-            return (f"<core:genericAttribute><gen:GenericAttributeSet><gen:name>{_text(key)}</gen:name>"
-                    f"{inner}</gen:GenericAttributeSet></core:genericAttribute>")
-        return f"<gen:genericAttributeSet name={quoteattr(_BAD_XML_CHARS.sub('', key))}>{inner}" \
-               f"</gen:genericAttributeSet>"
+            inner = inner.replace("<core:genericAttribute>", "<gen:genericAttribute>").replace(
+                "</core:genericAttribute>", "</gen:genericAttribute>"
+            )
+            return (
+                f"<core:genericAttribute><gen:GenericAttributeSet><gen:name>{_text(key)}</gen:name>"
+                f"{inner}</gen:GenericAttributeSet></core:genericAttribute>"
+            )
+        return (
+            f"<gen:genericAttributeSet name={quoteattr(_BAD_XML_CHARS.sub('', key))}>{inner}</gen:genericAttributeSet>"
+        )
     if isinstance(value, (bool, np.bool_)):
         typ, text = "string", "true" if value else "false"
     elif _is_int(value):
@@ -141,10 +173,14 @@ def _generic_xml(key: str, value, v3: bool) -> str:
         typ, text = "string", json.dumps(value, default=str, ensure_ascii=False)
     if v3:
         t = typ.capitalize()
-        return (f"<core:genericAttribute><gen:{t}Attribute><gen:name>{_text(key)}</gen:name>"
-                f"<gen:value>{_text(text)}</gen:value></gen:{t}Attribute></core:genericAttribute>")
-    return (f"<gen:{typ}Attribute name={quoteattr(_BAD_XML_CHARS.sub('', key))}>"
-            f"<gen:value>{_text(text)}</gen:value></gen:{typ}Attribute>")
+        return (
+            f"<core:genericAttribute><gen:{t}Attribute><gen:name>{_text(key)}</gen:name>"
+            f"<gen:value>{_text(text)}</gen:value></gen:{t}Attribute></core:genericAttribute>"
+        )
+    return (
+        f"<gen:{typ}Attribute name={quoteattr(_BAD_XML_CHARS.sub('', key))}>"
+        f"<gen:value>{_text(text)}</gen:value></gen:{typ}Attribute>"
+    )
 
 
 def _address_xml(address, v3: bool) -> str:
@@ -153,7 +189,7 @@ def _address_xml(address, v3: bool) -> str:
     if address is None:
         return ""
     out = []
-    for a in (address if isinstance(address, list) else [address]):
+    for a in address if isinstance(address, list) else [address]:
         if not isinstance(a, dict):
             continue
         f = {k: _text(a[k]) for k in _ADDRESS_FIELDS if a.get(k) not in (None, "")}
@@ -174,8 +210,10 @@ def _address_xml(address, v3: bool) -> str:
                 x += "</xAL:Thoroughfare>"
             if "PostalCodeNumber" in f:
                 x += f"<xAL:PostCode><xAL:Identifier>{f['PostalCodeNumber']}</xAL:Identifier></xAL:PostCode>"
-            out.append(f"<bldg:address><core:Address><core:xalAddress><xAL:Address>{x}</xAL:Address>"
-                       f"</core:xalAddress></core:Address></bldg:address>")
+            out.append(
+                f"<bldg:address><core:Address><core:xalAddress><xAL:Address>{x}</xAL:Address>"
+                f"</core:xalAddress></core:Address></bldg:address>"
+            )
             continue
         x = f"<xAL:CountryName>{f['CountryName']}</xAL:CountryName>" if "CountryName" in f else ""
         if set(f) - {"CountryName"}:
@@ -190,9 +228,13 @@ def _address_xml(address, v3: bool) -> str:
                     x += f"<xAL:ThoroughfareName>{f['ThoroughfareName']}</xAL:ThoroughfareName>"
                 x += "</xAL:Thoroughfare>"
             if "PostalCodeNumber" in f:
-                x += f"<xAL:PostalCode><xAL:PostalCodeNumber>{f['PostalCodeNumber']}</xAL:PostalCodeNumber>" \
-                     f"</xAL:PostalCode>"
+                x += (
+                    f"<xAL:PostalCode><xAL:PostalCodeNumber>{f['PostalCodeNumber']}</xAL:PostalCodeNumber>"
+                    f"</xAL:PostalCode>"
+                )
             x += "</xAL:Locality>"
-        out.append(f"<bldg:address><core:Address><core:xalAddress><xAL:AddressDetails><xAL:Country>{x}"
-                   f"</xAL:Country></xAL:AddressDetails></core:xalAddress></core:Address></bldg:address>")
+        out.append(
+            f"<bldg:address><core:Address><core:xalAddress><xAL:AddressDetails><xAL:Country>{x}"
+            f"</xAL:Country></xAL:AddressDetails></core:xalAddress></core:Address></bldg:address>"
+        )
     return "".join(out)

@@ -16,6 +16,7 @@ overwritten); ``address``: a dict of its text fields with the xAL 2.0 names
 ``PostalCodeNumber``, ...; xAL 3 addresses are mapped onto the same names), a
 list of dicts when the building has several. ADE properties are not read.
 """
+
 from __future__ import annotations
 
 import logging
@@ -28,25 +29,52 @@ log = logging.getLogger("citymesh_seg.io.citygml")
 
 
 _PROPS = {  # simple building properties (bldg: / 3.0 con:) -> how the text is read
-    "class": "text", "function": "text", "usage": "text", "roofType": "text",
-    "yearOfConstruction": "year", "yearOfDemolition": "year", "measuredHeight": "number",
-    "storeysAboveGround": "int", "storeysBelowGround": "int",
-    "storeyHeightsAboveGround": "numbers", "storeyHeightsBelowGround": "numbers",
-    "dateOfConstruction": "text", "dateOfDemolition": "text",
+    "class": "text",
+    "function": "text",
+    "usage": "text",
+    "roofType": "text",
+    "yearOfConstruction": "year",
+    "yearOfDemolition": "year",
+    "measuredHeight": "number",
+    "storeysAboveGround": "int",
+    "storeysBelowGround": "int",
+    "storeyHeightsAboveGround": "numbers",
+    "storeyHeightsBelowGround": "numbers",
+    "dateOfConstruction": "text",
+    "dateOfDemolition": "text",
 }
 _REPEATED = {"function", "usage"}
-_GENERIC_2 = {"stringAttribute": "text", "intAttribute": "int", "doubleAttribute": "number",
-              "measureAttribute": "number", "dateAttribute": "text", "uriAttribute": "text"}
-_GENERIC_3 = {"StringAttribute": "text", "IntAttribute": "int", "DoubleAttribute": "number",
-              "MeasureAttribute": "number", "DateAttribute": "text", "UriAttribute": "text",
-              "CodeAttribute": "text"}
+_GENERIC_2 = {
+    "stringAttribute": "text",
+    "intAttribute": "int",
+    "doubleAttribute": "number",
+    "measureAttribute": "number",
+    "dateAttribute": "text",
+    "uriAttribute": "text",
+}
+_GENERIC_3 = {
+    "StringAttribute": "text",
+    "IntAttribute": "int",
+    "DoubleAttribute": "number",
+    "MeasureAttribute": "number",
+    "DateAttribute": "text",
+    "UriAttribute": "text",
+    "CodeAttribute": "text",
+}
 #: xAL 3 (parent element, leaf) -> the xAL 2.0 field name used in ``address``
-_XAL3 = {("Country", "NameElement"): "CountryName", ("AdministrativeArea", "NameElement"): "AdministrativeAreaName",
-         ("SubAdministrativeArea", "NameElement"): "SubAdministrativeAreaName",
-         ("Locality", "NameElement"): "LocalityName", ("SubLocality", "NameElement"): "DependentLocalityName",
-         ("Thoroughfare", "NameElement"): "ThoroughfareName", ("Thoroughfare", "Number"): "ThoroughfareNumber",
-         ("PostCode", "Identifier"): "PostalCodeNumber", ("Premises", "NameElement"): "PremiseName",
-         ("Premises", "Number"): "PremiseNumber", ("FreeTextAddress", "AddressLine"): "AddressLine"}
+_XAL3 = {
+    ("Country", "NameElement"): "CountryName",
+    ("AdministrativeArea", "NameElement"): "AdministrativeAreaName",
+    ("SubAdministrativeArea", "NameElement"): "SubAdministrativeAreaName",
+    ("Locality", "NameElement"): "LocalityName",
+    ("SubLocality", "NameElement"): "DependentLocalityName",
+    ("Thoroughfare", "NameElement"): "ThoroughfareName",
+    ("Thoroughfare", "Number"): "ThoroughfareNumber",
+    ("PostCode", "Identifier"): "PostalCodeNumber",
+    ("Premises", "NameElement"): "PremiseName",
+    ("Premises", "Number"): "PremiseNumber",
+    ("FreeTextAddress", "AddressLine"): "AddressLine",
+}
 
 
 def _ns_kind(el) -> str:
@@ -110,8 +138,10 @@ def _object_attributes(st: _File, obj) -> dict:
             h = _child(ch, "Height")
             if h is None:
                 continue
-            refs = [(_child(h, k).text or "").strip() if _child(h, k) is not None else None
-                    for k in ("highReference", "lowReference")]
+            refs = [
+                (_child(h, k).text or "").strip() if _child(h, k) is not None else None
+                for k in ("highReference", "lowReference")
+            ]
             val = _child(h, "value")
             if refs == ["highestRoofEdge", "lowestGroundPoint"] and val is not None:
                 out.setdefault("measuredHeight", _typed(val.text, "number"))
@@ -133,8 +163,9 @@ def _object_attributes(st: _File, obj) -> dict:
         if key is None:
             continue
         if key in res:
-            log.debug("%s: %s: generic attribute %r has the name of another attribute; not read",
-                      st.path, _where(obj), key)
+            log.debug(
+                "%s: %s: generic attribute %r has the name of another attribute; not read", st.path, _where(obj), key
+            )
             continue
         res[key] = value
     if addresses:
@@ -146,8 +177,9 @@ def _generic_2(el):
     """(name, value) of a CityGML 1.0 / 2.0 generic attribute (sets as dicts)."""
     name = _local(el.tag)
     if name == "genericAttributeSet":
-        return el.get("name"), dict(_generic_2(c) for c in el if _local(c.tag) in _GENERIC_2
-                                    or _local(c.tag) == "genericAttributeSet")
+        return el.get("name"), dict(
+            _generic_2(c) for c in el if _local(c.tag) in _GENERIC_2 or _local(c.tag) == "genericAttributeSet"
+        )
     v = _child(el, "value")
     return el.get("name"), _typed(v.text if v is not None else "", _GENERIC_2[name])
 
@@ -157,8 +189,13 @@ def _generic_3(el):
     n = _child(el, "name")
     key = (n.text or "").strip() if n is not None else None
     if _local(el.tag) == "GenericAttributeSet":
-        inner = [g for prop in el if _local(prop.tag) == "genericAttribute" for g in prop
-                 if _local(g.tag) in _GENERIC_3 or _local(g.tag) == "GenericAttributeSet"]
+        inner = [
+            g
+            for prop in el
+            if _local(prop.tag) == "genericAttribute"
+            for g in prop
+            if _local(g.tag) in _GENERIC_3 or _local(g.tag) == "GenericAttributeSet"
+        ]
         return key, dict(_generic_3(g) for g in inner)
     v = _child(el, "value")
     return key, _typed(v.text if v is not None else "", _GENERIC_3[_local(el.tag)])
@@ -173,8 +210,6 @@ def _address(prop) -> dict:
         anc = e.getparent()
         if any(_local(a.tag) in ("multiPoint", "MultiPoint", "Point") for a in e.iterancestors()):
             continue
-        key = _XAL3.get((_local(anc.tag), _local(e.tag)), _local(e.tag)) \
-            if _ns(e).endswith(":xal:3") else _local(e.tag)
+        key = _XAL3.get((_local(anc.tag), _local(e.tag)), _local(e.tag)) if _ns(e).endswith(":xal:3") else _local(e.tag)
         fields.setdefault(key, e.text.strip())
     return fields
-

@@ -4,6 +4,7 @@
 Envelope's srsName, local CRSs, the metric CRS chosen for geographic input);
 ``_where`` names an element in messages (``Polygon 'P1' (line 42)``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,9 +20,21 @@ GML_IDS = ("{http://www.opengis.net/gml}id", "{http://www.opengis.net/gml/3.2}id
 OWNERS = {"Building", "BuildingPart"}
 #: local names of the thematic surfaces read as a face's class: every class of ``classes.py``
 THEMATIC = frozenset(NAMES)
-INTERIOR = {"interiorRoom", "Room", "interiorFurniture", "BuildingFurniture", "IntBuildingInstallation",
-            "interiorBuildingInstallation", "roomInstallation", "buildingRoom", "buildingFurniture",
-            "BuildingRoom", "buildingSubdivision", "Storey", "BuildingUnit"}
+INTERIOR = {
+    "interiorRoom",
+    "Room",
+    "interiorFurniture",
+    "BuildingFurniture",
+    "IntBuildingInstallation",
+    "interiorBuildingInstallation",
+    "roomInstallation",
+    "buildingRoom",
+    "buildingFurniture",
+    "BuildingRoom",
+    "buildingSubdivision",
+    "Storey",
+    "BuildingUnit",
+}
 SURFACES = {"Polygon", "PolygonPatch", "Triangle", "Rectangle"}
 SOLIDS = {"Solid", "CompositeSolid", "MultiSolid"}
 
@@ -55,10 +68,10 @@ class _File:
         self.lod = options.get("lod")
         self.crs_override = options.get("crs")
         self.target_crs = options.get("target_crs")
-        self.srs_name = None          # file Envelope's srsName
+        self.srs_name = None  # file Envelope's srsName
         self.srs_dim = None
         self.local_crs: dict[str, tuple[str, np.ndarray]] = {}  # id -> (anchor srsName, offset)
-        self.metric_crs = None        # chosen once for geographic input
+        self.metric_crs = None  # chosen once for geographic input
         self.version = None
 
 
@@ -66,7 +79,8 @@ def _srs(st: _File, name: str, el) -> georef.Srs:
     try:
         srs = georef.parse_srs(name)
     except CRSError as exc:
-        raise CRSError(st.path, exc.what, where=_where(el),
-                       fix="pass crs='EPSG:…' to read the file with a known CRS") from None
+        raise CRSError(
+            st.path, exc.what, where=_where(el), fix="pass crs='EPSG:…' to read the file with a known CRS"
+        ) from None
     georef.warn_dropped(st.path, name, srs)
     return srs

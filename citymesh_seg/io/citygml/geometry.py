@@ -23,6 +23,7 @@ CRS by translation. Geographic CRSs are read in the axis order their name implie
 and converted to the local UTM zone (or ``target_crs``); the file's CRS is kept as
 ``source_crs``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -82,8 +83,9 @@ def _numbers(st, text, el):
     try:
         a = np.array((text or "").split(), dtype=np.float64)
     except ValueError:
-        raise GeometryError(st.path, "coordinates are not numbers", where=_where(el),
-                            fix="check the posList / pos values") from None
+        raise GeometryError(
+            st.path, "coordinates are not numbers", where=_where(el), fix="check the posList / pos values"
+        ) from None
     return a
 
 
@@ -96,8 +98,12 @@ def _dimension(st: _File, value, el) -> int:
     except ValueError:
         d = None
     if d not in (2, 3):
-        raise GeometryError(st.path, f"srsDimension={value!r} is not 2 or 3", where=_where(el),
-                            fix="coordinates are 2D or 3D: fix srsDimension")
+        raise GeometryError(
+            st.path,
+            f"srsDimension={value!r} is not 2 or 3",
+            where=_where(el),
+            fix="coordinates are 2D or 3D: fix srsDimension",
+        )
     return d
 
 
@@ -108,8 +114,12 @@ def _ring_points(st: _File, ring, dim: int):
         d = _dimension(st, pl.get("srsDimension") or pl.get("dimension") or dim, pl)
         a = _numbers(st, pl.text, pl)
         if len(a) % d:
-            raise GeometryError(st.path, f"posList has {len(a)} numbers, not a multiple of srsDimension={d}",
-                                where=_where(ring), fix="check srsDimension and the coordinates")
+            raise GeometryError(
+                st.path,
+                f"posList has {len(a)} numbers, not a multiple of srsDimension={d}",
+                where=_where(ring),
+                fix="check srsDimension and the coordinates",
+            )
         return a.reshape(-1, d)
     pos = list(ring.iterchildren("{*}pos", "{*}pointProperty", "{*}Point"))
     if pos:
@@ -143,11 +153,20 @@ def _ring_points(st: _File, ring, dim: int):
     if coords:
         rows = []
         for c in coords:
-            rows.append([float(next(c.iterchildren(f"{{*}}{k}")).text) for k in ("X", "Y", "Z")
-                         if next(c.iterchildren(f"{{*}}{k}"), None) is not None])
+            rows.append(
+                [
+                    float(next(c.iterchildren(f"{{*}}{k}")).text)
+                    for k in ("X", "Y", "Z")
+                    if next(c.iterchildren(f"{{*}}{k}"), None) is not None
+                ]
+            )
         return np.array(rows, dtype=np.float64)
-    raise GeometryError(st.path, "ring has no coordinates (posList, pos or coordinates)", where=_where(ring),
-                        fix="every LinearRing needs its points")
+    raise GeometryError(
+        st.path,
+        "ring has no coordinates (posList, pos or coordinates)",
+        where=_where(ring),
+        fix="every LinearRing needs its points",
+    )
 
 
 def _polygon_rings(st: _File, poly, dim: int):
@@ -159,8 +178,12 @@ def _polygon_rings(st: _File, poly, dim: int):
             if ring is None:
                 raise GeometryError(st.path, f"empty gml:{bname}", where=_where(poly))
             if _local(ring.tag) not in ("LinearRing", "Ring"):
-                raise GeometryError(st.path, f"unsupported ring type gml:{_local(ring.tag)}",
-                                    where=_where(ring), fix="use gml:LinearRing")
+                raise GeometryError(
+                    st.path,
+                    f"unsupported ring type gml:{_local(ring.tag)}",
+                    where=_where(ring),
+                    fix="use gml:LinearRing",
+                )
             if _local(ring.tag) == "Ring":  # a Ring of curve members: take their points in order
                 pts = [_ring_points(st, ls, dim) for ls in ring.iter("{*}LineString")]
                 rings.append(np.concatenate(pts) if pts else np.zeros((0, dim)))
@@ -169,8 +192,6 @@ def _polygon_rings(st: _File, poly, dim: int):
     if not rings:
         raise GeometryError(st.path, "surface has no exterior ring", where=_where(poly))
     return rings
-
-
 
 
 def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
@@ -186,29 +207,39 @@ def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
         rings = [r if r.shape[1] == 3 else np.c_[r[:, :2], np.zeros(len(r))] for r in rings]
         for r in rings:
             if not np.isfinite(r).all():
-                raise GeometryError(st.path, "coordinates contain NaN or infinity", where=_where(poly),
-                                    fix="fix or remove the polygon")
+                raise GeometryError(
+                    st.path, "coordinates contain NaN or infinity", where=_where(poly), fix="fix or remove the polygon"
+                )
         raw.append((poly, rings, name))
         srs_names.setdefault(name, src)
     srs_name = next(iter(srs_names)) if srs_names else None
     if len(srs_names) > 1:
         names = [n for n in srs_names if n is not None]
         if len({georef.parse_srs(n).crs.to_wkt() if not n.startswith("#") else n for n in names}) > 1:
-            raise CRSError(st.path, f"building mixes CRSs {sorted(names)}", where=_where(owner),
-                           fix="give all geometries of a building one srsName")
+            raise CRSError(
+                st.path,
+                f"building mixes CRSs {sorted(names)}",
+                where=_where(owner),
+                fix="give all geometries of a building one srsName",
+            )
         srs_name = names[0] if names else None
     offset = np.zeros(3)
     lat_first = False
     if st.crs_override is not None:
-        file_crs = st.crs_override if isinstance(st.crs_override, pyproj.CRS) else \
-            georef.parse_srs(str(st.crs_override)).crs
+        file_crs = (
+            st.crs_override if isinstance(st.crs_override, pyproj.CRS) else georef.parse_srs(str(st.crs_override)).crs
+        )
     elif srs_name is None:
         file_crs = None
     elif srs_name.startswith("#"):
         local = st.local_crs.get(srs_name[1:])
         if local is None:
-            raise CRSError(st.path, f"srsName {srs_name!r} names no EngineeringCRS of this file",
-                           where=_where(srs_names[srs_name]), fix="pass crs='EPSG:…'")
+            raise CRSError(
+                st.path,
+                f"srsName {srs_name!r} names no EngineeringCRS of this file",
+                where=_where(srs_names[srs_name]),
+                fix="pass crs='EPSG:…'",
+            )
         anchor_name, offset = local
         srs = _srs(st, anchor_name, owner) if anchor_name else None
         file_crs = srs.crs if srs else None
@@ -230,16 +261,24 @@ def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
     flat = np.split(pts, splits) if len(sizes) else []
     rings_of, k = {}, 0
     for poly, rings, _ in raw:
-        rings_of[poly] = tuple(open_ring(x) for x in flat[k:k + len(rings)])
+        rings_of[poly] = tuple(open_ring(x) for x in flat[k : k + len(rings)])
         k += len(rings)
     kept, geometry_types, skipped = _one_geometry(st, owner, cands, rings_of)
     out = []
     for poly in sorted(kept, key=order.__getitem__):
         truth, surface = _thematic_of(poly)
         out.append(SourcePolygon(_gml_id(poly), rings_of[poly], truth, surface))
-    attrs = {"format": "CityGML", "version": st.version, "lod": lod, "lods": available,
-             "type": _local(owner.tag), "source_path": os.path.abspath(st.path),
-             "geometry_types": geometry_types, "skipped_geometries": skipped, "attributes": attributes}
+    attrs = {
+        "format": "CityGML",
+        "version": st.version,
+        "lod": lod,
+        "lods": available,
+        "type": _local(owner.tag),
+        "source_path": os.path.abspath(st.path),
+        "geometry_types": geometry_types,
+        "skipped_geometries": skipped,
+        "attributes": attributes,
+    }
     if parent is not None:
         attrs["parent"], attrs["parent_type"], attrs["parent_attributes"] = parent
     if srs_name and srs_name.startswith("#"):
@@ -263,14 +302,25 @@ def _one_geometry(st: _File, owner, cands, rings_of):
         if new:
             same = [index.find(rings_of[p]) for p in new]
             if all(s is not None for s in same):
-                skipped.append((c.desc, f"its {len(new)} polygon(s) duplicate those of {first.desc} "
-                                        f"(same rings within {DUPLICATE_TOL * 1000:g} mm)"))
+                skipped.append(
+                    (
+                        c.desc,
+                        f"its {len(new)} polygon(s) duplicate those of {first.desc} "
+                        f"(same rings within {DUPLICATE_TOL * 1000:g} mm)",
+                    )
+                )
                 cover.update(same)
             else:
                 n_same = sum(s is not None for s in same)
                 if n_same:
-                    log.info("%s: %s: %s kept: %d of its %d new polygons duplicate taken ones", st.path,
-                             _where(owner), c.desc, n_same, len(new))
+                    log.info(
+                        "%s: %s: %s kept: %d of its %d new polygons duplicate taken ones",
+                        st.path,
+                        _where(owner),
+                        c.desc,
+                        n_same,
+                        len(new),
+                    )
                 taken.update(dict.fromkeys(new))
                 index.add(new, rings_of)
                 cover.update(new)
@@ -333,4 +383,3 @@ def _same_polygon(a, b, tol: float) -> bool:
             return False
         rest.pop(i)
     return True
-

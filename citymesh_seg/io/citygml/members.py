@@ -15,6 +15,7 @@ top-level member (see ``reader``), so members never need each other.
 
 Ranges are only made for uncompressed files; ``.gz`` files are one chunk.
 """
+
 from __future__ import annotations
 
 import io
@@ -74,9 +75,11 @@ def open_member_range(path, start: int, stop: int):
             first = _MEMBER.search(mm, 0, min(size, start + 256))
             tail_start = _root_end(mm, size)
             if first is None or tail_start is None or not (first.start() <= start < stop <= tail_start):
-                raise ValueError(f"{p}: bytes {start}..{stop} are not a range of its members "
-                                 "(the file changed since it was planned?)")
-            head = mm[:first.start()]
+                raise ValueError(
+                    f"{p}: bytes {start}..{stop} are not a range of its members "
+                    "(the file changed since it was planned?)"
+                )
+            head = mm[: first.start()]
             body = mm[start:stop]
             tail = mm[tail_start:]
     return io.BufferedReader(_Concat((head, body, tail)))
@@ -97,7 +100,7 @@ class _Concat(io.RawIOBase):
             part = self._parts[self._i]
             n = min(len(buf), len(part) - self._pos)
             if n > 0:
-                buf[:n] = part[self._pos:self._pos + n]
+                buf[:n] = part[self._pos : self._pos + n]
                 self._pos += n
                 return n
             self._i, self._pos = self._i + 1, 0

@@ -34,6 +34,7 @@ How a mesh is built from the chosen geometries (coordinates, the one-geometry
 rule, CRS) is in ``geometry``; the attributes read are listed in
 ``attributes``.
 """
+
 from __future__ import annotations
 
 import copy
@@ -45,13 +46,32 @@ from lxml import etree
 
 from ...errors import GeometryError, InputError, NotACityModelError
 from .. import register_reader
+from ..xmlsafe import (
+    RECOVER_OPTIONS,
+    XMLErrors,
+    check_doctype,
+    doctype_error,
+    is_entity_error,
+    not_well_formed,
+    open_xml,
+)
 from .attributes import _object_attributes
-from .elements import (INTERIOR, OWNERS, SOLIDS, SURFACES, THEMATIC, XLINK_HREF, _File, _gml_id,
-                               _local, _ns, _srs, _where)
+from .elements import (
+    INTERIOR,
+    OWNERS,
+    SOLIDS,
+    SURFACES,
+    THEMATIC,
+    XLINK_HREF,
+    _File,
+    _gml_id,
+    _local,
+    _ns,
+    _srs,
+    _where,
+)
 from .geometry import _mesh
 from .members import open_member_range
-from ..xmlsafe import (RECOVER_OPTIONS, XMLErrors, check_doctype, doctype_error, is_entity_error, not_well_formed,
-                      open_xml)
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")
@@ -125,7 +145,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                     for b in _top_buildings(el):
                         try:
                             meshes = list(_read_building(st, b))
-                        except InputError as exc:      # this building only: the others are read
+                        except InputError as exc:  # this building only: the others are read
                             _building_failed(meta, path, b, exc)
                             first_error = first_error or exc
                             continue
@@ -170,9 +190,12 @@ def _check_root(st: _File, root):
     name = _local(root.tag)
     ns = _ns(root)
     if name not in {"CityModel", *OWNERS}:
-        raise NotACityModelError(st.path, f"unknown root element <{root.tag}>",
-                         where=f"line {root.sourceline}",
-                         fix="a CityGML file has a core:CityModel root")
+        raise NotACityModelError(
+            st.path,
+            f"unknown root element <{root.tag}>",
+            where=f"line {root.sourceline}",
+            fix="a CityGML file has a core:CityModel root",
+        )
     m = _VERSION_NS.match(ns)
     st.version = m.group(1) if m else None
     if st.version is None:
@@ -193,8 +216,7 @@ def _read_local_crs(st: _File, el):
         try:
             off = np.array((anchor.text or "").split(), dtype=np.float64)
         except ValueError:
-            raise GeometryError(st.path, f"anchor of local CRS {cid!r} is not numbers",
-                                where=_where(anchor)) from None
+            raise GeometryError(st.path, f"anchor of local CRS {cid!r} is not numbers", where=_where(anchor)) from None
         if len(off) < 2:
             continue
         off = np.r_[off, np.zeros(3 - len(off))][:3]
@@ -240,8 +262,8 @@ def _read_building(st: _File, bldg):
         if gid is not None:
             ids[gid] = e
     first_owner: dict = {}  # polygon element -> owner of the first geometry that reaches it
-    order: dict = {}        # polygon element -> rank of its first reach (file order)
-    geoms: dict = {}        # owner -> [_Geom]
+    order: dict = {}  # polygon element -> rank of its first reach (file order)
+    geoms: dict = {}  # owner -> [_Geom]
     for prop in bldg.iter():
         m = _LOD_PROP.match(_local(prop.tag))
         if not m:
@@ -276,9 +298,16 @@ def _read_building(st: _File, bldg):
             lod = available[-1]
         if owner is not bldg and parent is None:
             parent = (bid, _local(bldg.tag), _object_attributes(st, bldg))
-        yield _mesh(st, owner, _ranked([g for g in gs if g.lod == lod]), lod, available, order,
-                    _object_attributes(st, owner),
-                    (parent[0], parent[1], copy.deepcopy(parent[2])) if owner is not bldg else None)
+        yield _mesh(
+            st,
+            owner,
+            _ranked([g for g in gs if g.lod == lod]),
+            lod,
+            available,
+            order,
+            _object_attributes(st, owner),
+            (parent[0], parent[1], copy.deepcopy(parent[2])) if owner is not bldg else None,
+        )
 
 
 def _geom(prop, lod, kind, polys, owner, ids) -> _Geom:
@@ -344,8 +373,12 @@ def _surfaces(st: _File, prop, ids):
             if href is not None and len(e) == 0:
                 target = ids.get(href.lstrip("#")) if href.startswith("#") else None
                 if target is None:
-                    raise InputError(st.path, f"xlink:href {href!r} does not resolve inside this building",
-                                     where=_where(e), fix="the referenced element must be in the same city object")
+                    raise InputError(
+                        st.path,
+                        f"xlink:href {href!r} does not resolve inside this building",
+                        where=_where(e),
+                        fix="the referenced element must be in the same city object",
+                    )
                 if target not in seen:
                     seen.add(target)
                     if _local(target.tag) in SURFACES:

@@ -50,6 +50,7 @@ The rules that look at the whole run, as they work incrementally:
 - Inputs: an item whose ``source_path`` is the output is refused (InputError)
   before anything of it is written; ``close()`` checks every input seen.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -79,13 +80,13 @@ class RunIds:
 
     def __init__(self):
         self.used: set = set()
-        self.claims: dict = {}   # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
-        self.seen: dict = {}     # (source, original id) -> meshes seen with it
-        self.last: dict = {}     # original id -> its last suffix taken
+        self.claims: dict = {}  # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
+        self.seen: dict = {}  # (source, original id) -> meshes seen with it
+        self.last: dict = {}  # original id -> its last suffix taken
         self.renamed, self.first = 0, None
 
     def _claim(self, key) -> str:
-        k = self.last.get(key[1], 1)        # the suffixes below are taken: not scanned again
+        k = self.last.get(key[1], 1)  # the suffixes below are taken: not scanned again
         new = key[1] if k == 1 else f"{key[1]}_{k}"
         while new in self.used:
             k += 1
@@ -125,14 +126,20 @@ class RunIds:
         if attrs is None:
             return item
         nm = m.replace(id=new, attributes=attrs)
-        return nm if isinstance(item, BuildingMesh) else Segmentation(
-            nm, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
+        return (
+            nm
+            if isinstance(item, BuildingMesh)
+            else Segmentation(nm, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
+        )
 
     def warn(self) -> None:
         if self.renamed:
-            log.warning("%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
-                        "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
-                        self.renamed, self.first)
+            log.warning(
+                "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
+                "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
+                self.renamed,
+                self.first,
+            )
 
 
 class _Group:
@@ -153,8 +160,18 @@ class CityGMLStream(StreamWriter):
     """CityGML written building by building (options: ``write_citygml``'s; rules in
     the module docstring)."""
 
-    def __init__(self, path, to_crs=None, classes=None, surface_ids=None, lod=None, decimals=3,
-                 version=None, attributes=True, **_ignored):
+    def __init__(
+        self,
+        path,
+        to_crs=None,
+        classes=None,
+        surface_ids=None,
+        lod=None,
+        decimals=3,
+        version=None,
+        attributes=True,
+        **_ignored,
+    ):
         check_options(version, lod)
         self.path = os.fspath(path)
         self._real = os.path.realpath(check_output_path(self.path))
@@ -163,12 +180,12 @@ class CityGMLStream(StreamWriter):
         self._opts = (lod, decimals, attributes)
         self._version = None if version is None else str(version)
         self._auto = version is None
-        self._w = None                       # the serializer, made at the first building
+        self._w = None  # the serializer, made at the first building
         self._crs, self._crs_known, self._crs_warned = self._to_crs, self._to_crs is not None, False
         self._ids = RunIds()
-        self._open: deque = deque()          # open Buildings, oldest first
-        self._latest: dict = {}              # object id -> its open Building
-        self._written: set = set()           # object ids of Buildings already written
+        self._open: deque = deque()  # open Buildings, oldest first
+        self._latest: dict = {}  # object id -> its open Building
+        self._written: set = set()  # object ids of Buildings already written
         self._late = self._need_3 = 0
         self._inputs: set = set()
         self._body = temp_path(self.path)
@@ -199,14 +216,21 @@ class CityGMLStream(StreamWriter):
             self._out.close()
             self._ids.warn()
             if self._late:
-                log.warning("%s: %d BuildingPart(s) or parent(s) came more than %d Buildings after the first "
-                            "piece of their Building: written as Building(s) of their own", self.path,
-                            self._late, OPEN)
+                log.warning(
+                    "%s: %d BuildingPart(s) or parent(s) came more than %d Buildings after the first "
+                    "piece of their Building: written as Building(s) of their own",
+                    self.path,
+                    self._late,
+                    OPEN,
+                )
             if self._auto and self._version == "3.0" and self._need_3:
                 warn_version_3(self.path, self._need_3, " (decided at the first building)")
             if self._auto and self._version == "2.0" and w.dropped_classes:
-                log.warning("%s: the version (2.0) was decided at the first building, which needs no 3.0: "
-                            "give version='3.0' for runs of mixed LoDs", self.path)
+                log.warning(
+                    "%s: the version (2.0) was decided at the first building, which needs no 3.0: "
+                    "give version='3.0' for runs of mixed LoDs",
+                    self.path,
+                )
             w.finish(self._body, sorted(self._inputs))
         finally:
             self._done = True
@@ -281,15 +305,23 @@ class CityGMLStream(StreamWriter):
             self._crs, self._crs_known = own, True
             return
         if (own is None) != (self._crs is None):
-            raise CRSError(mesh.attributes.get("source_path") or mesh.id,
-                           f"building {mesh.id} has {'no CRS' if own is None else 'a CRS'}, unlike the first "
-                           f"building written to {self.path}",
-                           fix="give its CRS with --crs (Python: crs=), or write it to another output")
+            raise CRSError(
+                mesh.attributes.get("source_path") or mesh.id,
+                f"building {mesh.id} has {'no CRS' if own is None else 'a CRS'}, unlike the first "
+                f"building written to {self.path}",
+                fix="give its CRS with --crs (Python: crs=), or write it to another output",
+            )
         if own is not None and own != self._crs and not self._crs_warned:
             self._crs_warned = True
-            log.warning("%s: building %s is in %s, the first building in %s: reprojected to %s (to_crs= / "
-                        "--to-crs chooses the output CRS)", self.path, mesh.id, own.to_string(),
-                        self._crs.to_string(), self._crs.to_string())
+            log.warning(
+                "%s: building %s is in %s, the first building in %s: reprojected to %s (to_crs= / "
+                "--to-crs chooses the output CRS)",
+                self.path,
+                mesh.id,
+                own.to_string(),
+                self._crs.to_string(),
+                self._crs.to_string(),
+            )
 
 
 def _discard(out, body) -> None:

@@ -43,6 +43,7 @@ The attributes are turned into XML in ``attribute_xml``; ``write_citygml`` is a
 thin wrapper over ``stream.CityGMLStream``, which documents the rules of a run
 written building by building (Envelope, output CRS, version, ids).
 """
+
 from __future__ import annotations
 
 import logging
@@ -59,9 +60,9 @@ from ...mesh import BuildingMesh
 from ...result import Segmentation
 from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
-from .attribute_xml import _attribute_xml
 from ..results import as_meshes
 from ..xmlids import XmlIds, xml_id
+from .attribute_xml import _attribute_xml
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")
@@ -73,28 +74,43 @@ _XLINK_XSI = {"xlink": "http://www.w3.org/1999/xlink", "xsi": "http://www.w3.org
 #: surfaces / core:lodN... / gml:Shell)
 _DIALECTS = {
     "2.0": {
-        "ns": {"core": "http://www.opengis.net/citygml/2.0", "bldg": "http://www.opengis.net/citygml/building/2.0",
-               "gen": "http://www.opengis.net/citygml/generics/2.0", "gml": "http://www.opengis.net/gml",
-               "xAL": "urn:oasis:names:tc:ciq:xsdschema:xAL:2.0", **_XLINK_XSI},
+        "ns": {
+            "core": "http://www.opengis.net/citygml/2.0",
+            "bldg": "http://www.opengis.net/citygml/building/2.0",
+            "gen": "http://www.opengis.net/citygml/generics/2.0",
+            "gml": "http://www.opengis.net/gml",
+            "xAL": "urn:oasis:names:tc:ciq:xsdschema:xAL:2.0",
+            **_XLINK_XSI,
+        },
         "schema": "http://www.opengis.net/citygml/building/2.0 "
-                  "http://schemas.opengis.net/citygml/building/2.0/building.xsd",
+        "http://schemas.opengis.net/citygml/building/2.0/building.xsd",
         "gen_schema": "http://www.opengis.net/citygml/generics/2.0 "
-                      "http://schemas.opengis.net/citygml/generics/2.0/generics.xsd",
-        "boundary": "bldg:boundedBy", "lod": "bldg", "surface": lambda c: f"bldg:{c}",
-        "shell": "gml:CompositeSurface", "part": "bldg:consistsOfBuildingPart",
+        "http://schemas.opengis.net/citygml/generics/2.0/generics.xsd",
+        "boundary": "bldg:boundedBy",
+        "lod": "bldg",
+        "surface": lambda c: f"bldg:{c}",
+        "shell": "gml:CompositeSurface",
+        "part": "bldg:consistsOfBuildingPart",
     },
     "3.0": {
-        "ns": {"core": "http://www.opengis.net/citygml/3.0", "bldg": "http://www.opengis.net/citygml/building/3.0",
-               "con": "http://www.opengis.net/citygml/construction/3.0",
-               "gen": "http://www.opengis.net/citygml/generics/3.0", "gml": "http://www.opengis.net/gml/3.2",
-               "xAL": "urn:oasis:names:tc:ciq:xal:3", **_XLINK_XSI},
+        "ns": {
+            "core": "http://www.opengis.net/citygml/3.0",
+            "bldg": "http://www.opengis.net/citygml/building/3.0",
+            "con": "http://www.opengis.net/citygml/construction/3.0",
+            "gen": "http://www.opengis.net/citygml/generics/3.0",
+            "gml": "http://www.opengis.net/gml/3.2",
+            "xAL": "urn:oasis:names:tc:ciq:xal:3",
+            **_XLINK_XSI,
+        },
         "schema": "http://www.opengis.net/citygml/building/3.0 "
-                  "http://schemas.opengis.net/citygml/building/3.0/building.xsd",
+        "http://schemas.opengis.net/citygml/building/3.0/building.xsd",
         "gen_schema": "http://www.opengis.net/citygml/generics/3.0 "
-                      "http://schemas.opengis.net/citygml/generics/3.0/generics.xsd",
-        "boundary": "core:boundary", "lod": "core",
+        "http://schemas.opengis.net/citygml/generics/3.0/generics.xsd",
+        "boundary": "core:boundary",
+        "lod": "core",
         "surface": lambda c: f"core:{c}" if c == SurfaceClass.CLOSURE else f"con:{c}",
-        "shell": "gml:Shell", "part": "bldg:buildingPart",
+        "shell": "gml:Shell",
+        "part": "bldg:buildingPart",
     },
 }
 #: the classes written as thematic surfaces (what CityGML 2.0 has as building boundary surfaces)
@@ -129,8 +145,18 @@ def check_options(version, lod) -> None:
 
 
 @register_writer("CityGML", ".gml", ".citygml", ".xml")
-def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod=None, decimals=3,
-                  version=None, attributes=True, **_ignored):
+def write_citygml(
+    meshes,
+    path,
+    to_crs=None,
+    classes=None,
+    surface_ids=None,
+    lod=None,
+    decimals=3,
+    version=None,
+    attributes=True,
+    **_ignored,
+):
     """Write buildings as CityGML 2.0 (or 3.0) with semantic boundary surfaces.
 
     What is written (LoD, solids, attributes, BuildingParts) is described in the
@@ -162,13 +188,21 @@ def write_citygml(meshes, path, to_crs=None, classes=None, surface_ids=None, lod
     check_options(version, lod)
     path = os.fspath(path)
     items = [meshes] if isinstance(meshes, (BuildingMesh, Segmentation)) else list(meshes)
-    check_output_path(path, input_paths(items))   # before any work or warning
-    if version is None:   # this call sees every building: the rule of the whole run (see stream)
+    check_output_path(path, input_paths(items))  # before any work or warning
+    if version is None:  # this call sees every building: the rule of the whole run (see stream)
         version = _auto_version(items, classes, lod, path)
     from .stream import CityGMLStream
 
-    with CityGMLStream(path, to_crs=to_crs, classes=classes, surface_ids=surface_ids, lod=lod,
-                       decimals=decimals, version=version, attributes=attributes) as sink:
+    with CityGMLStream(
+        path,
+        to_crs=to_crs,
+        classes=classes,
+        surface_ids=surface_ids,
+        lod=lod,
+        decimals=decimals,
+        version=version,
+        attributes=attributes,
+    ) as sink:
         sink.write(items)
     return path
 
@@ -204,7 +238,7 @@ class _Writer:
         self.path, self.to_crs, self.lod, self.decimals = path, to_crs, lod, decimals
         self.attributes = attributes
         self.ids = _Ids()
-        self.out = out   # text file the members are written to
+        self.out = out  # text file the members are written to
         self.prefixes: set = set()  # optional namespace prefixes used so far
         self.lo = np.full(3, np.inf)
         self.hi = np.full(3, -np.inf)
@@ -229,8 +263,11 @@ class _Writer:
             self.lod4 += 1
         solid = "Solid" in (mesh.attributes.get("geometry_types") or ())
         cls = _per_polygon(classes, mesh, [p.truth for p in mesh.polygons])
-        sids = _per_polygon(surface_ids, mesh, [p.truth_surface for p in mesh.polygons]
-                            if classes is None else [None] * len(mesh.polygons))
+        sids = _per_polygon(
+            surface_ids,
+            mesh,
+            [p.truth_surface for p in mesh.polygons] if classes is None else [None] * len(mesh.polygons),
+        )
         rings_real = []
         for p in mesh.polygons:
             rr = [np.asarray(r) + mesh.origin for r in p.rings]
@@ -249,8 +286,9 @@ class _Writer:
         for i, (c, sid) in enumerate(zip(cls, sids)):
             key = (c if thematic and c in _CLASSES_2 else None, sid if thematic else None)
             groups.setdefault(key, []).append(i)
-        pids = [self.ids.take(p.id or f"{gid}_poly{i}") if (p.id or solid) else None
-                for i, p in enumerate(mesh.polygons)]
+        pids = [
+            self.ids.take(p.id or f"{gid}_poly{i}") if (p.id or solid) else None for i, p in enumerate(mesh.polygons)
+        ]
         boundary, loose, refs = [], [], []
         lp, L = dia["lod"], lod
         for n, ((c, sid), idx) in enumerate(sorted(groups.items(), key=lambda kv: (kv[0][0] is None, str(kv[0])))):
@@ -261,22 +299,26 @@ class _Writer:
             refs.extend(pids[i] for i in idx)
             el = dia["surface"](c)
             sgid = self.ids.take(sid or f"{gid}_{c}_{n}")
-            boundary.append(f"<{dia['boundary']}><{el} gml:id={quoteattr(sgid)}><{lp}:lod{L}MultiSurface>"
-                            f"<gml:MultiSurface>{polys}</gml:MultiSurface></{lp}:lod{L}MultiSurface>"
-                            f"</{el}></{dia['boundary']}>")
+            boundary.append(
+                f"<{dia['boundary']}><{el} gml:id={quoteattr(sgid)}><{lp}:lod{L}MultiSurface>"
+                f"<gml:MultiSurface>{polys}</gml:MultiSurface></{lp}:lod{L}MultiSurface>"
+                f"</{el}></{dia['boundary']}>"
+            )
         loose_xml = "".join(loose)
         geometry = ""
         if L == 0 and not v3:
             if loose_xml:
-                geometry = (f"<bldg:lod0FootPrint><gml:MultiSurface>{loose_xml}</gml:MultiSurface>"
-                            f"</bldg:lod0FootPrint>")
+                geometry = f"<bldg:lod0FootPrint><gml:MultiSurface>{loose_xml}</gml:MultiSurface></bldg:lod0FootPrint>"
         elif (solid and L >= 1 and (refs or loose_xml)) or (v3 and L == 1 and loose_xml):
             members = "".join(f'<gml:surfaceMember xlink:href="#{r}"/>' for r in refs) + loose_xml
-            geometry = (f"<{lp}:lod{L}Solid><gml:Solid><gml:exterior><{dia['shell']}>{members}</{dia['shell']}>"
-                        f"</gml:exterior></gml:Solid></{lp}:lod{L}Solid>")
+            geometry = (
+                f"<{lp}:lod{L}Solid><gml:Solid><gml:exterior><{dia['shell']}>{members}</{dia['shell']}>"
+                f"</gml:exterior></gml:Solid></{lp}:lod{L}Solid>"
+            )
         elif loose_xml:
-            geometry = (f"<{lp}:lod{L}MultiSurface><gml:MultiSurface>{loose_xml}</gml:MultiSurface>"
-                        f"</{lp}:lod{L}MultiSurface>")
+            geometry = (
+                f"<{lp}:lod{L}MultiSurface><gml:MultiSurface>{loose_xml}</gml:MultiSurface></{lp}:lod{L}MultiSurface>"
+            )
         if v3:
             return {"boundary": "".join(boundary), "early": geometry, "late": ""}
         early = geometry if L <= 2 else ""
@@ -286,12 +328,16 @@ class _Writer:
     def flush(self, group):
         if group is None:
             return
-        parts = "".join(f"<{self.dia['part']}>{self._object('bldg:BuildingPart', gid, body, attrs, '')}"
-                        f"</{self.dia['part']}>" for gid, body, attrs in group.parts)
+        parts = "".join(
+            f"<{self.dia['part']}>{self._object('bldg:BuildingPart', gid, body, attrs, '')}</{self.dia['part']}>"
+            for gid, body, attrs in group.parts
+        )
         empty = {"early": "", "boundary": "", "late": ""}
-        member = ("<core:cityObjectMember>"
-                  + self._object("bldg:Building", group.gid, group.own or empty, group.attrs, parts)
-                  + "</core:cityObjectMember>\n")
+        member = (
+            "<core:cityObjectMember>"
+            + self._object("bldg:Building", group.gid, group.own or empty, group.attrs, parts)
+            + "</core:cityObjectMember>\n"
+        )
         self.prefixes.update(k for k in ("gen", "xAL") if k not in self.prefixes and f"<{k}:" in member)
         self.out.write(member)
 
@@ -299,33 +345,45 @@ class _Writer:
         a = _attribute_xml(attrs or {}, self.version) if self.attributes else {}
         head = a.get("names", "") + a.get("generic", "")
         if self.version == "3.0":
-            inner = (head + body["boundary"] + body["early"] + a.get("props", "") + a.get("address", "") + parts)
+            inner = head + body["boundary"] + body["early"] + a.get("props", "") + a.get("address", "") + parts
         else:
-            inner = (head + a.get("props", "") + body["early"] + body["boundary"] + body["late"] + parts
-                     + a.get("address", ""))
+            inner = (
+                head
+                + a.get("props", "")
+                + body["early"]
+                + body["boundary"]
+                + body["late"]
+                + parts
+                + a.get("address", "")
+            )
         return f"<{tag} gml:id={quoteattr(gid)}>{inner}</{tag}>"
 
     def finish(self, body, inputs=()):
         """Write the document to ``path`` (atomic): header with the Envelope, the
         members of the file ``body`` (copied, not read into memory), footer."""
         if self.dropped_classes:
-            log.warning("%s: CityGML 2.0 has no thematic surfaces below LoD 2: the classes of %d LoD 0/1 "
-                        "building(s) are not written (write version='3.0', or lod=2, to keep them)",
-                        self.path, self.dropped_classes)
+            log.warning(
+                "%s: CityGML 2.0 has no thematic surfaces below LoD 2: the classes of %d LoD 0/1 "
+                "building(s) are not written (write version='3.0', or lod=2, to keep them)",
+                self.path,
+                self.dropped_classes,
+            )
         if self.lod4:
             log.warning("%s: CityGML 3.0 has no LoD 4: %d building(s) written as LoD 3", self.path, self.lod4)
         # the generics and xAL namespaces (and the generics schema) only when used
-        ns = " ".join(f'xmlns:{k}="{v}"' for k, v in self.dia["ns"].items()
-                      if k not in ("gen", "xAL") or k in self.prefixes)
+        ns = " ".join(
+            f'xmlns:{k}="{v}"' for k, v in self.dia["ns"].items() if k not in ("gen", "xAL") or k in self.prefixes
+        )
         schema = self.dia["schema"] + (" " + self.dia["gen_schema"] if "gen" in self.prefixes else "")
-        srs_attr = f' srsName={quoteattr(self.srs)}' if self.srs else ""
-        head = ['<?xml version="1.0" encoding="UTF-8"?>\n',
-                f'<core:CityModel {ns} xsi:schemaLocation="{schema}">\n']
+        srs_attr = f" srsName={quoteattr(self.srs)}" if self.srs else ""
+        head = ['<?xml version="1.0" encoding="UTF-8"?>\n', f'<core:CityModel {ns} xsi:schemaLocation="{schema}">\n']
         if np.isfinite(self.lo).all():
-            head.append(f'<gml:boundedBy><gml:Envelope{srs_attr} srsDimension="3">'
-                        f'<gml:lowerCorner>{" ".join(map(repr, self.lo.tolist()))}</gml:lowerCorner>'
-                        f'<gml:upperCorner>{" ".join(map(repr, self.hi.tolist()))}</gml:upperCorner>'
-                        f'</gml:Envelope></gml:boundedBy>\n')
+            head.append(
+                f'<gml:boundedBy><gml:Envelope{srs_attr} srsDimension="3">'
+                f"<gml:lowerCorner>{' '.join(map(repr, self.lo.tolist()))}</gml:lowerCorner>"
+                f"<gml:upperCorner>{' '.join(map(repr, self.hi.tolist()))}</gml:upperCorner>"
+                f"</gml:Envelope></gml:boundedBy>\n"
+            )
         with atomic_output(self.path, inputs) as tmp, open(tmp, "wb") as out, open(body, "rb") as src:
             out.write("".join(head).encode("utf-8"))
             shutil.copyfileobj(src, out, 1 << 20)
@@ -341,13 +399,18 @@ def needs_3(mesh, classes, lod) -> bool:
 
 
 def warn_version_3(path, n, rule="") -> None:
-    log.warning("%s: written as CityGML 3.0%s: %d building(s) of LoD 0/1 carry roof/wall/ground "
-                "classes, which CityGML 2.0 has no place for (version='2.0' / --citygml-version 2.0 "
-                "writes 2.0 without them)", path, rule, n)
+    log.warning(
+        "%s: written as CityGML 3.0%s: %d building(s) of LoD 0/1 carry roof/wall/ground "
+        "classes, which CityGML 2.0 has no place for (version='2.0' / --citygml-version 2.0 "
+        "writes 2.0 without them)",
+        path,
+        rule,
+        n,
+    )
 
 
 def _auto_version(items, classes, lod, path) -> str:
-    """"3.0" when a building written below LoD 2 has classes (2.0 cannot hold them), else "2.0"."""
+    """ "3.0" when a building written below LoD 2 has classes (2.0 cannot hold them), else "2.0"."""
     n = 0
     for it in items:
         mesh = getattr(it, "mesh", it)
@@ -382,8 +445,13 @@ def _per_polygon(spec, mesh, default):
 
 def _polygon_xml(gid, rings, decimals):
     ident = f" gml:id={quoteattr(gid)}" if gid else ""
-    ext = f'<gml:exterior><gml:LinearRing><gml:posList srsDimension="3">{_poslist(rings[0], decimals)}' \
-          f'</gml:posList></gml:LinearRing></gml:exterior>'
-    ints = "".join(f'<gml:interior><gml:LinearRing><gml:posList srsDimension="3">{_poslist(r, decimals)}'
-                   f'</gml:posList></gml:LinearRing></gml:interior>' for r in rings[1:])
+    ext = (
+        f'<gml:exterior><gml:LinearRing><gml:posList srsDimension="3">{_poslist(rings[0], decimals)}'
+        f"</gml:posList></gml:LinearRing></gml:exterior>"
+    )
+    ints = "".join(
+        f'<gml:interior><gml:LinearRing><gml:posList srsDimension="3">{_poslist(r, decimals)}'
+        f"</gml:posList></gml:LinearRing></gml:interior>"
+        for r in rings[1:]
+    )
     return f"<gml:surfaceMember><gml:Polygon{ident}>{ext}{ints}</gml:Polygon></gml:surfaceMember>"

@@ -36,19 +36,32 @@ that a writer can write a parent without geometry); ``children``; ``address``
 one geometry is taken, each polygon's ``attributes["geometry"]`` names the type of
 the geometry it came from.
 """
+
 from __future__ import annotations
 
 # importing read and write registers the reader and the writer with citymesh_seg.io
-from .decode import MAX_ATTRIBUTE_DEPTH, MAX_COORDINATE
+# public constants of the module before the split, not in __all__
+from .decode import MAX_ATTRIBUTE_DEPTH, MAX_COORDINATE, VERSIONS, WARN_FIRST  # noqa: F401
 from .encode import epsg_url
 from .geometry import DUPLICATE_TOL, SOLID_TYPES, SURFACE_NESTING
-from .objects import BUILDING_TYPES
+from .objects import (
+    BUILDING_TYPES,
+    JOIN_PARENT_TYPES,  # noqa: F401
+)
 from .read import read_cityjson
-from .write import write_cityjson
-# public constants of the module before the split, not in __all__
-from .decode import VERSIONS, WARN_FIRST  # noqa: F401
-from .objects import JOIN_PARENT_TYPES  # noqa: F401
-from .write import DEFAULT_LOD  # noqa: F401
+from .write import (
+    DEFAULT_LOD,  # noqa: F401
+    write_cityjson,
+)
 
-__all__ = ["read_cityjson", "write_cityjson", "epsg_url", "BUILDING_TYPES", "SURFACE_NESTING", "SOLID_TYPES",
-           "DUPLICATE_TOL", "MAX_COORDINATE", "MAX_ATTRIBUTE_DEPTH"]
+__all__ = [
+    "read_cityjson",
+    "write_cityjson",
+    "epsg_url",
+    "BUILDING_TYPES",
+    "SURFACE_NESTING",
+    "SOLID_TYPES",
+    "DUPLICATE_TOL",
+    "MAX_COORDINATE",
+    "MAX_ATTRIBUTE_DEPTH",
+]

@@ -5,8 +5,9 @@ vertex list, indices into it) to a temporary file, one line each. On close,
 ``write_document`` turns it into one CityJSON 2.0 document in one pass over the
 lines: the header members, then ``CityObjects`` as read (``children`` set to their
 final value, boundary indices renumbered: a vertex another building near it in the
-run wrote already is not written again, see ``VertexWindow``), then ``vertices`` (shifted by whole scale steps so that their minimum is 0, the
-translate moved by as much), which were copied to a second temporary file during
+run wrote already is not written again, see ``VertexWindow``), then ``vertices``
+(shifted by whole scale steps so that their minimum is 0, the translate moved by
+as much), which were copied to a second temporary file during
 the pass. ``write_seq`` writes the header line and copies the feature lines
 (re-encoded only where ``children`` changed). Memory: one feature at a time.
 
@@ -14,6 +15,7 @@ The JSON text is the standard library's (``json.dumps`` of one feature's members
 at a time, indented to their depth), so that it is the text ``json.dump`` of the
 whole document would give with the same ``indent``.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,8 +35,7 @@ class JsonText:
 
     def dumps(self, value, depth: int = 0) -> str:
         """``value`` as it appears nested ``depth`` levels deep."""
-        s = json.dumps(value, indent=self.indent, separators=None if self.indent else (",", ":"),
-                       allow_nan=False)
+        s = json.dumps(value, indent=self.indent, separators=None if self.indent else (",", ":"), allow_nan=False)
         return s if self.pad is None or not depth else s.replace("\n", "\n" + self.pad * depth)
 
     def nl(self, depth: int) -> str:
@@ -46,7 +47,7 @@ class JsonText:
         if not value:
             return ""
         s = self.dumps(value, depth)
-        return s[1:len(s) - 1 - len(self.nl(depth))]
+        return s[1 : len(s) - 1 - len(self.nl(depth))]
 
 
 def _remap(b, index: list):
@@ -89,8 +90,7 @@ class VertexWindow:
 
 def _features(seq_path):
     with open(seq_path, "rb") as f:
-        for lineno, raw in enumerate(f):
-            yield lineno, raw
+        yield from enumerate(f)
 
 
 def _fix_children(objs: dict, children: dict) -> None:

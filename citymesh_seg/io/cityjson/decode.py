@@ -32,6 +32,7 @@ wins. CityJSON coordinates are always x, y, z (easting/longitude first).
 Geographic CRSs are converted to a metric CRS at read time (the local UTM zone,
 chosen once per file, or ``target_crs``); ``source_crs`` keeps the file's CRS.
 """
+
 from __future__ import annotations
 
 import json
@@ -40,7 +41,8 @@ import math
 import re
 import reprlib
 import sys
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -156,12 +158,19 @@ def _loads(text: str, path, where: str | None = None):
     except json.JSONDecodeError:
         raise
     except RecursionError:
-        raise InputError(path, f"JSON nested too deeply (more than about {sys.getrecursionlimit()} levels of "
-                         f"arrays / objects)", where=where,
-                         fix="CityJSON nests about 10 levels; the file is not CityJSON or is corrupt") from None
+        raise InputError(
+            path,
+            f"JSON nested too deeply (more than about {sys.getrecursionlimit()} levels of arrays / objects)",
+            where=where,
+            fix="CityJSON nests about 10 levels; the file is not CityJSON or is corrupt",
+        ) from None
     except ValueError:  # "Exceeds the limit (4300 digits) for integer string conversion"
-        raise InputError(path, f"an integer has more than {sys.get_int_max_str_digits()} digits", where=where,
-                         fix="no CityJSON number is that long; the file is corrupt") from None
+        raise InputError(
+            path,
+            f"an integer has more than {sys.get_int_max_str_digits()} digits",
+            where=where,
+            fix="no CityJSON number is that long; the file is corrupt",
+        ) from None
 
 
 def _parse_json(text: str, path, where: str | None = None, complete: bool = True):
@@ -174,29 +183,49 @@ def _parse_json(text: str, path, where: str | None = None, complete: bool = True
         return _loads(text, path, where)
     except json.JSONDecodeError as e:
         stripped = len(text.rstrip())
-        at_end = e.pos >= stripped or (e.msg.startswith("Unterminated string") and '"' not in text[e.pos + 1:])
+        at_end = e.pos >= stripped or (e.msg.startswith("Unterminated string") and '"' not in text[e.pos + 1 :])
         pos = f"line {e.lineno} column {e.colno}" if where is None else f"column {e.colno}"
         if not text.strip():
-            raise InputError(path, "the file is empty" if where is None else "empty JSON text", where=where,
-                             fix="a CityJSON file is one JSON object") from None
+            raise InputError(
+                path,
+                "the file is empty" if where is None else "empty JSON text",
+                where=where,
+                fix="a CityJSON file is one JSON object",
+            ) from None
         if text.lstrip().startswith("<"):
-            raise InputError(path, "this is XML, not JSON", where=where,
-                             fix="a CityGML file needs the suffix .gml to be read as CityGML") from None
+            raise InputError(
+                path,
+                "this is XML, not JSON",
+                where=where,
+                fix="a CityGML file needs the suffix .gml to be read as CityGML",
+            ) from None
         if at_end and (where is None or not complete):
-            raise InputError(path, f"the JSON ends early at {pos} ({e.msg})", where=where,
-                             fix="the file is truncated; download or export it again") from None
+            raise InputError(
+                path,
+                f"the JSON ends early at {pos} ({e.msg})",
+                where=where,
+                fix="the file is truncated; download or export it again",
+            ) from None
         if at_end:
-            raise InputError(path, f"the JSON text ends early at {pos} ({e.msg})", where=where,
-                             fix="each line of a CityJSONSeq file must be one complete JSON object; "
-                                 "a pretty-printed CityJSON file needs the suffix .json") from None
-        raise InputError(path, f"not valid JSON: {e.msg} at {pos}", where=where,
-                         fix="check that this is a CityJSON file and that it was not edited by hand") from None
+            raise InputError(
+                path,
+                f"the JSON text ends early at {pos} ({e.msg})",
+                where=where,
+                fix="each line of a CityJSONSeq file must be one complete JSON object; "
+                "a pretty-printed CityJSON file needs the suffix .json",
+            ) from None
+        raise InputError(
+            path,
+            f"not valid JSON: {e.msg} at {pos}",
+            where=where,
+            fix="check that this is a CityJSON file and that it was not edited by hand",
+        ) from None
 
 
 def _version(doc: dict, path, where=None) -> str | None:
     v = doc.get("version")
     if v is None:
-        log.warning("%s: no \"version\"; read as CityJSON 2.0", path)
+        log.warning('%s: no "version"; read as CityJSON 2.0', path)
         return None
     s = (v if isinstance(v, str) else _brief(v)).strip()
     m = re.match(r"^(\d+)\.(\d+)", s)
@@ -208,35 +237,54 @@ def _version(doc: dict, path, where=None) -> str | None:
 
 def _check_type(doc, path, where=None, expected="CityJSON"):
     if not isinstance(doc, dict):
-        raise NotACityModelError(path, f"the JSON is a {type(doc).__name__}, not a CityJSON object", where=where,
-                         fix='a CityJSON file is one object with "type": "CityJSON"')
+        raise NotACityModelError(
+            path,
+            f"the JSON is a {type(doc).__name__}, not a CityJSON object",
+            where=where,
+            fix='a CityJSON file is one object with "type": "CityJSON"',
+        )
     t = doc.get("type")
     if t == expected:
         return
     if expected == "CityJSONFeature" and t == "CityJSON":
-        raise InputError(path, "a second CityJSON header", where=where,
-                         fix="only the first line of a CityJSONSeq file is the CityJSON header; "
-                             "the others are CityJSONFeature objects")
+        raise InputError(
+            path,
+            "a second CityJSON header",
+            where=where,
+            fix="only the first line of a CityJSONSeq file is the CityJSON header; "
+            "the others are CityJSONFeature objects",
+        )
     if expected == "CityJSON" and t == "CityJSONFeature":
-        raise InputError(path, "this is a CityJSONFeature, not a CityJSON object", where=where,
-                         fix="a CityJSONSeq file (.jsonl) starts with its CityJSON header line; "
-                             "read the whole .jsonl file")
+        raise InputError(
+            path,
+            "this is a CityJSONFeature, not a CityJSON object",
+            where=where,
+            fix="a CityJSONSeq file (.jsonl) starts with its CityJSON header line; read the whole .jsonl file",
+        )
     # a JSON document that is no CityJSON at all (metadata, a codelist, GeoJSON):
     # the package's "not a city model" error, which folder runs skip with a notice
     err = NotACityModelError if where is None and "CityObjects" not in doc else InputError
     if t is None:
-        raise err(path, f'not a CityJSON file: no "type": "{expected}"', where=where,
-                  fix="this JSON is something else (GeoJSON, 3D Tiles, ...); convert it to CityJSON")
-    raise err(path, f'not a CityJSON file: "type" is {_brief(t)}, not "{expected}"', where=where,
-              fix="convert the file to CityJSON")
+        raise err(
+            path,
+            f'not a CityJSON file: no "type": "{expected}"',
+            where=where,
+            fix="this JSON is something else (GeoJSON, 3D Tiles, ...); convert it to CityJSON",
+        )
+    raise err(
+        path,
+        f'not a CityJSON file: "type" is {_brief(t)}, not "{expected}"',
+        where=where,
+        fix="convert the file to CityJSON",
+    )
 
 
 class _Transform(NamedTuple):
     """A decoded ``transform``: real = integer * scale + translate."""
 
-    scale: np.ndarray      # (3,) float64, non-zero, normal (not subnormal)
+    scale: np.ndarray  # (3,) float64, non-zero, normal (not subnormal)
     translate: np.ndarray  # (3,) float64
-    where: str             # "transform" or "line 1: transform", for messages
+    where: str  # "transform" or "line 1: transform", for messages
 
 
 _TINY = float(np.finfo(np.float64).tiny)  # smallest normal float64, 2.2e-308
@@ -253,32 +301,49 @@ def _decode_transform(tr, path, where="transform", max_coordinate: float = MAX_C
     if tr is None:
         return None
     if not isinstance(tr, dict):
-        raise InputError(path, '"transform" is not an object', where=where,
-                         fix='"transform": {"scale": [sx, sy, sz], "translate": [tx, ty, tz]}')
+        raise InputError(
+            path,
+            '"transform" is not an object',
+            where=where,
+            fix='"transform": {"scale": [sx, sy, sz], "translate": [tx, ty, tz]}',
+        )
     out = []
     for key in ("scale", "translate"):
         v = tr.get(key)
         if not (isinstance(v, list) and len(v) == 3 and all(_finite(x) for x in v)):
-            raise InputError(path, f"{key} is {_brief(v)}, not 3 finite numbers", where=f"{where}.{key}",
-                             fix="fix the transform of the file")
+            raise InputError(
+                path,
+                f"{key} is {_brief(v)}, not 3 finite numbers",
+                where=f"{where}.{key}",
+                fix="fix the transform of the file",
+            )
         out.append(np.asarray(v, dtype=np.float64))
     scale, translate = out
     if (scale == 0).any():
-        raise InputError(path, f"scale {scale.tolist()} has a zero", where=f"{where}.scale",
-                         fix="the scale factors must be non-zero")
+        raise InputError(
+            path, f"scale {scale.tolist()} has a zero", where=f"{where}.scale", fix="the scale factors must be non-zero"
+        )
     if (np.abs(scale) < _TINY).any():
-        raise InputError(path, f"scale {scale.tolist()} underflows: below the smallest normal float64 ({_TINY:.4g}), "
-                         "coordinates would lose their precision", where=f"{where}.scale",
-                         fix="CityJSON scales are like 0.001 (millimetres); fix the transform of the file")
+        raise InputError(
+            path,
+            f"scale {scale.tolist()} underflows: below the smallest normal float64 ({_TINY:.4g}), "
+            "coordinates would lose their precision",
+            where=f"{where}.scale",
+            fix="CityJSON scales are like 0.001 (millimetres); fix the transform of the file",
+        )
     if (np.abs(translate) > max_coordinate).any():
-        raise InputError(path, f"translate {translate.tolist()} is beyond +-{max_coordinate:g}",
-                         where=f"{where}.translate",
-                         fix="fix the transform of the file, or raise the reader option max_coordinate")
+        raise InputError(
+            path,
+            f"translate {translate.tolist()} is beyond +-{max_coordinate:g}",
+            where=f"{where}.translate",
+            fix="fix the transform of the file, or raise the reader option max_coordinate",
+        )
     return _Transform(scale, translate, where)
 
 
-def _decode_vertices(raw, transform, path, where="vertices", what="the file",
-                     max_coordinate: float = MAX_COORDINATE) -> np.ndarray:
+def _decode_vertices(
+    raw, transform, path, where="vertices", what="the file", max_coordinate: float = MAX_COORDINATE
+) -> np.ndarray:
     """(n, 3) float64 real coordinates of a ``vertices`` array (``transform`` applied).
 
     Refused: a vertex that is not 3 finite numbers (GeometryError naming it), and real
@@ -287,9 +352,13 @@ def _decode_vertices(raw, transform, path, where="vertices", what="the file",
     GeometryError naming the vertex). No numpy warning leaks.
     """
     if raw is None:
-        prefix = where[:-len("vertices")].rstrip(": ") if where.endswith("vertices") else where
-        raise InputError(path, f'{what} has no "vertices" array', where=prefix or None,
-                         fix='every CityJSON object and CityJSONFeature needs a "vertices" array')
+        prefix = where[: -len("vertices")].rstrip(": ") if where.endswith("vertices") else where
+        raise InputError(
+            path,
+            f'{what} has no "vertices" array',
+            where=prefix or None,
+            fix='every CityJSON object and CityJSONFeature needs a "vertices" array',
+        )
     if not isinstance(raw, list):
         raise InputError(path, '"vertices" is not an array', where=where, fix="fix the exporter")
     if not raw:
@@ -302,21 +371,30 @@ def _decode_vertices(raw, transform, path, where="vertices", what="the file",
     if not ok:
         for i, p in enumerate(raw):
             if not (isinstance(p, list) and len(p) == 3 and all(_is_number(c) for c in p)):
-                raise GeometryError(path, f"vertex is {_brief(p)}, not 3 numbers", where=f"{where}[{i}]",
-                                    fix="every vertex is [x, y, z]")
+                raise GeometryError(
+                    path,
+                    f"vertex is {_brief(p)}, not 3 numbers",
+                    where=f"{where}[{i}]",
+                    fix="every vertex is [x, y, z]",
+                )
             if not all(_finite(c) for c in p):
-                raise GeometryError(path, f"vertex {_brief(p)} is not finite (a number overflows float64)",
-                                    where=f"{where}[{i}]",
-                                    fix="NaN / Infinity are not coordinates; fix or remove those vertices in the "
-                                        "exporter")
+                raise GeometryError(
+                    path,
+                    f"vertex {_brief(p)} is not finite (a number overflows float64)",
+                    where=f"{where}[{i}]",
+                    fix="NaN / Infinity are not coordinates; fix or remove those vertices in the exporter",
+                )
         a = np.asarray(raw, dtype=np.float64)
     v = a.astype(np.float64)
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise GeometryError(path, f"vertex {_brief(raw[i])} is not finite ({int(bad.sum())} of {len(v)} vertices "
-                            f"are not)", where=f"{where}[{i}]",
-                            fix="NaN / Infinity are not coordinates; fix or remove those vertices in the exporter")
+        raise GeometryError(
+            path,
+            f"vertex {_brief(raw[i])} is not finite ({int(bad.sum())} of {len(v)} vertices are not)",
+            where=f"{where}[{i}]",
+            fix="NaN / Infinity are not coordinates; fix or remove those vertices in the exporter",
+        )
     if transform is None:
         _check_range(v, path, max_coordinate, where, "vertex", raw)
         return v
@@ -328,8 +406,16 @@ def _decode_vertices(raw, transform, path, where="vertices", what="the file",
     return real
 
 
-def _check_range(v: np.ndarray, path, limit: float, where: str, what: str, raw=None, vwhere: str | None = None,
-                 fix: str = "fix the transform of the file"):
+def _check_range(
+    v: np.ndarray,
+    path,
+    limit: float,
+    where: str,
+    what: str,
+    raw=None,
+    vwhere: str | None = None,
+    fix: str = "fix the transform of the file",
+):
     """Refuse coordinates ``v`` (n, 3) that are not finite or beyond +-``limit``.
 
     ``where`` is the member to blame; ``raw`` (n, 3) the input vertices shown, found at
@@ -344,15 +430,18 @@ def _check_range(v: np.ndarray, path, limit: float, where: str, what: str, raw=N
     shown = _brief(r.tolist() if isinstance(r, np.ndarray) else r)
     at = f" ({vwhere}[{i}] = {shown})" if vwhere else ""
     if vwhere is None:
-        raise GeometryError(path, f"{what} {shown} is beyond +-{limit:g} ({int(bad.sum())} of {len(v)} vertices are)",
-                            where=f"{where}[{i}]",
-                            fix="no CRS has such coordinates; fix the exporter, or raise the reader option "
-                                "max_coordinate")
-    raise InputError(path, f"{what} gives {_brief(v[i].tolist())}{at}, beyond +-{limit:g} "
-                     f"({int(bad.sum())} of {len(v)} vertices)", where=where,
-                     fix=f"{fix}, or raise the reader option max_coordinate")
-
-
+        raise GeometryError(
+            path,
+            f"{what} {shown} is beyond +-{limit:g} ({int(bad.sum())} of {len(v)} vertices are)",
+            where=f"{where}[{i}]",
+            fix="no CRS has such coordinates; fix the exporter, or raise the reader option max_coordinate",
+        )
+    raise InputError(
+        path,
+        f"{what} gives {_brief(v[i].tolist())}{at}, beyond +-{limit:g} ({int(bad.sum())} of {len(v)} vertices)",
+        where=where,
+        fix=f"{fix}, or raise the reader option max_coordinate",
+    )
 
 
 def _file_crs(doc: dict, path, override, where_prefix=""):
@@ -372,15 +461,21 @@ def _file_crs(doc: dict, path, override, where_prefix=""):
     if rs is None:
         return None
     if not isinstance(rs, str):
-        raise CRSError(path, f"referenceSystem is {_brief(rs)}, not a string",
-                       where=f"{where_prefix}metadata.referenceSystem",
-                       fix="pass crs='EPSG:…' to read the file with the right CRS")
+        raise CRSError(
+            path,
+            f"referenceSystem is {_brief(rs)}, not a string",
+            where=f"{where_prefix}metadata.referenceSystem",
+            fix="pass crs='EPSG:…' to read the file with the right CRS",
+        )
     try:
         srs = georef.parse_srs(rs)
     except CRSError as exc:
-        raise CRSError(path, f"referenceSystem {rs!r} is not a CRS pyproj knows ({exc.what})",
-                       where=f"{where_prefix}metadata.referenceSystem",
-                       fix="pass crs='EPSG:…' to read the file with the right CRS") from None
+        raise CRSError(
+            path,
+            f"referenceSystem {rs!r} is not a CRS pyproj knows ({exc.what})",
+            where=f"{where_prefix}metadata.referenceSystem",
+            fix="pass crs='EPSG:…' to read the file with the right CRS",
+        ) from None
     georef.warn_dropped(path, rs, srs)
     return srs.crs
 
@@ -392,10 +487,20 @@ def _templates(doc: dict, path, where_prefix="", max_coordinate: float = MAX_COO
         return None
     w = f"{where_prefix}geometry-templates"
     if not isinstance(gt, dict) or not isinstance(gt.get("templates", []), list):
-        raise InputError(path, '"geometry-templates" is not {"templates": [...], "vertices-templates": [...]}',
-                         where=w, fix="fix the geometry templates of the file")
-    tv = _decode_vertices(gt.get("vertices-templates", []), None, path, where=f"{w}.vertices-templates",
-                          what="geometry-templates", max_coordinate=max_coordinate)
+        raise InputError(
+            path,
+            '"geometry-templates" is not {"templates": [...], "vertices-templates": [...]}',
+            where=w,
+            fix="fix the geometry templates of the file",
+        )
+    tv = _decode_vertices(
+        gt.get("vertices-templates", []),
+        None,
+        path,
+        where=f"{w}.vertices-templates",
+        what="geometry-templates",
+        max_coordinate=max_coordinate,
+    )
     return gt.get("templates", []), tv
 
 
@@ -407,8 +512,11 @@ class _Georef:
         self.src = file_crs
         self.dst = georef.as_crs(target_crs, path, "target_crs")
         if self.dst is not None and self.src is None:
-            raise CRSError(path, "target_crs needs the file's CRS, and the file has no metadata.referenceSystem",
-                           fix="pass crs='EPSG:…' to say which CRS the coordinates are in")
+            raise CRSError(
+                path,
+                "target_crs needs the file's CRS, and the file has no metadata.referenceSystem",
+                fix="pass crs='EPSG:…' to say which CRS the coordinates are in",
+            )
         self.needs = self.src is not None and (self.dst is not None or georef.is_geographic(self.src))
         self.metric = None if self.needs else self.src
         self.meta = meta
@@ -435,7 +543,7 @@ class _Georef:
         res, k = [], 0
         for p in polygons:
             n = len(p.rings)
-            res.append(SourcePolygon(p.id, tuple(flat[k:k + n]), p.truth, p.truth_surface, p.attributes))
+            res.append(SourcePolygon(p.id, tuple(flat[k : k + n]), p.truth, p.truth_surface, p.attributes))
             k += n
         return res
 
@@ -450,10 +558,18 @@ def _as_input_error(path, exc: BaseException, what: str, where: str | None) -> I
         return exc
     log.debug("%s: %s", path, what, exc_info=exc)
     if isinstance(exc, RecursionError):
-        return InputError(path, "JSON nested too deeply", where=where,
-                          fix="CityJSON nests about 10 levels; the file is not CityJSON or is corrupt")
-    return InputError(path, f"malformed {what} ({type(exc).__name__}: {_brief(str(exc), 120)})", where=where,
-                      fix="check it against the CityJSON specification; the exporter wrote something else")
+        return InputError(
+            path,
+            "JSON nested too deeply",
+            where=where,
+            fix="CityJSON nests about 10 levels; the file is not CityJSON or is corrupt",
+        )
+    return InputError(
+        path,
+        f"malformed {what} ({type(exc).__name__}: {_brief(str(exc), 120)})",
+        where=where,
+        fix="check it against the CityJSON specification; the exporter wrote something else",
+    )
 
 
 def _kept(exc: InputError) -> InputError:
@@ -466,4 +582,4 @@ def _message(exc: InputError) -> str:
     """The error's message without the leading file name (``meta`` lists are per file)."""
     s = str(exc)
     pre = f"{exc.path}: " if exc.path else ""
-    return s[len(pre):] if pre and s.startswith(pre) else s
+    return s[len(pre) :] if pre and s.startswith(pre) else s

@@ -7,6 +7,7 @@ document through ``io.atomic.atomic_output`` (a temporary file beside the target
 moved into place, never over an input file) with the standard library's float
 encoding, whatever another library did to ``json.encoder``.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -64,12 +65,21 @@ def epsg_url(crs) -> str | None:
     vert = georef.vertical(crs)
     if vert is not None:
         v = vert.to_epsg()
-        log.warning("compound CRS %r has no EPSG code of its own and CityJSON 2.0 has one CRS URL: "
-                    "referenceSystem names its horizontal CRS EPSG:%s; the vertical CRS %s%s is not recorded "
-                    "(heights are written as given)", crs.name, code, vert.name, f" (EPSG:{v})" if v else "")
+        log.warning(
+            "compound CRS %r has no EPSG code of its own and CityJSON 2.0 has one CRS URL: "
+            "referenceSystem names its horizontal CRS EPSG:%s; the vertical CRS %s%s is not recorded "
+            "(heights are written as given)",
+            crs.name,
+            code,
+            vert.name,
+            f" (EPSG:{v})" if v else "",
+        )
     else:
-        log.info("CRS %r has no EPSG code; referenceSystem names its horizontal CRS EPSG:%s "
-                 "(heights are written as given)", crs.name, code)
+        log.info(
+            "CRS %r has no EPSG code; referenceSystem names its horizontal CRS EPSG:%s (heights are written as given)",
+            crs.name,
+            code,
+        )
     return f"{_OGC_EPSG}{code}"
 
 

@@ -8,6 +8,7 @@ scale)``, deduplicated and sorted (``np.unique``) within the building, indices i
 that list. The rules of what is written (types, LoD, geometry type, semantics,
 attributes) are those documented in ``write``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -43,9 +44,11 @@ def class_name(c) -> str | None:
     alias = _CLASS_ALIASES.get(s.lower())
     if alias is not None:
         return alias
-    raise ValueError(f"class {s!r} is not a CityJSON building surface type; use one of "
-                     f"{', '.join(SURFACE_CLASSES)} (or roof / wall / ground / closure / outer_ceiling / "
-                     f"outer_floor), or an extension type starting with '+'")
+    raise ValueError(
+        f"class {s!r} is not a CityJSON building surface type; use one of "
+        f"{', '.join(SURFACE_CLASSES)} (or roof / wall / ground / closure / outer_ceiling / "
+        f"outer_floor), or an extension type starting with '+'"
+    )
 
 
 def per_polygon(arg, mesh, k: int, n_meshes: int, name: str):
@@ -59,18 +62,24 @@ def per_polygon(arg, mesh, k: int, n_meshes: int, name: str):
         if mesh.id not in arg:
             raise ValueError(f"{name} has no entry for building {mesh.id!r}")
         vals = arg[mesh.id]
-    elif n_meshes == 1 and len(arg) == len(mesh.polygons) and (
-            len(arg) == 0 or isinstance(arg[0], (str, type(None), np.str_))):
+    elif (
+        n_meshes == 1
+        and len(arg) == len(mesh.polygons)
+        and (len(arg) == 0 or isinstance(arg[0], (str, type(None), np.str_)))
+    ):
         vals = arg
     else:
         if len(arg) != n_meshes:
-            raise ValueError(f"{name} has {len(arg)} entries for {n_meshes} buildings; give one array per "
-                             f"building, a dict {{id: array}} or a callable mesh -> array")
+            raise ValueError(
+                f"{name} has {len(arg)} entries for {n_meshes} buildings; give one array per "
+                f"building, a dict {{id: array}} or a callable mesh -> array"
+            )
         vals = arg[k]
     vals = list(vals)
     if len(vals) != len(mesh.polygons):
-        raise ValueError(f"{name} for building {mesh.id!r} has {len(vals)} entries for its "
-                         f"{len(mesh.polygons)} polygons")
+        raise ValueError(
+            f"{name} for building {mesh.id!r} has {len(vals)} entries for its {len(mesh.polygons)} polygons"
+        )
     return vals
 
 
@@ -106,11 +115,12 @@ def _geometry_object(gtype: str, lod_s: str, boundaries: list, values: list, sur
 @dataclass
 class Options:
     """The writer options that decide what one building becomes (checked by the stream)."""
-    lod: str | None = None          # normalised LoD string, or None: as read
+
+    lod: str | None = None  # normalised LoD string, or None: as read
     geometry: str | None = None
     parts: str = "keep"
     attributes: bool = True
-    path: str = ""                  # the output, for log messages
+    path: str = ""  # the output, for log messages
 
 
 @dataclass
@@ -119,6 +129,7 @@ class Encoded:
     object first, then its installations), ``vertices`` (V, 3) int64, ``wanted``
     {object id: children the input named, and its installations}, ``stub`` the
     parent without geometry (id, object) that a part names, or None."""
+
     objects: dict
     vertices: np.ndarray
     wanted: dict
@@ -137,7 +148,7 @@ def _ring_indices(q: np.ndarray, sizes: list) -> tuple:
         uniq, inv = np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
     rings, degenerate, start = [], 0, 0
     for n in sizes:
-        a = inv[start:start + n]
+        a = inv[start : start + n]
         start += n
         if len(a):
             a = a[np.r_[True, a[1:] != a[:-1]]]
@@ -157,13 +168,12 @@ def encode_building(m, cls: list, sids: list, rings: list, translate, scale, opt
     (3,) the transform of the output.
     """
     sizes = [len(r) for r in rings]
-    q = (np.rint((np.concatenate(rings) - translate) / scale).astype(np.int64) if rings
-         else np.zeros((0, 3), np.int64))
+    q = np.rint((np.concatenate(rings) - translate) / scale).astype(np.int64) if rings else np.zeros((0, 3), np.int64)
     uniq, ring_idx, degenerate = _ring_indices(q, sizes)
     out = Encoded({}, uniq, {}, degenerate=degenerate)
     rings_of, r = [], 0
     for p in m.polygons:
-        rings_of.append(ring_idx[r:r + len(p.rings)])
+        rings_of.append(ring_idx[r : r + len(p.rings)])
         r += len(p.rings)
     out.n_polygons = len(rings_of)
     lod_m = mesh_lod(m, opt.lod)
@@ -205,9 +215,17 @@ def encode_building(m, cls: list, sids: list, rings: list, translate, scale, opt
     otype, parent = a.get("type"), a.get("parent")
     is_part = opt.parts == "keep" and otype == "BuildingPart" and parent
     if otype not in (None, "Building") and not is_part:
-        log.info("%s: %s %r written as a Building%s", opt.path, otype, m.id,
-                 " (parts='flatten')" if opt.parts == "flatten" else
-                 " (a BuildingPart without parent)" if otype == "BuildingPart" else "")
+        log.info(
+            "%s: %s %r written as a Building%s",
+            opt.path,
+            otype,
+            m.id,
+            " (parts='flatten')"
+            if opt.parts == "flatten"
+            else " (a BuildingPart without parent)"
+            if otype == "BuildingPart"
+            else "",
+        )
     obj = {"type": "BuildingPart" if is_part else "Building"}
     if opt.attributes and a.get("attributes"):
         obj["attributes"] = _jsonable(dict(a["attributes"]), out.nonfinite)
@@ -221,8 +239,9 @@ def encode_building(m, cls: list, sids: list, rings: list, translate, scale, opt
     wanted = [str(c) for c in (a.get("children") or [])] if opt.parts == "keep" else []
     for (iid, itype), gl in geoms_of.items():
         if iid in out.objects:
-            raise ValueError(f"installation {iid!r} of building {m.id!r} has the id of another object; "
-                             f"CityJSON ids are unique")
+            raise ValueError(
+                f"installation {iid!r} of building {m.id!r} has the id of another object; CityJSON ids are unique"
+            )
         out.objects[iid] = {"type": itype, "geometry": gl, "parents": [m.id]}
         if iid not in wanted:
             wanted.append(iid)
@@ -230,7 +249,7 @@ def encode_building(m, cls: list, sids: list, rings: list, translate, scale, opt
     if is_part:
         ptype = a.get("parent_type") or "Building"
         if ptype not in _PART_PARENTS and not str(ptype).startswith("+"):
-            ptype = None   # warned about (and written as Building) only when the stub is written
+            ptype = None  # warned about (and written as Building) only when the stub is written
         par = {"type": ptype}
         if opt.attributes and a.get("parent_attributes"):
             par["attributes"] = a["parent_attributes"]
@@ -243,8 +262,13 @@ def stub_object(enc: Encoded, opt: Options, part_id) -> tuple:
     pid, par, ptype = enc.stub
     par = dict(par)
     if par["type"] is None:
-        log.warning("%s: parent %r of %r has the type %r, not a CityJSON 2.0 parent of a BuildingPart; "
-                    "written as a Building", opt.path, pid, part_id, ptype)
+        log.warning(
+            "%s: parent %r of %r has the type %r, not a CityJSON 2.0 parent of a BuildingPart; written as a Building",
+            opt.path,
+            pid,
+            part_id,
+            ptype,
+        )
         par["type"] = "Building"
     if "attributes" in par:
         par["attributes"] = _jsonable(dict(par["attributes"]), enc.nonfinite)

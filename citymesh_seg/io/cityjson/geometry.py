@@ -29,6 +29,7 @@ is kept whole. What was left out is recorded in ``attributes["skipped_geometries
 as (description, reason) pairs and counted in ``meta["skipped_geometries"]``, with
 one warning per file. The installations joined to a building follow the same rule.
 """
+
 from __future__ import annotations
 
 import logging
@@ -77,13 +78,20 @@ def _resolve_template(ctx: _Ctx, geom: dict, where: str):
     n = len(ctx.templates[0]) if ctx.templates else 0
     if not _is_int(t) or not 0 <= t < n:
         have = f"the file has {n} geometry-templates" if n else "the file has no geometry-templates"
-        raise InputError(ctx.path, f"template {_brief(t)} does not exist ({have})",
-                         where=f"{where}.template",
-                         fix="the file's geometry-templates must hold the template the instance names")
+        raise InputError(
+            ctx.path,
+            f"template {_brief(t)} does not exist ({have})",
+            where=f"{where}.template",
+            fix="the file's geometry-templates must hold the template the instance names",
+        )
     tg = ctx.templates[0][t]
     if not isinstance(tg, dict) or tg.get("type") == "GeometryInstance":
-        raise InputError(ctx.path, f"geometry-templates.templates[{t}] is not a geometry", where=f"{where}.template",
-                         fix="a template is a MultiSurface, Solid, ... geometry object")
+        raise InputError(
+            ctx.path,
+            f"geometry-templates.templates[{t}] is not a geometry",
+            where=f"{where}.template",
+            fix="a template is a MultiSurface, Solid, ... geometry object",
+        )
     return t, tg
 
 
@@ -104,21 +112,28 @@ def _walk(ctx: _Ctx, b, depth: int, where: str, gtype: str, path=()):
     """Yield (path, surface) for the surfaces of a boundaries array ``depth`` levels deep."""
     if depth == 0:
         if not isinstance(b, list):
-            raise InputError(ctx.path, f"a surface is {_brief(b, 40)}, not an array of rings",
-                             where=f"{where}.boundaries{_fmt_path(path)}",
-                             fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}")
+            raise InputError(
+                ctx.path,
+                f"a surface is {_brief(b, 40)}, not an array of rings",
+                where=f"{where}.boundaries{_fmt_path(path)}",
+                fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}",
+            )
         yield path, b
         return
     if not isinstance(b, list):
-        raise InputError(ctx.path, f"is {_brief(b, 40)}, not an array", where=f"{where}.boundaries{_fmt_path(path)}",
-                         fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}")
+        raise InputError(
+            ctx.path,
+            f"is {_brief(b, 40)}, not an array",
+            where=f"{where}.boundaries{_fmt_path(path)}",
+            fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}",
+        )
     for i, x in enumerate(b):
         yield from _walk(ctx, x, depth - 1, where, gtype, path + (i,))
 
 
 def _nesting_text(gtype: str) -> str:
     d = SURFACE_NESTING.get(gtype, 1)
-    return "".join(["[solid]", "[shell]", "[surface]"][3 - d:]) + "[ring][vertex index]"
+    return "".join(["[solid]", "[shell]", "[surface]"][3 - d :]) + "[ring][vertex index]"
 
 
 def _ring_indices(ctx: _Ctx, ring, n: int, where: str, gtype: str, ntext: str) -> np.ndarray:
@@ -130,14 +145,22 @@ def _ring_indices(ctx: _Ctx, ring, n: int, where: str, gtype: str, ntext: str) -
         except (ValueError, TypeError, OverflowError, RecursionError):
             a = None
     if a is None or a.ndim != 1 or (a.size and a.dtype.kind not in "iu"):
-        raise InputError(ctx.path, f"a ring is {_brief(ring, 40)}, not an array of vertex indices", where=where,
-                         fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}")
+        raise InputError(
+            ctx.path,
+            f"a ring is {_brief(ring, 40)}, not an array of vertex indices",
+            where=where,
+            fix=f"a {gtype} nests its boundaries {_nesting_text(gtype)}",
+        )
     if a.size == 0:
         return np.zeros(0, dtype=np.int64)
     bad = (a >= n) if a.dtype.kind == "u" else (a < 0) | (a >= n)  # uint64: indices beyond int64
     if bad.any():
-        raise GeometryError(ctx.path, f"vertex index {int(a[bad][0])} out of range ({ntext} has {n} vertices)",
-                            where=where, fix="the file is corrupt or was cut apart; export it again")
+        raise GeometryError(
+            ctx.path,
+            f"vertex index {int(a[bad][0])} out of range ({ntext} has {n} vertices)",
+            where=where,
+            fix="the file is corrupt or was cut apart; export it again",
+        )
     a = a.astype(np.int64)
     if len(a) > 1 and a[0] == a[-1]:
         a = a[:-1]
@@ -151,23 +174,35 @@ def _semantics(ctx: _Ctx, oid: str, geom: dict, where: str, surf_prefix: str):
         return None
     if isinstance(sem, list):  # CityJSON 0.x: one name per surface, no surfaces/values
         if not ctx.warned_legacy_semantics:
-            log.warning("%s: %s.semantics is a CityJSON 0.x list of names, not {surfaces, values}; "
-                        "the polygons are read without truth", ctx.path, where)
+            log.warning(
+                "%s: %s.semantics is a CityJSON 0.x list of names, not {surfaces, values}; "
+                "the polygons are read without truth",
+                ctx.path,
+                where,
+            )
             ctx.warned_legacy_semantics = True
         return None
     if not isinstance(sem, dict):
-        raise InputError(ctx.path, '"semantics" is not an object', where=f"{where}.semantics",
-                         fix='"semantics": {"surfaces": [...], "values": [...]}')
+        raise InputError(
+            ctx.path,
+            '"semantics" is not an object',
+            where=f"{where}.semantics",
+            fix='"semantics": {"surfaces": [...], "values": [...]}',
+        )
     surfaces = sem.get("surfaces", [])
     if not isinstance(surfaces, list):
-        raise InputError(ctx.path, '"surfaces" is not an array', where=f"{where}.semantics.surfaces",
-                         fix="fix the exporter")
+        raise InputError(
+            ctx.path, '"surfaces" is not an array', where=f"{where}.semantics.surfaces", fix="fix the exporter"
+        )
     types, ids = [], []
     for i, s in enumerate(surfaces):
         if not (isinstance(s, dict) and isinstance(s.get("type"), str)):
-            raise InputError(ctx.path, f"semantic surface {_brief(s)} has no type",
-                             where=f"{where}.semantics.surfaces[{i}]",
-                             fix='every semantic surface is {"type": "RoofSurface", ...}')
+            raise InputError(
+                ctx.path,
+                f"semantic surface {_brief(s)} has no type",
+                where=f"{where}.semantics.surfaces[{i}]",
+                fix='every semantic surface is {"type": "RoofSurface", ...}',
+            )
         types.append(s["type"])
         sid = s.get("id")
         ids.append(sid if isinstance(sid, str) and sid else f"{surf_prefix}/surface{i}")
@@ -181,16 +216,22 @@ def _semantic_value(ctx: _Ctx, sem, path, where: str):
         if v is None:
             return None
         if not isinstance(v, list) or p >= len(v):
-            raise InputError(ctx.path, f"has no entry for boundaries{_fmt_path(path)}",
-                             where=f"{where}.semantics.values{_fmt_path(path[:d])}",
-                             fix="semantics.values has the nesting of boundaries without the ring level")
+            raise InputError(
+                ctx.path,
+                f"has no entry for boundaries{_fmt_path(path)}",
+                where=f"{where}.semantics.values{_fmt_path(path[:d])}",
+                fix="semantics.values has the nesting of boundaries without the ring level",
+            )
         v = v[p]
     if v is None:
         return None
     if not _is_int(v) or not 0 <= v < len(types):
-        raise InputError(ctx.path, f"value {_brief(v)} is not a surface index (there are {len(types)} surfaces)",
-                         where=f"{where}.semantics.values{_fmt_path(path)}",
-                         fix="values are indices into semantics.surfaces, or null")
+        raise InputError(
+            ctx.path,
+            f"value {_brief(v)} is not a surface index (there are {len(types)} surfaces)",
+            where=f"{where}.semantics.values{_fmt_path(path)}",
+            fix="values are indices into semantics.surfaces, or null",
+        )
     return v
 
 
@@ -202,22 +243,40 @@ def _geometry_polygons(ctx: _Ctx, oid: str, gi: int, geom: dict, surf_prefix: st
         t, g = _resolve_template(ctx, geom, where)
         ref = geom.get("boundaries")
         if not (isinstance(ref, list) and len(ref) == 1 and _is_int(ref[0])):
-            raise InputError(ctx.path, f"boundaries {_brief(ref, 40)} is not [reference point index]",
-                             where=f"{where}.boundaries", fix="a GeometryInstance has boundaries [vertex index]")
+            raise InputError(
+                ctx.path,
+                f"boundaries {_brief(ref, 40)} is not [reference point index]",
+                where=f"{where}.boundaries",
+                fix="a GeometryInstance has boundaries [vertex index]",
+            )
         if not 0 <= ref[0] < len(ctx.vertices):
-            raise GeometryError(ctx.path, f"vertex index {ref[0]} out of range ({ntext} has "
-                                f"{len(ctx.vertices)} vertices)", where=f"{where}.boundaries[0]",
-                                fix="the file is corrupt or was cut apart; export it again")
+            raise GeometryError(
+                ctx.path,
+                f"vertex index {ref[0]} out of range ({ntext} has {len(ctx.vertices)} vertices)",
+                where=f"{where}.boundaries[0]",
+                fix="the file is corrupt or was cut apart; export it again",
+            )
         m = geom.get("transformationMatrix", [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])
         if not (isinstance(m, list) and len(m) == 16 and all(_finite(x) for x in m)):
-            raise InputError(ctx.path, "transformationMatrix is not 16 finite numbers",
-                             where=f"{where}.transformationMatrix", fix="a 4x4 matrix, row by row")
+            raise InputError(
+                ctx.path,
+                "transformationMatrix is not 16 finite numbers",
+                where=f"{where}.transformationMatrix",
+                fix="a 4x4 matrix, row by row",
+            )
         M = np.asarray(m, dtype=np.float64).reshape(4, 4)
         with np.errstate(over="ignore", invalid="ignore", under="ignore"):
             coords = ctx.templates[1] @ M[:3, :3].T + M[:3, 3] + ctx.vertices[ref[0]]
-        _check_range(coords, ctx.path, ctx.max_coordinate, f"{where}.transformationMatrix",
-                     "transformationMatrix times template vertex", ctx.templates[1],
-                     "geometry-templates.vertices-templates", fix="fix the transformationMatrix")
+        _check_range(
+            coords,
+            ctx.path,
+            ctx.max_coordinate,
+            f"{where}.transformationMatrix",
+            "transformationMatrix times template vertex",
+            ctx.templates[1],
+            "geometry-templates.vertices-templates",
+            fix="fix the transformationMatrix",
+        )
         ntext = "geometry-templates"
         where = f"{where} (template {t})"
     gtype = g.get("type")
@@ -304,7 +363,7 @@ def _surface_keys(geoms: list, tol: float = DUPLICATE_TOL) -> list[list[tuple]]:
     for g in geoms:
         keys = []
         for p in g.polys:
-            rk = [_ring_key(labels[bounds[k + i]:bounds[k + i + 1]]) for i in range(len(p.rings))]
+            rk = [_ring_key(labels[bounds[k + i] : bounds[k + i + 1]]) for i in range(len(p.rings))]
             k += len(p.rings)
             keys.append((rk[0] if rk else (), tuple(sorted(rk[1:]))))
         out.append(keys)
@@ -320,8 +379,7 @@ def _one_geometry(geoms: list) -> tuple[list, list, list]:
     if len(geoms) < 2:
         return geoms, [], []
     keys = _surface_keys(geoms)
-    order = sorted(range(len(geoms)),
-                   key=lambda i: (not geoms[i].semantic, geoms[i].gtype not in SOLID_TYPES, i))
+    order = sorted(range(len(geoms)), key=lambda i: (not geoms[i].semantic, geoms[i].gtype not in SOLID_TYPES, i))
     taken: dict = {}
     kept: dict = {}
     skipped, extra = [], []
@@ -331,13 +389,21 @@ def _one_geometry(geoms: list) -> tuple[list, list, list]:
         if rank and dup.any():
             by = ", ".join(geoms[j].name for j in sorted({taken[k] for k, d in zip(ks, dup) if d}))
             if dup.all():
-                skipped.append((g.name, f"its surfaces are those of {by}, taken first "
-                                        f"(rule: semantics, then Solid, then file order)"))
+                skipped.append(
+                    (
+                        g.name,
+                        f"its surfaces are those of {by}, taken first (rule: semantics, then Solid, then file order)",
+                    )
+                )
                 if g.gtype in SOLID_TYPES and g.gtype not in extra:
                     extra.append(g.gtype)
                 continue
-            skipped.append((f"{int(dup.sum())} of the {len(ks)} surfaces of {g.name}",
-                            f"duplicates of surfaces of {by}, taken first; its other surfaces are kept"))
+            skipped.append(
+                (
+                    f"{int(dup.sum())} of the {len(ks)} surfaces of {g.name}",
+                    f"duplicates of surfaces of {by}, taken first; its other surfaces are kept",
+                )
+            )
             g = _Geom(g.oid, g.gi, g.gtype, g.outer_type, [p for p, d in zip(g.polys, dup) if not d])
         for k in ks:
             taken.setdefault(k, i)

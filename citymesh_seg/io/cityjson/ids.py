@@ -18,6 +18,7 @@ in the run still claims its plain id first; here the parts came first, so their
 parent was taken as a parent without geometry, and the later mesh of that id gets
 ``<id>_2``. The readers yield a parent before its parts.
 """
+
 from __future__ import annotations
 
 import logging
@@ -33,8 +34,8 @@ class RunIds:
 
     def __init__(self):
         self.used: set = set()
-        self.claims: dict = {}     # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
-        self.meshes: set = set()   # (source, original id) of the meshes taken
+        self.claims: dict = {}  # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
+        self.meshes: set = set()  # (source, original id) of the meshes taken
         self.renamed = 0
         self.first_renamed = None
 
@@ -63,7 +64,7 @@ class RunIds:
         if parent is not None:
             pkey = (src, str(parent))
             while pkey not in self.meshes and len(self.claims.get(pkey, ())) <= k:
-                self._claim(pkey)   # a parent that is no mesh: one id per copy of its parts
+                self._claim(pkey)  # a parent that is no mesh: one id per copy of its parts
         attrs = None
         if new != m.id:
             self.renamed += 1
@@ -79,12 +80,18 @@ class RunIds:
         if attrs is None:
             return item
         nm = m.replace(id=new, attributes=attrs)
-        return nm if isinstance(item, BuildingMesh) else Segmentation(
-            nm, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
+        return (
+            nm
+            if isinstance(item, BuildingMesh)
+            else Segmentation(nm, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
+        )
 
     def warn(self) -> None:
         """The one warning per output of ``io.results.unique_ids``, when ids were renamed."""
         if self.renamed:
-            log.warning("%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
-                        "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
-                        self.renamed, self.first_renamed)
+            log.warning(
+                "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
+                "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
+                self.renamed,
+                self.first_renamed,
+            )

@@ -20,17 +20,17 @@ broken template, a member of the wrong type) is skipped with a warning and liste
 ``meta["skipped_objects"]`` and ``meta["failed_buildings"]`` as (id, message); a
 broken BuildingInstallation leaves its building without it.
 """
+
 from __future__ import annotations
 
 import logging
 import os
-from typing import Iterator
+from collections.abc import Iterator
 
 from ...errors import InputError
 from ...mesh import BuildingMesh
 from ...polygons import SourcePolygon
-from .decode import (_MALFORMED, WARN_FIRST, _as_input_error, _brief, _depth_exceeds, _Georef, _kept, _lod_key,
-                     _message)
+from .decode import _MALFORMED, WARN_FIRST, _as_input_error, _brief, _depth_exceeds, _Georef, _kept, _lod_key, _message
 from .geometry import _Ctx, _Geom, _geometry_info, _geometry_polygons, _one_geometry, _surface_type
 
 log = logging.getLogger(__package__)  # one logger for the format: citymesh_seg.io.cityjson
@@ -122,34 +122,52 @@ def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[
     reported (``meta["skipped_objects"]``, a warning) and skipped; the others are read.
     """
     if not isinstance(objs, dict):
-        raise InputError(ctx.path, '"CityObjects" is missing or not an object', where=f"{ctx.where}CityObjects",
-                         fix='"CityObjects": {"id": {"type": "Building", ...}, ...}')
+        raise InputError(
+            ctx.path,
+            '"CityObjects" is missing or not an object',
+            where=f"{ctx.where}CityObjects",
+            fix='"CityObjects": {"id": {"type": "Building", ...}, ...}',
+        )
     types = opts["types"]
     joins: dict[str, list[str]] = {}
     failed = set()
     for oid, o in objs.items():
         where = f"{ctx.where}CityObjects[{oid!r}]"
         if not isinstance(o, dict):
-            _object_failed(ctx, opts, meta, oid, InputError(ctx.path, "a CityObject is not an object", where=where,
-                                                            fix="fix the exporter"))
+            _object_failed(
+                ctx,
+                opts,
+                meta,
+                oid,
+                InputError(ctx.path, "a CityObject is not an object", where=where, fix="fix the exporter"),
+            )
             failed.add(oid)
             continue
         if not isinstance(o.get("type"), str):
-            _object_failed(ctx, opts, meta, oid, InputError(
-                ctx.path, f'"type" is {_brief(o.get("type"))}, not a string', where=f"{where}.type",
-                fix='every CityObject has a "type" such as "Building"'))
+            _object_failed(
+                ctx,
+                opts,
+                meta,
+                oid,
+                InputError(
+                    ctx.path,
+                    f'"type" is {_brief(o.get("type"))}, not a string',
+                    where=f"{where}.type",
+                    fix='every CityObject has a "type" such as "Building"',
+                ),
+            )
             failed.add(oid)
             continue
         if o["type"] in JOIN_PARENT_TYPES:
             parents = [p for p in _str_list(o.get("parents")) if p in objs]
             if not parents:
-                parents = [pid for pid, po in objs.items()
-                           if isinstance(po, dict) and oid in _str_list(po.get("children"))]
+                parents = [
+                    pid for pid, po in objs.items() if isinstance(po, dict) and oid in _str_list(po.get("children"))
+                ]
             parent = parents[0] if parents else None
             if parent is None or not isinstance(objs[parent], dict) or objs[parent].get("type") not in types:
                 if o.get("geometry"):
-                    log.warning("%s: %s %r has no Building parent in the file; left out",
-                                ctx.path, o.get("type"), oid)
+                    log.warning("%s: %s %r has no Building parent in the file; left out", ctx.path, o.get("type"), oid)
                     meta["skipped_objects"].append((oid, f"{o.get('type')} without a building parent"))
                 continue
             joins.setdefault(parent, []).append(oid)
@@ -164,8 +182,9 @@ def _object_meshes(ctx: _Ctx, objs: dict, opts: dict, geo: _Georef, meta: dict, 
         try:
             mesh = _object_mesh(ctx, objs, oid, o, opts, geo, meta, joins)
         except (InputError,) + _MALFORMED as exc:
-            _object_failed(ctx, opts, meta, oid,
-                           _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{oid!r}]"))
+            _object_failed(
+                ctx, opts, meta, oid, _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{oid!r}]")
+            )
             continue
         if mesh is not None:
             yield mesh
@@ -173,14 +192,17 @@ def _object_meshes(ctx: _Ctx, objs: dict, opts: dict, geo: _Georef, meta: dict, 
 
 def _check_depth(ctx: _Ctx, oid, key: str, value):
     if _depth_exceeds(value, ctx.max_attribute_depth):
-        raise InputError(ctx.path, f'"{key}" nests arrays / objects more than {ctx.max_attribute_depth} levels deep',
-                         where=f"{ctx.where}CityObjects[{oid!r}].{key}",
-                         fix="such values cannot be written back; flatten them, or raise the reader option "
-                             "max_attribute_depth")
+        raise InputError(
+            ctx.path,
+            f'"{key}" nests arrays / objects more than {ctx.max_attribute_depth} levels deep',
+            where=f"{ctx.where}CityObjects[{oid!r}].{key}",
+            fix="such values cannot be written back; flatten them, or raise the reader option max_attribute_depth",
+        )
 
 
-def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, meta: dict,
-                 joins: dict) -> BuildingMesh | None:
+def _object_mesh(
+    ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, meta: dict, joins: dict
+) -> BuildingMesh | None:
     """The BuildingMesh of one CityObject, or None (not a building type, nothing at the LoD)."""
     types, matcher = opts["types"], opts["lod_matcher"]
     t = o.get("type")
@@ -193,8 +215,10 @@ def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, 
     _check_depth(ctx, oid, "address", o.get("address"))
     sel = _select(ctx, oid, o, matcher)
     geoms = o.get("geometry")
-    lods = sorted({l for l in (_geometry_info(ctx, g, "")[1] for g in (geoms if isinstance(geoms, list) else ()))
-                   if l}, key=_lod_key)
+    lods = sorted(
+        {lod for lod in (_geometry_info(ctx, g, "")[1] for g in (geoms if isinstance(geoms, list) else ())) if lod},
+        key=_lod_key,
+    )
     chosen = sel[0][2] if sel else None
     finer = _finer_children_lod(ctx, objs, o, types, chosen) if matcher is None and sel else None
     if finer is not None:
@@ -214,8 +238,9 @@ def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, 
             isel = _select(ctx, iid, io, matcher, prefer=_lod_key(chosen) if sel else None)
             ig = _object_geoms(ctx, iid, isel, {"object": iid, "object_type": io.get("type")}) if isel else None
         except (InputError,) + _MALFORMED as exc:
-            _object_failed(ctx, opts, meta, iid,
-                           _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{iid!r}]"))
+            _object_failed(
+                ctx, opts, meta, iid, _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{iid!r}]")
+            )
             continue
         if isel:
             inst_geoms.append(ig)
@@ -223,8 +248,11 @@ def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, 
             chosen = chosen or isel[0][2]
     if not sel and not inst_ids:
         if o.get("geometry") or joins.get(oid):
-            reason = (f"no surface geometry at LoD {opts['lod']} (has {', '.join(lods) or 'none'})"
-                      if matcher is not None else "no surface geometry")
+            reason = (
+                f"no surface geometry at LoD {opts['lod']} (has {', '.join(lods) or 'none'})"
+                if matcher is not None
+                else "no surface geometry"
+            )
             meta["skipped_objects"].append((oid, reason))
             log.info("%s: %s %r: %s; left out", ctx.path, t, oid, reason)
         return None
@@ -234,13 +262,15 @@ def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, 
     k = 0
     for gl in groups:
         for g in gl:
-            g.polys, k = flat[k:k + len(g.polys)], k + len(g.polys)
+            g.polys, k = flat[k : k + len(g.polys)], k + len(g.polys)
     kept, skipped, extra = _one_geometry(own)
     polys: list[SourcePolygon] = []
     for g in kept:
         if len(kept) > 1:  # complementary geometries: say which polygon came from which type
-            polys += [SourcePolygon(p.id, p.rings, p.truth, p.truth_surface, {**p.attributes, "geometry": g.gtype})
-                      for p in g.polys]
+            polys += [
+                SourcePolygon(p.id, p.rings, p.truth, p.truth_surface, {**p.attributes, "geometry": g.gtype})
+                for p in g.polys
+            ]
         else:
             polys += g.polys
     for gl in inst_geoms:
@@ -249,9 +279,16 @@ def _object_mesh(ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, 
         skipped += iskipped
     gtypes = [g.outer_type for g in kept]
     gtypes += [x for x in extra if x not in gtypes]
-    attrs = {"format": "CityJSON", "version": ctx.version, "type": t, "lod": chosen, "lods": lods,
-             "geometry_types": gtypes, "attributes": own_attrs if isinstance(own_attrs, dict) else {},
-             "source_path": os.path.abspath(ctx.path)}
+    attrs = {
+        "format": "CityJSON",
+        "version": ctx.version,
+        "type": t,
+        "lod": chosen,
+        "lods": lods,
+        "geometry_types": gtypes,
+        "attributes": own_attrs if isinstance(own_attrs, dict) else {},
+        "source_path": os.path.abspath(ctx.path),
+    }
     if skipped:
         attrs["skipped_geometries"] = skipped
     parents = _str_list(o.get("parents"))

@@ -20,19 +20,36 @@ CityJSONSeq), ``transform``, ``vertices`` array or JSON text fails the whole fil
 and so does a file where nothing could be read because of such errors (the first
 error is raised, with the count of the others).
 """
+
 from __future__ import annotations
 
 import json
 import logging
 import os
-from typing import Iterator
+from collections.abc import Iterator
 
 from ...errors import InputError
 from ...mesh import BuildingMesh
 from .. import register_reader
-from .decode import (_MALFORMED, MAX_ATTRIBUTE_DEPTH, MAX_COORDINATE, WARN_FIRST, _as_input_error, _check_type,
-                     _decode_transform, _decode_vertices, _file_crs, _Georef, _kept, _loads, _lod_matcher,
-                     _message, _parse_json, _templates, _version)
+from .decode import (
+    _MALFORMED,
+    MAX_ATTRIBUTE_DEPTH,
+    MAX_COORDINATE,
+    WARN_FIRST,
+    _as_input_error,
+    _check_type,
+    _decode_transform,
+    _decode_vertices,
+    _file_crs,
+    _Georef,
+    _kept,
+    _loads,
+    _lod_matcher,
+    _message,
+    _parse_json,
+    _templates,
+    _version,
+)
 from .geometry import _Ctx
 from .objects import BUILDING_TYPES, _objects
 
@@ -44,8 +61,11 @@ def _limit(path, options: dict, name: str, default, kind):
     if v is None:
         return default
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or (kind is int and v != int(v)):
-        raise InputError(path, f"{name}={v!r} is not a positive {'integer' if kind is int else 'number'}",
-                         fix=f"leave it out for the default {default:g}")
+        raise InputError(
+            path,
+            f"{name}={v!r} is not a positive {'integer' if kind is int else 'number'}",
+            fix=f"leave it out for the default {default:g}",
+        )
     return kind(v)
 
 
@@ -61,21 +81,43 @@ def _options(path, options: dict) -> dict:
         raise InputError(path, str(exc), fix="lod=2 (highest 2.x), lod='2.2' (exactly), or None") from None
     types = options.get("types") or BUILDING_TYPES
     types = (types,) if isinstance(types, str) else tuple(types)
-    return {"lod": lod, "lod_matcher": matcher, "types": types, "crs": options.get("crs"),
-            "target_crs": options.get("target_crs"),
-            "max_coordinate": _limit(path, options, "max_coordinate", MAX_COORDINATE, float),
-            "max_attribute_depth": _limit(path, options, "max_attribute_depth", MAX_ATTRIBUTE_DEPTH, int),
-            "_errors": []}
+    return {
+        "lod": lod,
+        "lod_matcher": matcher,
+        "types": types,
+        "crs": options.get("crs"),
+        "target_crs": options.get("target_crs"),
+        "max_coordinate": _limit(path, options, "max_coordinate", MAX_COORDINATE, float),
+        "max_attribute_depth": _limit(path, options, "max_attribute_depth", MAX_ATTRIBUTE_DEPTH, int),
+        "_errors": [],
+    }
 
 
 def _init_meta(meta: dict):
-    meta.update({"format": "CityJSON", "n_objects": 0, "n_buildings": 0, "skipped_objects": [],
-                 "failed_buildings": [], "object_errors": 0, "ignored_types": {}, "lods": [], "skipped_geometries": 0,
-                 "skipped_geometry_example": None})
+    meta.update(
+        {
+            "format": "CityJSON",
+            "n_objects": 0,
+            "n_buildings": 0,
+            "skipped_objects": [],
+            "failed_buildings": [],
+            "object_errors": 0,
+            "ignored_types": {},
+            "lods": [],
+            "skipped_geometries": 0,
+            "skipped_geometry_example": None,
+        }
+    )
 
 
-@register_reader("CityJSON", ".json", ".city.json", ".jsonl", ".city.jsonl",
-                 options=("lod", "target_crs", "crs", "types", "max_coordinate", "max_attribute_depth"))
+@register_reader(
+    "CityJSON",
+    ".json",
+    ".city.json",
+    ".jsonl",
+    ".city.jsonl",
+    options=("lod", "target_crs", "crs", "types", "max_coordinate", "max_attribute_depth"),
+)
 def read_cityjson(path, meta: dict, **options) -> Iterator[BuildingMesh]:
     """Yield one BuildingMesh per Building / BuildingPart of a CityJSON or CityJSONSeq file.
 
@@ -133,8 +175,11 @@ def _read_text(path) -> str:
         with open(path, encoding="utf-8-sig") as f:
             return f.read()
     except UnicodeDecodeError as exc:
-        raise InputError(path, f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})",
-                         fix="a CityJSON file is UTF-8 JSON text; this looks like a binary file") from None
+        raise InputError(
+            path,
+            f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})",
+            fix="a CityJSON file is UTF-8 JSON text; this looks like a binary file",
+        ) from None
 
 
 def _read_document(path, meta, opts, text: str | None = None):
@@ -162,7 +207,7 @@ def _read_document(path, meta, opts, text: str | None = None):
     tr = _decode_transform(doc.get("transform"), path, max_coordinate=lim)
     meta["transform"] = None if tr is None else (tr.scale.tolist(), tr.translate.tolist())
     if tr is None and version in ("1.1", "2.0"):
-        log.warning("%s: CityJSON %s without \"transform\"; vertices read as real coordinates", path, version)
+        log.warning('%s: CityJSON %s without "transform"; vertices read as real coordinates', path, version)
     crs = _file_crs(doc, path, opts["crs"])
     geo = _Georef(path, crs, opts["target_crs"], meta)
     verts = _decode_vertices(doc.get("vertices"), tr, path, max_coordinate=lim)
@@ -179,25 +224,43 @@ def _finish(path, meta, opts):
         first = errors[0]
         if len(errors) == 1:
             raise first
-        raise type(first)(first.path, f"{first.what} (and {len(errors) - 1} more errors: no building could be read)",
-                          where=first.where, fix=first.fix)
+        raise type(first)(
+            first.path,
+            f"{first.what} (and {len(errors) - 1} more errors: no building could be read)",
+            where=first.where,
+            fix=first.fix,
+        )
     if errors:
         nf = len(meta.get("failed_features", ()))
-        parts = [f"{meta['object_errors']} CityObject(s)" if meta["object_errors"] else "",
-                 f"{nf} line(s)" if nf else ""]
-        log.warning("%s: %s could not be read and were skipped (listed in meta %s); %d buildings read", path,
-                    " and ".join(p for p in parts if p),
-                    " and ".join(k for k, n in (("skipped_objects", meta["object_errors"]), ("failed_features", nf))
-                                 if n), meta["n_buildings"])
+        parts = [
+            f"{meta['object_errors']} CityObject(s)" if meta["object_errors"] else "",
+            f"{nf} line(s)" if nf else "",
+        ]
+        log.warning(
+            "%s: %s could not be read and were skipped (listed in meta %s); %d buildings read",
+            path,
+            " and ".join(p for p in parts if p),
+            " and ".join(k for k, n in (("skipped_objects", meta["object_errors"]), ("failed_features", nf)) if n),
+            meta["n_buildings"],
+        )
     if meta["skipped_geometries"]:
         n = meta["skipped_geometries"]
-        log.warning("%s: %d geometr%s left out as duplicates of another geometry of the same object and LoD "
-                    "(one geometry per object and LoD), e.g. %s: %s", path, n, "y" if n == 1 else "ies",
-                    *meta["skipped_geometry_example"])
+        log.warning(
+            "%s: %d geometr%s left out as duplicates of another geometry of the same object and LoD "
+            "(one geometry per object and LoD), e.g. %s: %s",
+            path,
+            n,
+            "y" if n == 1 else "ies",
+            *meta["skipped_geometry_example"],
+        )
     if meta["n_buildings"] == 0:
         if meta["skipped_objects"]:
-            log.warning("%s: no building read; %d left out, e.g. %s: %s", path, len(meta["skipped_objects"]),
-                        *meta["skipped_objects"][0])
+            log.warning(
+                "%s: no building read; %d left out, e.g. %s: %s",
+                path,
+                len(meta["skipped_objects"]),
+                *meta["skipped_objects"][0],
+            )
         else:
             kinds = ", ".join(f"{k} {v}" for k, v in meta["ignored_types"].items()) or "none"
             log.warning("%s: no Building / BuildingPart with surfaces (other object types: %s)", path, kinds)
@@ -221,11 +284,25 @@ def _feature(path, text: str, complete: bool, lineno: int, meta: dict, opts: dic
     _check_type(obj, path, where=where, expected="CityJSONFeature")
     lim = opts["max_coordinate"]
     feat_templates = _templates(obj, path, where_prefix=f"{where}: ", max_coordinate=lim) or templates
-    verts = _decode_vertices(obj.get("vertices"), tr, path, where=f"{where}: vertices",
-                             what=f"the CityJSONFeature on {where}", max_coordinate=lim)
+    verts = _decode_vertices(
+        obj.get("vertices"),
+        tr,
+        path,
+        where=f"{where}: vertices",
+        what=f"the CityJSONFeature on {where}",
+        max_coordinate=lim,
+    )
     fid = obj.get("id")
-    ctx = _Ctx(path, meta["version"], verts, feat_templates, f"{where}: ", "the feature",
-               {"feature": fid if isinstance(fid, str) else None, "line": lineno}, opts)
+    ctx = _Ctx(
+        path,
+        meta["version"],
+        verts,
+        feat_templates,
+        f"{where}: ",
+        "the feature",
+        {"feature": fid if isinstance(fid, str) else None, "line": lineno},
+        opts,
+    )
     return ctx, obj.get("CityObjects")
 
 
@@ -251,8 +328,12 @@ def _read_seq(path, meta, opts):
             try:
                 text = line.decode("utf-8")
             except UnicodeDecodeError as exc:
-                err = InputError(path, f"not UTF-8 text (byte 0x{line[exc.start]:02x})", where=where,
-                                 fix="a CityJSONSeq file is UTF-8 JSON text, one object per line")
+                err = InputError(
+                    path,
+                    f"not UTF-8 text (byte 0x{line[exc.start]:02x})",
+                    where=where,
+                    fix="a CityJSONSeq file is UTF-8 JSON text, one object per line",
+                )
                 if header is None:
                     raise err from None
                 _feature_failed(path, opts, meta, lineno, err)
@@ -270,8 +351,7 @@ def _read_seq(path, meta, opts):
                     except json.JSONDecodeError:
                         doc = None
                     if isinstance(doc, dict) and doc.get("type") == "CityJSON":
-                        log.warning("%s: a CityJSON object over several lines, not CityJSONSeq; read as CityJSON",
-                                    path)
+                        log.warning("%s: a CityJSON object over several lines, not CityJSONSeq; read as CityJSON", path)
                         yield from _read_document(path, meta, opts, text=whole)
                         return
                     _parse_json(text, path, where=where, complete=raw.endswith(b"\n"))
@@ -284,8 +364,9 @@ def _read_seq(path, meta, opts):
                 geo = _Georef(path, crs, opts["target_crs"], meta)
                 templates = _templates(obj, path, where_prefix=f"{where}: ", max_coordinate=lim)
                 if obj.get("CityObjects"):  # a whole CityJSON object on the first line
-                    verts = _decode_vertices(obj.get("vertices"), tr, path, where=f"{where}: vertices",
-                                             max_coordinate=lim)
+                    verts = _decode_vertices(
+                        obj.get("vertices"), tr, path, where=f"{where}: vertices", max_coordinate=lim
+                    )
                     ctx = _Ctx(path, version, verts, templates, f"{where}: ", "the header", {"line": lineno}, opts)
                     yield from _objects(ctx, obj["CityObjects"], opts, geo, meta)
                 continue

@@ -38,6 +38,7 @@ Rules that look at the whole run, made incremental:
 * ``metadata.geographicalExtent``: min / max of every coordinate written.
 * a mesh read from the output path is refused (InputError) before anything is written.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -83,8 +84,22 @@ class CityJSONStream:
     """CityJSON 2.0 (``.city.json``) or CityJSONSeq (``.city.jsonl``) written building
     by building; options and returned figures as ``write_cityjson``."""
 
-    def __init__(self, path, *, lod=None, geometry=None, classes=None, surface_ids=None, to_crs=None,
-                 scale=None, parts="keep", attributes=True, metadata=None, indent=None, **_ignored):
+    def __init__(
+        self,
+        path,
+        *,
+        lod=None,
+        geometry=None,
+        classes=None,
+        surface_ids=None,
+        to_crs=None,
+        scale=None,
+        parts="keep",
+        attributes=True,
+        metadata=None,
+        indent=None,
+        **_ignored,
+    ):
         path = os.fspath(path)
         if geometry is not None and geometry not in WRITE_GEOMETRIES:
             raise ValueError(f"geometry={geometry!r}; use None (as read) or one of {', '.join(WRITE_GEOMETRIES)}")
@@ -103,19 +118,19 @@ class CityJSONStream:
         self._classes, self._surface_ids, self._metadata, self._indent = classes, surface_ids, metadata, indent
         self._dst = georef.as_crs(to_crs, path, "to_crs")
         self._to_crs_given = self._dst is not None
-        self._crs_known = self._to_crs_given          # the output CRS is decided
-        self._first_src = None                        # (file, CRS) of the building that decided it
+        self._crs_known = self._to_crs_given  # the output CRS is decided
+        self._first_src = None  # (file, CRS) of the building that decided it
         self._sc = _scale(scale, self._dst is not None and georef.is_geographic(self._dst))
         self._scale_arg = scale
         self._translate = None
-        self._qmin = np.full(3, np.iinfo(np.int64).max)   # minimum integer vertex written
+        self._qmin = np.full(3, np.iinfo(np.int64).max)  # minimum integer vertex written
         self._lo, self._hi = np.full(3, np.inf), np.full(3, -np.inf)
         self._ids = RunIds()
-        self._written: set = set()      # ids of the CityObjects written
-        self._parent_of: dict = {}      # object id -> its parent's id
-        self._kids: dict = {}           # parent id -> written children, in write order
-        self._wanted: dict = {}         # object id -> children written provisionally (the input's, installations)
-        self._line_of: dict = {}        # object id -> feature line (0-based)
+        self._written: set = set()  # ids of the CityObjects written
+        self._parent_of: dict = {}  # object id -> its parent's id
+        self._kids: dict = {}  # parent id -> written children, in write order
+        self._wanted: dict = {}  # object id -> children written provisionally (the input's, installations)
+        self._line_of: dict = {}  # object id -> feature line (0-based)
         self._inputs: set = set()
         self._n = {"buildings": 0, "polygons": 0, "vertices": 0, "degenerate": 0, "nonfinite": 0}
         self._warned_crs = False
@@ -136,23 +151,33 @@ class CityJSONStream:
             return
         if (self._dst is None) != (m.crs is None):
             nocrs = (m.attributes.get("source_path") or m.id) if m.crs is None else self._first_src[0]
-            raise CRSError(nocrs, "has no CRS, unlike other inputs of this run",
-                           fix="give its CRS with --crs (Python: crs=), or write it to another output")
+            raise CRSError(
+                nocrs,
+                "has no CRS, unlike other inputs of this run",
+                fix="give its CRS with --crs (Python: crs=), or write it to another output",
+            )
         if not self._to_crs_given and not self._warned_crs and own is not None and own != self._dst:
             self._warned_crs = True
             from ...api import crs_string
 
-            log.warning("inputs in different CRSs (%s: %s; %s: %s): all written in %s, the first building's; "
-                        "--to-crs (Python: to_crs=) chooses another", os.path.basename(str(self._first_src[0])),
-                        crs_string(self._dst), os.path.basename(str(m.attributes.get("source_path") or m.id)),
-                        crs_string(own), crs_string(self._dst))
+            log.warning(
+                "inputs in different CRSs (%s: %s; %s: %s): all written in %s, the first building's; "
+                "--to-crs (Python: to_crs=) chooses another",
+                os.path.basename(str(self._first_src[0])),
+                crs_string(self._dst),
+                os.path.basename(str(m.attributes.get("source_path") or m.id)),
+                crs_string(own),
+                crs_string(self._dst),
+            )
 
     def _rings(self, m) -> list:
         rr = [np.asarray(r, dtype=np.float64) + m.origin for p in m.polygons for r in p.rings]
         if rr and self._dst is not None and m.crs is None:
-            raise CRSError(m.attributes.get("source_path") or m.id,
-                           f"building {m.id!r} has no CRS, so it cannot be written in {self._dst.name}",
-                           fix="leave to_crs=None or give the mesh a crs")
+            raise CRSError(
+                m.attributes.get("source_path") or m.id,
+                f"building {m.id!r} has no CRS, so it cannot be written in {self._dst.name}",
+                fix="leave to_crs=None or give the mesh a crs",
+            )
         if rr and self._dst is not None and m.crs is not self._dst and self._dst != m.crs:
             sizes = [len(r) for r in rr]
             pts = georef.transform(np.concatenate(rr), m.crs, self._dst)
@@ -169,14 +194,16 @@ class CityJSONStream:
         for it in items:
             src = getattr(it, "mesh", it).attributes.get("source_path")
             if src and os.path.exists(self.path) and _same_file(src, self.path):
-                raise InputError(self.path, f"is the input file of building {getattr(it, 'mesh', it).id!r}; "
-                                 "refusing to overwrite it", fix="write to another path")
+                raise InputError(
+                    self.path,
+                    f"is the input file of building {getattr(it, 'mesh', it).id!r}; refusing to overwrite it",
+                    fix="write to another path",
+                )
         n = len(items)
         for k, it in enumerate(items):
             (m,), seg_cls, seg_sids = as_meshes(it)
             cls = per_polygon(self._classes if self._classes is not None else seg_cls, m, k, n, "classes")
-            sids = per_polygon(self._surface_ids if self._surface_ids is not None else seg_sids,
-                               m, k, n, "surface_ids")
+            sids = per_polygon(self._surface_ids if self._surface_ids is not None else seg_sids, m, k, n, "surface_ids")
             if cls is None:
                 cls = [p.truth for p in m.polygons]
                 if sids is None:
@@ -193,15 +220,16 @@ class CityJSONStream:
             if self._translate is None:
                 self._translate = pts.min(axis=0)
             self._lo, self._hi = np.minimum(self._lo, pts.min(axis=0)), np.maximum(self._hi, pts.max(axis=0))
-        enc = encode_building(m, cls, sids, rings, self._translate if self._translate is not None else np.zeros(3),
-                              self._sc, self._opt)
+        enc = encode_building(
+            m, cls, sids, rings, self._translate if self._translate is not None else np.zeros(3), self._sc, self._opt
+        )
         if m.id in self._written:
-            raise ValueError(f"building {m.id!r} has the id of an installation written before; "
-                             f"CityJSON ids are unique")
+            raise ValueError(f"building {m.id!r} has the id of an installation written before; CityJSON ids are unique")
         for iid in list(enc.objects)[1:]:
             if iid in self._written:
-                raise ValueError(f"installation {iid!r} of building {m.id!r} has the id of another object; "
-                                 f"CityJSON ids are unique")
+                raise ValueError(
+                    f"installation {iid!r} of building {m.id!r} has the id of another object; CityJSON ids are unique"
+                )
         if len(enc.vertices):
             self._qmin = np.minimum(self._qmin, enc.vertices.min(axis=0))
         fid = m.id
@@ -258,8 +286,12 @@ class CityJSONStream:
         self._n["nonfinite"] += len(nonfinite)
         translate = self._translate if self._translate is not None else np.zeros(3)
         self._url = url
-        return {"type": "CityJSON", "version": "2.0",
-                "transform": {"scale": self._sc.tolist(), "translate": translate.tolist()}, "metadata": md}
+        return {
+            "type": "CityJSON",
+            "version": "2.0",
+            "transform": {"scale": self._sc.tolist(), "translate": translate.tolist()},
+            "metadata": md,
+        }
 
     def close(self):
         """Write the output (atomic) and return its path; ``summary`` holds the figures."""
@@ -269,12 +301,19 @@ class CityJSONStream:
             self._f.close()
             self._ids.warn()
             if self._n["degenerate"]:
-                log.warning("%s: %d ring(s) have fewer than 3 distinct vertices at scale %s", self.path,
-                            self._n["degenerate"], self._sc.tolist())
+                log.warning(
+                    "%s: %d ring(s) have fewer than 3 distinct vertices at scale %s",
+                    self.path,
+                    self._n["degenerate"],
+                    self._sc.tolist(),
+                )
             header = self._header()
             if self._n["nonfinite"]:
-                log.warning("%s: %d attribute value(s) are NaN or Infinity, which JSON cannot hold: written as null",
-                            self.path, self._n["nonfinite"])
+                log.warning(
+                    "%s: %d attribute value(s) are NaN or Infinity, which JSON cannot hold: written as null",
+                    self.path,
+                    self._n["nonfinite"],
+                )
             changed, fix_lines = self._children()
             with atomic_output(self.path, sorted(self._inputs)) as out, _standard_json():
                 if self.seq:
@@ -287,10 +326,22 @@ class CityJSONStream:
         finally:
             self._cleanup()
         n = self._n
-        log.info("%s: wrote %d buildings (%d objects), %d polygons, %d vertices", self.path, n["buildings"],
-                 len(self._written), n["polygons"], n["vertices"])
-        self.summary = {"path": self.path, "buildings": n["buildings"], "objects": len(self._written),
-                        "polygons": n["polygons"], "vertices": n["vertices"], "referenceSystem": self._url}
+        log.info(
+            "%s: wrote %d buildings (%d objects), %d polygons, %d vertices",
+            self.path,
+            n["buildings"],
+            len(self._written),
+            n["polygons"],
+            n["vertices"],
+        )
+        self.summary = {
+            "path": self.path,
+            "buildings": n["buildings"],
+            "objects": len(self._written),
+            "polygons": n["polygons"],
+            "vertices": n["vertices"],
+            "referenceSystem": self._url,
+        }
         return self.path
 
     def _cleanup(self) -> None:

@@ -38,19 +38,33 @@ children rules of a run written in parts). An error leaves nothing half-written;
 an input file of the meshes is never overwritten. A ``.city.jsonl`` / ``.jsonl``
 path gets CityJSONSeq (a header line, then one CityJSONFeature per building).
 """
+
 from __future__ import annotations
 
 from .. import register_stream_writer, register_writer
-from .feature import DEFAULT_LOD, class_name as _class_name, per_polygon as _per_polygon  # noqa: F401
+from .feature import DEFAULT_LOD  # noqa: F401
 from .stream import CityJSONStream
 
 __all__ = ["write_cityjson", "CityJSONStream"]
 
 
 @register_writer("CityJSON", ".json", ".city.json", ".jsonl", ".city.jsonl")
-def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surface_ids=None,
-                   to_crs=None, scale=None, parts="keep", attributes=True, metadata=None, indent=None,
-                   **_ignored) -> dict:
+def write_cityjson(
+    meshes,
+    path,
+    *,
+    lod=None,
+    geometry=None,
+    classes=None,
+    surface_ids=None,
+    to_crs=None,
+    scale=None,
+    parts="keep",
+    attributes=True,
+    metadata=None,
+    indent=None,
+    **_ignored,
+) -> dict:
     """Write buildings as CityJSON 2.0 with semantic surfaces.
 
     Parameters
@@ -94,9 +108,19 @@ def write_cityjson(meshes, path, *, lod=None, geometry=None, classes=None, surfa
     dict with ``path``, ``buildings`` (meshes), ``objects`` (CityObjects written),
     ``polygons``, ``vertices``, ``referenceSystem``
     """
-    with CityJSONStream(path, lod=lod, geometry=geometry, classes=classes, surface_ids=surface_ids,
-                        to_crs=to_crs, scale=scale, parts=parts, attributes=attributes, metadata=metadata,
-                        indent=indent) as out:
+    with CityJSONStream(
+        path,
+        lod=lod,
+        geometry=geometry,
+        classes=classes,
+        surface_ids=surface_ids,
+        to_crs=to_crs,
+        scale=scale,
+        parts=parts,
+        attributes=attributes,
+        metadata=metadata,
+        indent=indent,
+    ) as out:
         out.write(meshes)
     return out.summary
 

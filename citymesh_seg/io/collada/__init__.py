@@ -16,6 +16,7 @@ read_collada, write_collada, load_model, ...``). The code is in topic modules:
 Each module's docstring describes its part of the format. All of them log to
 the logger ``citymesh_seg.io.collada``.
 """
+
 from __future__ import annotations
 
 from .document import NS_141, NS_150, UP_AXIS_ROTATION, GeoLocation, parse_xml
@@ -23,5 +24,19 @@ from .model import ColladaModel, ModelPart, load_model
 from .reader import build_mesh, components, read_collada, select, split_parts
 from .writer import write_collada
 
-__all__ = ["read_collada", "write_collada", "load_model", "parse_xml", "build_mesh", "components", "select",
-           "split_parts", "ColladaModel", "ModelPart", "GeoLocation", "UP_AXIS_ROTATION", "NS_141", "NS_150"]
+__all__ = [
+    "read_collada",
+    "write_collada",
+    "load_model",
+    "parse_xml",
+    "build_mesh",
+    "components",
+    "select",
+    "split_parts",
+    "ColladaModel",
+    "ModelPart",
+    "GeoLocation",
+    "UP_AXIS_ROTATION",
+    "NS_141",
+    "NS_150",
+]

@@ -13,6 +13,7 @@ X_UP, (x, z, -y) for Z_UP):
 * ``X_UP``: (x, y, z) -> (-y, -z, x)
 * ``Z_UP``: unchanged
 """
+
 from __future__ import annotations
 
 import io
@@ -78,8 +79,12 @@ def parse_xml(data: bytes, label) -> etree._ElementTree:
     root = tree.getroot()
     check_doctype(root, label)
     if _local(root.tag) != "COLLADA":
-        raise InputError(label, f"the root element is <{_local(root.tag)}>, not <COLLADA>",
-                         where=f"line {root.sourceline}", fix="this is not a COLLADA document")
+        raise InputError(
+            label,
+            f"the root element is <{_local(root.tag)}>, not <COLLADA>",
+            where=f"line {root.sourceline}",
+            fix="this is not a COLLADA document",
+        )
     ns = _ns(root)
     if ns not in (NS_141, NS_150, ""):
         log.warning("%s: unknown COLLADA namespace %r, read as 1.4.1", label, ns)
@@ -121,8 +126,12 @@ class _Doc:
     def ref(self, url: str | None, what: str, where):
         """The element a ``#id`` url points at, or InputError."""
         if not url or not url.startswith("#"):
-            raise InputError(self.label, f"{what} url {url!r} is not a local '#id' reference",
-                             where=where, fix="external references are not supported")
+            raise InputError(
+                self.label,
+                f"{what} url {url!r} is not a local '#id' reference",
+                where=where,
+                fix="external references are not supported",
+            )
         el = self.ids.get(url[1:])
         if el is None:
             raise InputError(self.label, f"{what} refers to {url!r}, which is not in the file", where=where)
@@ -154,17 +163,22 @@ def _asset_info(doc: _Doc):
             try:
                 unit_meter = float(unit.get("meter", "1"))
             except ValueError:
-                raise InputError(doc.label, f"<unit meter={unit.get('meter')!r}> is not a number",
-                                 where=f"line {unit.sourceline}") from None
+                raise InputError(
+                    doc.label, f"<unit meter={unit.get('meter')!r}> is not a number", where=f"line {unit.sourceline}"
+                ) from None
             if not np.isfinite(unit_meter) or unit_meter <= 0:
-                raise InputError(doc.label, f"<unit meter={unit_meter}> must be positive",
-                                 where=f"line {unit.sourceline}")
+                raise InputError(
+                    doc.label, f"<unit meter={unit_meter}> must be positive", where=f"line {unit.sourceline}"
+                )
         up = _text(doc.find(asset, "up_axis"))
         if up:
             up_axis = up.upper()
             if up_axis not in UP_AXIS_ROTATION:
-                raise InputError(doc.label, f"<up_axis>{up}</up_axis> is not X_UP, Y_UP or Z_UP",
-                                 where=f"line {doc.find(asset, 'up_axis').sourceline}")
+                raise InputError(
+                    doc.label,
+                    f"<up_axis>{up}</up_axis> is not X_UP, Y_UP or Z_UP",
+                    where=f"line {doc.find(asset, 'up_axis').sourceline}",
+                )
         gl = doc.find(asset, "coverage", "geographic_location")
         if gl is not None:
             where = f"<geographic_location> (line {gl.sourceline})"
@@ -178,8 +192,9 @@ def _asset_info(doc: _Doc):
             alt_el = doc.find(gl, "altitude")
             mode = alt_el.get("mode", "relativeToGround") if alt_el is not None else "relativeToGround"
             if not (-180 <= vals["longitude"] <= 180 and -90 <= vals["latitude"] <= 90):
-                raise InputError(doc.label, f"longitude {vals['longitude']} / latitude {vals['latitude']} "
-                                 "out of range", where=where)
+                raise InputError(
+                    doc.label, f"longitude {vals['longitude']} / latitude {vals['latitude']} out of range", where=where
+                )
             geo = GeoLocation(vals["longitude"], vals["latitude"], vals["altitude"], mode)
         tool = _text(doc.find(asset, "contributor", "authoring_tool"))
     return unit_meter, unit_name, up_axis, geo, tool

@@ -30,6 +30,7 @@ its namespace URI replaced by the 1.4.1 one and the libraries this reader does
 not use (images, effects, materials, ...) left out; geometry and scene elements
 have the same structure in both versions.
 """
+
 from __future__ import annotations
 
 import copy
@@ -95,9 +96,12 @@ class ColladaModel:
 def _concat_parts(id, parts) -> ModelPart:
     if not parts:
         return ModelPart(id, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, object))
-    return ModelPart(id, np.concatenate([p.points for p in parts]),
-                     np.concatenate([p.sizes for p in parts]),
-                     np.concatenate([p.materials for p in parts]))
+    return ModelPart(
+        id,
+        np.concatenate([p.points for p in parts]),
+        np.concatenate([p.sizes for p in parts]),
+        np.concatenate([p.materials for p in parts]),
+    )
 
 
 # --------------------------------------------------------------- pycollada
@@ -111,10 +115,14 @@ def _check_inputs(doc: _Doc):
         for inp in mesh.iter(doc.t("input")):
             src = inp.get("source") or ""
             if not src.startswith("#") or src[1:] not in local:
-                raise InputError(doc.label, f"geometry '{g.get('id')}' cannot be read: <input semantic="
-                                 f"\"{inp.get('semantic')}\"> refers to {src!r}, which is not a <source> or "
-                                 "<vertices> of its mesh", where=f"line {inp.sourceline}",
-                                 fix="the file is incomplete or was edited by hand")
+                raise InputError(
+                    doc.label,
+                    f"geometry '{g.get('id')}' cannot be read: <input semantic="
+                    f'"{inp.get("semantic")}"> refers to {src!r}, which is not a <source> or '
+                    "<vertices> of its mesh",
+                    where=f"line {inp.sourceline}",
+                    fix="the file is incomplete or was edited by hand",
+                )
 
 
 def _pycollada_geometries(doc: _Doc):
@@ -160,7 +168,7 @@ def _positions64(src) -> np.ndarray:
         stride = int(acc.get("stride", len(src.components)))
         count = int(acc.get("count", len(data) // max(stride, 1)))
         offset = int(acc.get("offset", 0))
-        v = data[offset: offset + count * stride].reshape(count, stride)[:, :3]
+        v = data[offset : offset + count * stride].reshape(count, stride)[:, :3]
     except (ValueError, TypeError):
         return data32[:, :3]
     if v.shape != data32[:, :3].shape:
@@ -203,11 +211,14 @@ def _geometry_prims(geom, label) -> list:
             sizes = np.asarray(prim.vcounts, dtype=np.int64).ravel()
             idx = idx.ravel()
             if sizes.sum() != len(idx):
-                raise InputError(label, f"vcount sums to {sizes.sum()} but <p> has {len(idx)} vertices",
-                                 where=where)
+                raise InputError(label, f"vcount sums to {sizes.sum()} but <p> has {len(idx)} vertices", where=where)
         if len(idx) and (idx.min() < 0 or idx.max() >= len(v)):
-            raise InputError(label, f"vertex index {int(idx.max()) if idx.max() >= len(v) else int(idx.min())} "
-                             f"outside the {len(v)} positions of its source", where=where)
+            raise InputError(
+                label,
+                f"vertex index {int(idx.max()) if idx.max() >= len(v) else int(idx.min())} "
+                f"outside the {len(v)} positions of its source",
+                where=where,
+            )
         out.append(_Prim(v[idx], sizes, prim.material))
     return out
 
@@ -222,9 +233,11 @@ def _rotation(axis, angle_deg) -> np.ndarray:
     t = np.radians(angle_deg)
     c, s, C = np.cos(t), np.sin(t), 1 - np.cos(t)
     m = np.eye(4)
-    m[:3, :3] = [[x * x * C + c, x * y * C - z * s, x * z * C + y * s],
-                 [y * x * C + z * s, y * y * C + c, y * z * C - x * s],
-                 [z * x * C - y * s, z * y * C + x * s, z * z * C + c]]
+    m[:3, :3] = [
+        [x * x * C + c, x * y * C - z * s, x * z * C + y * s],
+        [y * x * C + z * s, y * y * C + c, y * z * C - x * s],
+        [z * x * C - y * s, z * y * C + x * s, z * z * C + c],
+    ]
     return m
 
 
@@ -310,11 +323,9 @@ def _top_level_items(doc: _Doc):
     if scene is None:
         geoms = doc.findall(doc.root, "library_geometries", "geometry")
         if geoms:
-            log.warning("%s: no visual scene; every geometry of the library is read once, untransformed",
-                        doc.label)
+            log.warning("%s: no visual scene; every geometry of the library is read once, untransformed", doc.label)
         return [(g.get("name") or g.get("id"), g, None) for g in geoms]
-    return [(n.get("name") or n.get("id"), n, _node_matrix(doc, n))
-            for n in doc.findall(scene, "node")]
+    return [(n.get("name") or n.get("id"), n, _node_matrix(doc, n)) for n in doc.findall(scene, "node")]
 
 
 def load_model(data: bytes, label, *, apply_units: bool = True) -> ColladaModel:
@@ -352,9 +363,12 @@ def load_model(data: bytes, label, *, apply_units: bool = True) -> ColladaModel:
                     prim_cache[gid] = []  # spline / convex_mesh / brep: not a mesh
                     return prim_cache[gid]
                 reasons = "; ".join(str(e) for e in errors) or "pycollada could not load it"
-                raise InputError(label, f"geometry '{gid}' cannot be read ({reasons})", where=where,
-                                 fix="check that every <input> of the mesh refers to a <source> or <vertices> "
-                                     "that exists")
+                raise InputError(
+                    label,
+                    f"geometry '{gid}' cannot be read ({reasons})",
+                    where=where,
+                    fix="check that every <input> of the mesh refers to a <source> or <vertices> that exists",
+                )
             prim_cache[gid] = _geometry_prims(g, label)
         return prim_cache[gid]
 
@@ -382,11 +396,26 @@ def load_model(data: bytes, label, *, apply_units: bool = True) -> ColladaModel:
                 chunks_s.append(p.sizes)
                 chunks_m.append(np.full(len(p.sizes), binds.get(p.symbol, p.symbol or "") or "", dtype=object))
         if chunks_s and sum(len(s) for s in chunks_s):
-            parts.append(ModelPart(name or f"{_stem(label)}/{i}", np.concatenate(chunks_p),
-                                   np.concatenate(chunks_s), np.concatenate(chunks_m), node=name))
-    return ColladaModel(label=str(label), version=version, unit_meter=unit_meter, unit_name=unit_name,
-                        up_axis=up_axis, geographic_location=geo, authoring_tool=tool, parts=parts,
-                        errors=[str(e) for e in errors])
+            parts.append(
+                ModelPart(
+                    name or f"{_stem(label)}/{i}",
+                    np.concatenate(chunks_p),
+                    np.concatenate(chunks_s),
+                    np.concatenate(chunks_m),
+                    node=name,
+                )
+            )
+    return ColladaModel(
+        label=str(label),
+        version=version,
+        unit_meter=unit_meter,
+        unit_name=unit_name,
+        up_axis=up_axis,
+        geographic_location=geo,
+        authoring_tool=tool,
+        parts=parts,
+        errors=[str(e) for e in errors],
+    )
 
 
 def _reverse_rings(sizes: np.ndarray) -> np.ndarray:
@@ -400,4 +429,3 @@ def _reverse_rings(sizes: np.ndarray) -> np.ndarray:
 def _stem(label) -> str:
     base = os.path.basename(str(label).split("!")[-1])
     return os.path.splitext(base)[0]
-

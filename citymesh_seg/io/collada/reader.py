@@ -22,6 +22,7 @@ as the writer here writes them) become the polygons' ``truth`` unless
 ``truth_from_material=False``; every polygon's ``attributes["material"]`` is the
 bound material's name.
 """
+
 from __future__ import annotations
 
 import logging
@@ -82,8 +83,9 @@ def select(part: ModelPart, mask: np.ndarray, id: str) -> ModelPart:
     return ModelPart(id, part.points[pt_mask], part.sizes[mask], part.materials[mask], part.node)
 
 
-def build_mesh(part: ModelPart, points: np.ndarray, *, crs=None, attributes=None,
-               truth_from_material: bool = True) -> BuildingMesh:
+def build_mesh(
+    part: ModelPart, points: np.ndarray, *, crs=None, attributes=None, truth_from_material: bool = True
+) -> BuildingMesh:
     """A BuildingMesh from a part's polygons with ``points`` (N, 3) as real coordinates.
 
     Polygons with non-finite coordinates are left out and listed in ``skipped``.
@@ -93,14 +95,15 @@ def build_mesh(part: ModelPart, points: np.ndarray, *, crs=None, attributes=None
     finite = np.isfinite(points).all(axis=1)
     ok = np.logical_and.reduceat(finite, starts) if len(sizes) else np.zeros(0, bool)
     ok &= sizes > 0
-    skipped = tuple((f"{part.id}/polygon{i}", "non-finite coordinates")
-                    for i in np.flatnonzero(~ok & (sizes > 0)))
+    skipped = tuple((f"{part.id}/polygon{i}", "non-finite coordinates") for i in np.flatnonzero(~ok & (sizes > 0)))
     rings = np.split(points, np.cumsum(sizes)[:-1]) if len(sizes) else []
     mats = part.materials
     attr_of = {m: {"material": m} for m in set(mats.tolist())}
     truth_of = {m: (m if truth_from_material and m in NAMES else None) for m in attr_of}
-    polys = [SourcePolygon(None, (rings[i],), truth=truth_of[mats[i]], attributes=attr_of[mats[i]])
-             for i in np.flatnonzero(ok)]
+    polys = [
+        SourcePolygon(None, (rings[i],), truth=truth_of[mats[i]], attributes=attr_of[mats[i]])
+        for i in np.flatnonzero(ok)
+    ]
     return BuildingMesh.from_polygons(part.id, polys, crs=crs, attributes=attributes or {}, skipped=skipped)
 
 
@@ -134,8 +137,7 @@ def split_parts(model: ColladaModel, split: str, stem: str) -> list:
 
 
 @register_reader("Collada", ".dae")
-def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: bool = True,
-                 georeference: bool = True):
+def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: bool = True, georeference: bool = True):
     """Yield the buildings of a COLLADA file (see the module docstring).
 
     Parameters
@@ -169,16 +171,20 @@ def read_collada(path, meta: dict, *, split: str = "node", truth_from_material: 
     else:
         kind = "none"
         # the registry warns once per file that has no CRS (and says how to give one)
-        log.info("%s: the model is not georeferenced (no <geographic_location>); "
-                 "coordinates are local metres", path)
-    meta.update(version=model.version, crs=crs, unit_meter=model.unit_meter, up_axis=model.up_axis,
-                georef=kind)
-    base = {"format": "Collada", "version": model.version, "unit_meter": model.unit_meter,
-            "unit_name": model.unit_name, "up_axis": model.up_axis, "georef": kind,
-            "source_path": os.path.abspath(path), "authoring_tool": model.authoring_tool}
+        log.info("%s: the model is not georeferenced (no <geographic_location>); coordinates are local metres", path)
+    meta.update(version=model.version, crs=crs, unit_meter=model.unit_meter, up_axis=model.up_axis, georef=kind)
+    base = {
+        "format": "Collada",
+        "version": model.version,
+        "unit_meter": model.unit_meter,
+        "unit_name": model.unit_name,
+        "up_axis": model.up_axis,
+        "georef": kind,
+        "source_path": os.path.abspath(path),
+        "authoring_tool": model.authoring_tool,
+    }
     if geo is not None:
-        base.update(geographic_location=(geo.longitude, geo.latitude, geo.altitude),
-                    altitude_mode=geo.altitude_mode)
+        base.update(geographic_location=(geo.longitude, geo.latitude, geo.altitude), altitude_mode=geo.altitude_mode)
     parts = split_parts(model, split, stem)
     if not parts:
         raise InputError(path, "the scene has no polygons (only lines, points or empty geometry)")

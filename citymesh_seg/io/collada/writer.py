@@ -7,6 +7,7 @@ the class table ``classes.py``; ids valid and unique, ``io/xmlids.py``), with
 ``up_axis``, ``unit_meter`` and ``geographic_location`` options (see its
 docstring). Triangles are written with the winding the mesh has.
 """
+
 from __future__ import annotations
 
 import os
@@ -32,9 +33,18 @@ def _fmt(a) -> str:
 
 
 @register_writer("Collada", ".dae")
-def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.0,
-                  geographic_location="auto", altitude_mode: str = "absolute",
-                  materials: bool = True, created=None, **options):
+def write_collada(
+    meshes,
+    path,
+    *,
+    up_axis: str = "Z_UP",
+    unit_meter: float = 1.0,
+    geographic_location="auto",
+    altitude_mode: str = "absolute",
+    materials: bool = True,
+    created=None,
+    **options,
+):
     """Write BuildingMesh objects as a COLLADA 1.4.1 document.
 
     Parameters
@@ -66,8 +76,10 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
     """
     for name in ("flip_faces", "random_state"):
         if name in options:
-            raise TypeError(f"write_collada() no longer takes {name}=: give meshes with the winding to write "
-                            "(mesh.replace(faces=...) with the faces to flip reversed)")
+            raise TypeError(
+                f"write_collada() no longer takes {name}=: give meshes with the winding to write "
+                "(mesh.replace(faces=...) with the faces to flip reversed)"
+            )
     if isinstance(meshes, BuildingMesh) or hasattr(meshes, "mesh"):
         meshes = [meshes]
     items = list(meshes)
@@ -92,16 +104,28 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
     asset = E.asset(E.contributor(E.authoring_tool("citymesh_seg")))
     if geographic_location is not None:
         lon, lat, alt = (float(x) for x in geographic_location)
-        asset.append(E.coverage(E.geographic_location(
-            E.longitude(repr(lon)), E.latitude(repr(lat)), E.altitude(repr(alt), mode=altitude_mode))))
-    asset.extend([E.created(now), E.modified(now),
-                  E.unit(meter=repr(float(unit_meter)), name=_UNIT_NAMES.get(float(unit_meter), "unit")),
-                  E.up_axis(up_axis)])
+        asset.append(
+            E.coverage(
+                E.geographic_location(
+                    E.longitude(repr(lon)), E.latitude(repr(lat)), E.altitude(repr(alt), mode=altitude_mode)
+                )
+            )
+        )
+    asset.extend(
+        [
+            E.created(now),
+            E.modified(now),
+            E.unit(meter=repr(float(unit_meter)), name=_UNIT_NAMES.get(float(unit_meter), "unit")),
+            E.up_axis(up_axis),
+        ]
+    )
     lib_geom, lib_mat, lib_eff = E.library_geometries(), E.library_materials(), E.library_effects()
     scene = E.visual_scene(id="Scene", name="Scene")
     # the geometries' own ids first: a node, material or effect id taken later avoids them
-    ids = XmlIds(["Scene"] + [f"geom{i}{s}" for i in range(len(meshes))
-                              for s in ("", "-positions", "-positions-array", "-vertices")])
+    ids = XmlIds(
+        ["Scene"]
+        + [f"geom{i}{s}" for i in range(len(meshes)) for s in ("", "-positions", "-positions-array", "-vertices")]
+    )
     classes_written: dict = {}
     for i, (mesh, fclass) in enumerate(zip(meshes, face_classes)):
         faces = mesh.faces
@@ -116,12 +140,21 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
         gid = f"geom{i}"
         src = E.source(
             E.float_array(_fmt(verts), id=f"{gid}-positions-array", count=str(verts.size)),
-            E.technique_common(E.accessor(E.param(name="X", type="float"), E.param(name="Y", type="float"),
-                                          E.param(name="Z", type="float"),
-                                          source=f"#{gid}-positions-array", count=str(len(verts)), stride="3")),
-            id=f"{gid}-positions")
-        mesh_el = E.mesh(src, E.vertices(E.input(semantic="POSITION", source=f"#{gid}-positions"),
-                                         id=f"{gid}-vertices"))
+            E.technique_common(
+                E.accessor(
+                    E.param(name="X", type="float"),
+                    E.param(name="Y", type="float"),
+                    E.param(name="Z", type="float"),
+                    source=f"#{gid}-positions-array",
+                    count=str(len(verts)),
+                    stride="3",
+                )
+            ),
+            id=f"{gid}-positions",
+        )
+        mesh_el = E.mesh(
+            src, E.vertices(E.input(semantic="POSITION", source=f"#{gid}-positions"), id=f"{gid}-vertices")
+        )
         binds = []
         if materials and fclass is not None:
             classes = np.where(fclass == "", "unclassified", fclass)
@@ -129,16 +162,22 @@ def write_collada(meshes, path, *, up_axis: str = "Z_UP", unit_meter: float = 1.
         else:
             groups = [(None, np.arange(len(faces)))]
         for cls, sel in groups:
-            tri = E.triangles(E.input(semantic="VERTEX", source=f"#{gid}-vertices", offset="0"),
-                              E.p(" ".join(map(str, faces[sel].ravel().tolist()))), count=str(len(sel)))
+            tri = E.triangles(
+                E.input(semantic="VERTEX", source=f"#{gid}-vertices", offset="0"),
+                E.p(" ".join(map(str, faces[sel].ravel().tolist()))),
+                count=str(len(sel)),
+            )
             if cls is not None:
                 tri.set("material", cls)
                 if cls not in classes_written:
                     mid = ids.take(f"mat-{cls}")
                     eid = ids.take(f"eff-{cls}")
                     col = " ".join(repr(round(x, 4)) for x in surface_classes.rgb(cls) + (1.0,))
-                    lib_eff.append(E.effect(E.profile_COMMON(E.technique(
-                        E.lambert(E.diffuse(E.color(col))), sid="common")), id=eid))
+                    lib_eff.append(
+                        E.effect(
+                            E.profile_COMMON(E.technique(E.lambert(E.diffuse(E.color(col))), sid="common")), id=eid
+                        )
+                    )
                     lib_mat.append(E.material(E.instance_effect(url=f"#{eid}"), id=mid, name=cls))
                     classes_written[cls] = mid
                 binds.append(E.instance_material(symbol=cls, target=f"#{classes_written[cls]}"))
@@ -173,6 +212,6 @@ def _auto_location(meshes):
     hi = np.max([m.bounds[1] for m in meshes if m.n_vertices], axis=0)
     centre = np.array([[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]]])
     src = georef.horizontal(meshes[0].crs)
-    src = src if len(src.axis_info) == 3 else src.to_3d()   # heights taken as ellipsoidal, as crs_to_enu does
+    src = src if len(src.axis_info) == 3 else src.to_3d()  # heights taken as ellipsoidal, as crs_to_enu does
     lon, lat, alt = georef.transform(centre, src, georef._WGS84_3D)[0]
     return float(lon), float(lat), float(alt)

@@ -3,10 +3,11 @@
 Adding an algorithm: write a QgsProcessingAlgorithm subclass in this folder and
 add one line to ``ALGORITHMS``.
 """
+
 from .export import ExportAlgorithm
 from .segment import SegmentAlgorithm
 
 ALGORITHMS = [
-    SegmentAlgorithm,      # citymesh_seg:segment
-    ExportAlgorithm,       # citymesh_seg:export
+    SegmentAlgorithm,  # citymesh_seg:segment
+    ExportAlgorithm,  # citymesh_seg:export
 ]

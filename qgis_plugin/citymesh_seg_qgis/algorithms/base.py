@@ -4,15 +4,23 @@ citymesh_seg is imported inside the methods only, so that the provider and its
 algorithms load (and say what is missing) when the package or one of its
 dependencies is not installed in QGIS's Python.
 """
+
 from __future__ import annotations
 
 import os
 import time
 
-from qgis.core import (QgsProcessing, QgsProcessingAlgorithm, QgsProcessingException,
-                       QgsProcessingParameterCrs, QgsProcessingParameterDefinition,
-                       QgsProcessingParameterEnum, QgsProcessingParameterMultipleLayers,
-                       QgsProcessingParameterNumber, QgsProcessingParameterString)
+from qgis.core import (
+    QgsProcessing,
+    QgsProcessingAlgorithm,
+    QgsProcessingException,
+    QgsProcessingParameterCrs,
+    QgsProcessingParameterDefinition,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterMultipleLayers,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterString,
+)
 from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
@@ -24,13 +32,16 @@ ICON = os.path.join(os.path.dirname(os.path.dirname(__file__)), "icon.png")
 #: then refuses to run and says what is missing)
 FALLBACK_METHODS = ("kmeans++",)
 DEFAULT_METHOD = "kmeans++"
-INPUT_FORMATS = "CityGML (.gml .citygml .xml), CityJSON (.json .city.json .jsonl), Collada (.dae), KML/KMZ, OBJ/PLY/OFF/STL"
+INPUT_FORMATS = (
+    "CityGML (.gml .citygml .xml), CityJSON (.json .city.json .jsonl), Collada (.dae), KML/KMZ, OBJ/PLY/OFF/STL"
+)
 
 
 def methods() -> tuple[str, ...]:
     """Method names from the package's registry (fallback when it cannot be imported)."""
     try:
         from citymesh_seg.api import available_methods
+
         return tuple(available_methods()) or FALLBACK_METHODS
     except ImportError:
         return FALLBACK_METHODS
@@ -40,7 +51,7 @@ def default_jobs() -> int:
     """Worker processes by default: the usable cores less one (QGIS keeps one), at least 1."""
     try:
         n = len(os.sched_getaffinity(0))
-    except AttributeError:      # not Linux
+    except AttributeError:  # not Linux
         n = os.cpu_count() or 1
     return max(n - 1, 1)
 
@@ -118,37 +129,62 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
 
     # ----------------------------------------------------------- parameters
     def add_input_parameters(self):
-        inp = QgsProcessingParameterMultipleLayers(
-            self.INPUT, self.tr("Building model files"), QgsProcessing.TypeFile)
+        inp = QgsProcessingParameterMultipleLayers(self.INPUT, self.tr("Building model files"), QgsProcessing.TypeFile)
         inp.setMinimumNumberInputs(1)
         inp.setHelp(self.tr(f"One or more files: {INPUT_FORMATS}"))
         self.addParameter(inp)
         self._methods = methods()
         default = self._methods.index(DEFAULT_METHOD) if DEFAULT_METHOD in self._methods else 0
-        self.addParameter(QgsProcessingParameterEnum(
-            self.METHOD, self.tr("Segmentation method"), options=list(self._methods), defaultValue=default))
-        self.addParameter(QgsProcessingParameterNumber(
-            self.K, self.tr("Number of segments (empty: the method's default)"),
-            QgsProcessingParameterNumber.Integer, defaultValue=None, optional=True, minValue=1))
-        self.addParameter(QgsProcessingParameterString(
-            self.LOD, self.tr("LoD to read (e.g. 2, or 2.2 for CityJSON; empty: the highest)"),
-            defaultValue=None, optional=True))
+        self.addParameter(
+            QgsProcessingParameterEnum(
+                self.METHOD, self.tr("Segmentation method"), options=list(self._methods), defaultValue=default
+            )
+        )
+        self.addParameter(
+            QgsProcessingParameterNumber(
+                self.K,
+                self.tr("Number of segments (empty: the method's default)"),
+                QgsProcessingParameterNumber.Integer,
+                defaultValue=None,
+                optional=True,
+                minValue=1,
+            )
+        )
+        self.addParameter(
+            QgsProcessingParameterString(
+                self.LOD,
+                self.tr("LoD to read (e.g. 2, or 2.2 for CityJSON; empty: the highest)"),
+                defaultValue=None,
+                optional=True,
+            )
+        )
 
     def add_crs_parameter(self):
-        self.addParameter(QgsProcessingParameterCrs(
-            self.TARGET_CRS, self.tr("Target CRS (empty: the input's)"), defaultValue=None, optional=True))
+        self.addParameter(
+            QgsProcessingParameterCrs(
+                self.TARGET_CRS, self.tr("Target CRS (empty: the input's)"), defaultValue=None, optional=True
+            )
+        )
 
     def add_advanced_parameters(self):
-        per = QgsProcessingParameterEnum(self.PER, self.tr("Class per"), options=list(self.PER_OPTIONS),
-                                         defaultValue=0)
-        seed = QgsProcessingParameterNumber(self.SEED, self.tr("Random seed"),
-                                            QgsProcessingParameterNumber.Integer, defaultValue=0)
+        per = QgsProcessingParameterEnum(self.PER, self.tr("Class per"), options=list(self.PER_OPTIONS), defaultValue=0)
+        seed = QgsProcessingParameterNumber(
+            self.SEED, self.tr("Random seed"), QgsProcessingParameterNumber.Integer, defaultValue=0
+        )
         jobs = QgsProcessingParameterNumber(
-            self.JOBS, self.tr("Worker processes (1: in QGIS's process)"),
-            QgsProcessingParameterNumber.Integer, defaultValue=default_jobs(), minValue=1)
-        jobs.setHelp(self.tr("Files, and large CityGML files cut into ranges of buildings, are segmented "
-                             "by this many worker processes; the result is the same for any number. "
-                             "Default: the cores less one, so QGIS stays responsive."))
+            self.JOBS,
+            self.tr("Worker processes (1: in QGIS's process)"),
+            QgsProcessingParameterNumber.Integer,
+            defaultValue=default_jobs(),
+            minValue=1,
+        )
+        jobs.setHelp(
+            self.tr(
+                "Files, and large CityGML files cut into ranges of buildings, are segmented "
+                "by this many worker processes; the result is the same for any number. "
+                "Default: the cores less one, so QGIS stays responsive."
+            )
+        )
         for p in (per, seed, jobs):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
@@ -214,26 +250,34 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
     def segment(self, files, parameters, context, feedback, start=0.0, end=100.0):
         """segment_files over ``files`` with the algorithm's parameters: (results, failures)."""
         from citymesh_seg.api import Cancelled, CityMeshError, segment_files
+
         bridge = ProgressBridge(feedback, start, end)
         method = self.method(parameters, context)
         feedback.pushInfo(f"segmenting {len(files)} file(s) with {method}")
         try:
             results, failures = segment_files(
-                files, method, k=self.k(parameters, context), per=self.per(parameters, context),
+                files,
+                method,
+                k=self.k(parameters, context),
+                per=self.per(parameters, context),
                 lod=self.lod(parameters, context),
-                random_state=self.parameterAsInt(parameters, self.SEED, context), progress=bridge,
-                jobs=self.jobs(parameters, context))
+                random_state=self.parameterAsInt(parameters, self.SEED, context),
+                progress=bridge,
+                jobs=self.jobs(parameters, context),
+            )
         except Cancelled:
-            raise QgsProcessingException(self.tr("Canceled: nothing was written"))
+            raise QgsProcessingException(self.tr("Canceled: nothing was written")) from None
         except (CityMeshError, ValueError) as exc:
-            raise QgsProcessingException(str(exc))
+            raise QgsProcessingException(str(exc)) from None
         for what, why in failures:
-            feedback.reportError(f"failed: {why}" if why.startswith(str(what)) else f"failed: {what}: {why}",
-                                 False)
+            feedback.reportError(f"failed: {why}" if why.startswith(str(what)) else f"failed: {what}: {why}", False)
         if not results:
             lod = self.lod(parameters, context)
-            why = ("; ".join(w for _, w in failures) if failures else
-                   "the inputs hold none" + (f" at LoD {lod}" if lod is not None else ""))
+            why = (
+                "; ".join(w for _, w in failures)
+                if failures
+                else "the inputs hold none" + (f" at LoD {lod}" if lod is not None else "")
+            )
             raise QgsProcessingException(self.tr("No building could be segmented") + f": {why}")
         return results, failures
 
@@ -244,4 +288,4 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         except QgsProcessingException:
             raise
         except ImportError as exc:
-            raise QgsProcessingException(deps.import_error_message(exc))
+            raise QgsProcessingException(deps.import_error_message(exc)) from None

@@ -1,10 +1,15 @@
 """citymesh_seg:export -- building models to CityGML 2.0 / CityJSON 2.0 with semantic surfaces."""
+
 from __future__ import annotations
 
 import os
 
-from qgis.core import (QgsProcessingException, QgsProcessingOutputNumber, QgsProcessingParameterEnum,
-                       QgsProcessingParameterFileDestination)
+from qgis.core import (
+    QgsProcessingException,
+    QgsProcessingOutputNumber,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFileDestination,
+)
 
 from .base import CityMeshAlgorithm
 
@@ -36,16 +41,19 @@ class ExportAlgorithm(CityMeshAlgorithm):
             "By default the buildings are segmented and classified with the chosen method, which "
             "gives semantic surfaces to models that have none (Collada, OBJ, ...); or the input's "
             "own semantic surfaces are kept (a format conversion). The output is in the input's "
-            "CRS unless a target CRS is given. Nothing is written when the run is canceled.")
+            "CRS unless a target CRS is given. Nothing is written when the run is canceled."
+        )
 
     def initAlgorithm(self, config=None):
         self.add_input_parameters()
-        self.addParameter(QgsProcessingParameterEnum(
-            self.CLASSES, self.tr("Semantic surfaces"), options=list(self.CLASS_OPTIONS), defaultValue=0))
+        self.addParameter(
+            QgsProcessingParameterEnum(
+                self.CLASSES, self.tr("Semantic surfaces"), options=list(self.CLASS_OPTIONS), defaultValue=0
+            )
+        )
         self.add_crs_parameter()
         self.add_advanced_parameters()
-        self.addParameter(QgsProcessingParameterFileDestination(
-            self.OUTPUT, self.tr("City model file"), OUTPUT_FILTER))
+        self.addParameter(QgsProcessingParameterFileDestination(self.OUTPUT, self.tr("City model file"), OUTPUT_FILTER))
         self.addOutput(QgsProcessingOutputNumber(self.BUILDINGS, self.tr("Buildings written")))
         self.addOutput(QgsProcessingOutputNumber(self.FAILED, self.tr("Files or buildings that failed")))
 
@@ -67,14 +75,16 @@ class ExportAlgorithm(CityMeshAlgorithm):
         keep = self.parameterAsEnum(parameters, self.CLASSES, context) == 1
         if keep:
             from .base import ProgressBridge
+
             try:
-                items, failures = read_files(files, lod=self.lod(parameters, context),
-                                             progress=ProgressBridge(feedback, 0.0, 90.0))
+                items, failures = read_files(
+                    files, lod=self.lod(parameters, context), progress=ProgressBridge(feedback, 0.0, 90.0)
+                )
             except Cancelled:
-                raise QgsProcessingException(self.tr("Canceled: nothing was written"))
+                raise QgsProcessingException(self.tr("Canceled: nothing was written")) from None
             except CityMeshError as exc:
-                raise QgsProcessingException(str(exc))
-            for what, why in failures:
+                raise QgsProcessingException(str(exc)) from None
+            for _what, why in failures:
                 feedback.reportError(f"failed: {why}", False)
             if not items:
                 raise QgsProcessingException(self.tr("No building could be read"))
@@ -88,9 +98,9 @@ class ExportAlgorithm(CityMeshAlgorithm):
         if to_crs:
             opts["to_crs"] = to_crs
         try:
-            save(items, out, **opts)          # written to a temporary name, then renamed
+            save(items, out, **opts)  # written to a temporary name, then renamed
         except (CityMeshError, ValueError) as exc:
-            raise QgsProcessingException(str(exc))
+            raise QgsProcessingException(str(exc)) from None
         feedback.setProgress(100.0)
         feedback.pushInfo(f"{len(items)} buildings -> {out}")
         return {self.OUTPUT: out, self.BUILDINGS: len(items), self.FAILED: len(failures)}

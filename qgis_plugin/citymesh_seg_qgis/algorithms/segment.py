@@ -1,12 +1,24 @@
 """citymesh_seg:segment -- segment building models into a styled MultiPolygonZ layer."""
+
 from __future__ import annotations
 
 import math
 import os
 
-from qgis.core import (QgsCoordinateReferenceSystem, QgsFeature, QgsFeatureSink, QgsField, QgsFields,
-                       QgsGeometry, QgsProcessing, QgsProcessingException, QgsProcessingOutputNumber,
-                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink, QgsWkbTypes)
+from qgis.core import (
+    QgsCoordinateReferenceSystem,
+    QgsFeature,
+    QgsFeatureSink,
+    QgsField,
+    QgsFields,
+    QgsGeometry,
+    QgsProcessing,
+    QgsProcessingException,
+    QgsProcessingOutputNumber,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFeatureSink,
+    QgsWkbTypes,
+)
 from qgis.PyQt.QtCore import QVariant
 
 from ..style import ClassStylePostProcessor
@@ -14,11 +26,21 @@ from .base import CityMeshAlgorithm
 
 #: output attributes and their QGIS types (the package's COLUMNS, checked at run time)
 FIELDS = (
-    ("building_id", QVariant.String), ("surface_id", QVariant.String), ("segment", QVariant.Int),
-    ("class", QVariant.String), ("confidence", QVariant.Double), ("area", QVariant.Double),
-    ("slope", QVariant.Double), ("azimuth", QVariant.Double), ("z_min", QVariant.Double),
-    ("z_max", QVariant.Double), ("method", QVariant.String), ("type", QVariant.String),
-    ("parent_id", QVariant.String), ("lod", QVariant.String), ("polygon_id", QVariant.String),
+    ("building_id", QVariant.String),
+    ("surface_id", QVariant.String),
+    ("segment", QVariant.Int),
+    ("class", QVariant.String),
+    ("confidence", QVariant.Double),
+    ("area", QVariant.Double),
+    ("slope", QVariant.Double),
+    ("azimuth", QVariant.Double),
+    ("z_min", QVariant.Double),
+    ("z_max", QVariant.Double),
+    ("method", QVariant.String),
+    ("type", QVariant.String),
+    ("parent_id", QVariant.String),
+    ("lod", QVariant.String),
+    ("polygon_id", QVariant.String),
 )
 LEVELS = ("segment", "polygon", "face")
 
@@ -74,16 +96,19 @@ class SegmentAlgorithm(CityMeshAlgorithm):
             "surface_id, segment, class, confidence, area (m²), slope and azimuth (degrees), "
             "z_min, z_max, method. The layer is in the input's CRS unless a target CRS is given, "
             "and is styled by class when loaded. A building that cannot be segmented is reported "
-            "and the others go on.")
+            "and the others go on."
+        )
 
     def initAlgorithm(self, config=None):
         self.add_input_parameters()
-        self.addParameter(QgsProcessingParameterEnum(
-            self.LEVEL, self.tr("One feature per"), options=list(LEVELS), defaultValue=0))
+        self.addParameter(
+            QgsProcessingParameterEnum(self.LEVEL, self.tr("One feature per"), options=list(LEVELS), defaultValue=0)
+        )
         self.add_crs_parameter()
         self.add_advanced_parameters()
-        self.addParameter(QgsProcessingParameterFeatureSink(
-            self.OUTPUT, self.tr("Segments"), QgsProcessing.TypeVectorPolygon))
+        self.addParameter(
+            QgsProcessingParameterFeatureSink(self.OUTPUT, self.tr("Segments"), QgsProcessing.TypeVectorPolygon)
+        )
         self.addOutput(QgsProcessingOutputNumber(self.BUILDINGS, self.tr("Buildings segmented")))
         self.addOutput(QgsProcessingOutputNumber(self.FEATURES, self.tr("Features written")))
         self.addOutput(QgsProcessingOutputNumber(self.FAILED, self.tr("Files or buildings that failed")))
@@ -97,7 +122,7 @@ class SegmentAlgorithm(CityMeshAlgorithm):
         from citymesh_seg.api import COLUMNS, CityMeshError, crs_string, output_crs, to_layer
 
         missing_cols = [c for c in COLUMNS if c not in dict(FIELDS)]
-        if missing_cols:      # the package grew an attribute the plugin does not know yet
+        if missing_cols:  # the package grew an attribute the plugin does not know yet
             feedback.pushWarning(f"attributes not written: {', '.join(missing_cols)}")
         level = LEVELS[self.parameterAsEnum(parameters, self.LEVEL, context)]
         to_crs = self.target_crs(parameters, context)
@@ -110,14 +135,15 @@ class SegmentAlgorithm(CityMeshAlgorithm):
             crs_text = crs_string(output_crs(results, to_crs))
             gdf = to_layer(results, level=level, to_crs=to_crs)
         except (CityMeshError, ValueError) as exc:
-            raise QgsProcessingException(str(exc))
+            raise QgsProcessingException(str(exc)) from None
         if feedback.isCanceled():
             raise QgsProcessingException(self.tr("Canceled: nothing was written"))
 
         # only now, with everything computed, is the output created
         fields = output_fields()
-        sink, dest_id = self.parameterAsSink(parameters, self.OUTPUT, context, fields,
-                                             QgsWkbTypes.MultiPolygonZ, qgis_crs(crs_text))
+        sink, dest_id = self.parameterAsSink(
+            parameters, self.OUTPUT, context, fields, QgsWkbTypes.MultiPolygonZ, qgis_crs(crs_text)
+        )
         if sink is None:
             raise QgsProcessingException(self.invalidSinkError(parameters, self.OUTPUT))
         wkbs = gdf.geometry.to_wkb(output_dimension=3)
@@ -125,7 +151,7 @@ class SegmentAlgorithm(CityMeshAlgorithm):
         cols = [gdf[n].tolist() for n in names]
         n = len(gdf)
         for i in range(n + 1):
-            if feedback.isCanceled():          # also after the last feature: no output on cancel
+            if feedback.isCanceled():  # also after the last feature: no output on cancel
                 del sink
                 self._remove_output(parameters, context)
                 raise QgsProcessingException(self.tr("Canceled: nothing was written"))
@@ -148,8 +174,7 @@ class SegmentAlgorithm(CityMeshAlgorithm):
         if context.willLoadLayerOnCompletion(dest_id):
             details = context.layerToLoadOnCompletionDetails(dest_id)
             details.setPostProcessor(ClassStylePostProcessor.create())
-        return {self.OUTPUT: dest_id, self.BUILDINGS: len(results), self.FEATURES: n,
-                self.FAILED: len(failures)}
+        return {self.OUTPUT: dest_id, self.BUILDINGS: len(results), self.FEATURES: n, self.FAILED: len(failures)}
 
     def _remove_output(self, parameters, context):
         """Delete a file output written so far (cancel while writing)."""
