@@ -377,6 +377,29 @@ def to_metric(points: np.ndarray, crs, target_crs=None):
     return transform(p, crs, dst), dst
 
 
+class MetricChoice:
+    """The metric CRS the meshes of one file are built in, chosen once per file.
+
+    ``target_crs`` when given; else a metric file CRS as it is; else (a
+    geographic CRS) the local UTM zone of the first building converted, kept for
+    every later building of the file so that one file is one metric frame.
+    Used by the CityGML and CityJSON readers.
+    """
+
+    def __init__(self, target_crs=None):
+        self.target = as_crs(target_crs, name="target_crs")
+        self.chosen = None
+
+    def convert(self, points: np.ndarray, crs):
+        """``(points, metric_crs)``: (N, 3) float64 in the file's ``crs`` -> in the metric CRS."""
+        if crs is None or (self.target is None and not is_geographic(crs)):
+            return points, crs
+        out, metric = to_metric(points, crs, self.target if self.target is not None else self.chosen)
+        if self.target is None:
+            self.chosen = metric
+        return out, metric
+
+
 def enu_frame(lon: float, lat: float) -> np.ndarray:
     """(3, 3) rows = east, north, up unit vectors in ECEF at (lon, lat) degrees."""
     lo, la = np.radians(lon), np.radians(lat)

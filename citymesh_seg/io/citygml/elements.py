@@ -71,7 +71,7 @@ class _File:
         self.srs_name = None  # file Envelope's srsName
         self.srs_dim = None
         self.local_crs: dict[str, tuple[str, np.ndarray]] = {}  # id -> (anchor srsName, offset)
-        self.metric_crs = None  # chosen once for geographic input
+        self.metric = georef.MetricChoice(self.target_crs)  # the metric CRS, chosen once per file
         self.version = None
 
 

@@ -251,12 +251,7 @@ def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
     if lat_first:
         pts = pts[:, [1, 0, 2]]
     pts = pts + offset
-    metric_crs = file_crs
-    if file_crs is not None and (georef.is_geographic(file_crs) or st.target_crs is not None):
-        target = st.target_crs if st.target_crs is not None else st.metric_crs
-        pts, metric_crs = georef.to_metric(pts, file_crs, target)
-        if st.target_crs is None:
-            st.metric_crs = metric_crs
+    pts, metric_crs = st.metric.convert(pts, file_crs)
     splits = np.cumsum(sizes)[:-1]
     flat = np.split(pts, splits) if len(sizes) else []
     rings_of, k = {}, 0

@@ -518,6 +518,7 @@ class _Georef:
                 fix="pass crs='EPSG:…' to say which CRS the coordinates are in",
             )
         self.needs = self.src is not None and (self.dst is not None or georef.is_geographic(self.src))
+        self.choice = georef.MetricChoice(self.dst)
         self.metric = None if self.needs else self.src
         self.meta = meta
         meta["crs"] = self.src
@@ -533,11 +534,9 @@ class _Georef:
         sizes = np.array([len(r) for r in rings])
         pts = np.concatenate(rings)
         try:
-            out, crs = georef.to_metric(pts, self.src, self.dst)
+            out, crs = self.choice.convert(pts, self.src)
         except CRSError as exc:
             raise CRSError(self.path, exc.what, where=exc.where, fix=exc.fix) from None
-        if self.dst is None:
-            self.dst = crs
         self.metric = self.meta["metric_crs"] = crs
         flat = np.split(out, np.cumsum(sizes)[:-1])
         res, k = [], 0
