@@ -456,7 +456,7 @@ def is_rfc7946_crs(crs) -> bool:
         return False
 
 
-def _write(results, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None, **_ignored):
+def _write(results, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
     """Write a GeoPackage / GeoJSON / FlatGeobuf layer (see the module docstring).
 
     gpkg_version : "1.0" .. "1.4", GeoPackage only; None = "1.3"

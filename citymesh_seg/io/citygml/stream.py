@@ -170,7 +170,6 @@ class CityGMLStream(StreamWriter):
         decimals=3,
         version=None,
         attributes=True,
-        **_ignored,
     ):
         check_options(version, lod)
         self.path = os.fspath(path)

@@ -155,7 +155,6 @@ def write_citygml(
     decimals=3,
     version=None,
     attributes=True,
-    **_ignored,
 ):
     """Write buildings as CityGML 2.0 (or 3.0) with semantic boundary surfaces.
 

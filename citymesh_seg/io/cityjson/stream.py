@@ -98,7 +98,6 @@ class CityJSONStream:
         attributes=True,
         metadata=None,
         indent=None,
-        **_ignored,
     ):
         path = os.fspath(path)
         if geometry is not None and geometry not in WRITE_GEOMETRIES:

@@ -63,7 +63,6 @@ def write_cityjson(
     attributes=True,
     metadata=None,
     indent=None,
-    **_ignored,
 ) -> dict:
     """Write buildings as CityJSON 2.0 with semantic surfaces.
 
