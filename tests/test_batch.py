@@ -305,3 +305,16 @@ def test_cli_writes_cityjsonseq(data_dir, tmp_path):
     assert len(back) == n_read == len(lines) - 1 > 50
     assert all('"CityJSONFeature"' in ln for ln in lines[1:])
     assert {c for m in back for c in m.truth} >= {"RoofSurface", "WallSurface"}
+
+
+def test_member_scan_finds_tags_across_block_boundaries(data_dir, monkeypatch):
+    from citymesh_seg.io.citygml import members
+
+    path = str(data_dir / NRW)
+    ref = members.member_ranges(path, 50_000)
+    for block in (997, 4096, 65_536):           # tags cut by block ends at many places
+        monkeypatch.setattr(members, "_SCAN_BLOCK", block)
+        assert members.member_ranges(path, 50_000) == ref
+    with open(path, "rb") as f:
+        starts = members._member_starts(f, 0, os.path.getsize(path))
+    assert len(starts) == open(path, "rb").read().count(b"<core:cityObjectMember")

@@ -19,7 +19,6 @@ Ranges are only made for uncompressed files; ``.gz`` files are one chunk.
 from __future__ import annotations
 
 import io
-import mmap
 import os
 import re
 
@@ -34,7 +33,11 @@ def member_ranges(path, target_bytes: int) -> list[tuple[int, int]] | None:
     """``[(start, stop), ...]`` byte ranges covering every member of ``path`` in order,
     each about ``target_bytes`` long (at least one member); None when the file is
     not split: compressed, smaller than two targets, one member, or no root end tag
-    (a file that is not a plain CityModel is read whole, with the reader's errors)."""
+    (a file that is not a plain CityModel is read whole, with the reader's errors).
+
+    The file is scanned in blocks of ``_SCAN_BLOCK`` bytes (read, not mapped, so the
+    scan adds one block to the resident memory, whatever the file's size).
+    """
     p = os.fspath(path)
     size = os.path.getsize(p)
     if size < 2 * target_bytes or p.lower().endswith(".gz"):
@@ -42,11 +45,10 @@ def member_ranges(path, target_bytes: int) -> list[tuple[int, int]] | None:
     with open(p, "rb") as f:
         if f.read(2) == b"\x1f\x8b":
             return None
-        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-            tail_start = _root_end(mm, size)
-            if tail_start is None:
-                return None
-            starts = [m.start() for m in _MEMBER.finditer(mm, 0, tail_start)]
+        tail_start = _root_end(f, size)
+        if tail_start is None:
+            return None
+        starts = _member_starts(f, 0, tail_start)
     if len(starts) < 2:
         return None
     bounds = [starts[0]]
@@ -57,12 +59,35 @@ def member_ranges(path, target_bytes: int) -> list[tuple[int, int]] | None:
     return [(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _root_end(mm, size: int) -> int | None:
+#: bytes read at a time by the scan; a member start tag is far shorter than the overlap
+_SCAN_BLOCK = 8 << 20
+_OVERLAP = 256
+
+
+def _member_starts(f, lo: int, hi: int, first_only: bool = False) -> list[int]:
+    """Offsets of the member start tags in bytes ``[lo, hi)`` of the open file ``f``."""
+    out: list[int] = []
+    pos = lo
+    while pos < hi:
+        f.seek(pos)
+        block = f.read(min(_SCAN_BLOCK + _OVERLAP, hi - pos))
+        for m in _MEMBER.finditer(block):
+            at = pos + m.start()
+            if (not out or at > out[-1]) and m.start() < _SCAN_BLOCK:
+                out.append(at)
+                if first_only:
+                    return out
+        pos += _SCAN_BLOCK
+    return out
+
+
+def _root_end(f, size: int) -> int | None:
     lo = max(0, size - _TAIL_BYTES)
+    f.seek(lo)
     last = None
-    for m in _ROOT_END.finditer(mm, lo, size):
+    for m in _ROOT_END.finditer(f.read()):
         last = m
-    return None if last is None else last.start()
+    return None if last is None else lo + last.start()
 
 
 def open_member_range(path, start: int, stop: int):
@@ -71,17 +96,18 @@ def open_member_range(path, start: int, stop: int):
     p = os.fspath(path)
     size = os.path.getsize(p)
     with open(p, "rb") as f:
-        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-            first = _MEMBER.search(mm, 0, min(size, start + 256))
-            tail_start = _root_end(mm, size)
-            if first is None or tail_start is None or not (first.start() <= start < stop <= tail_start):
-                raise ValueError(
-                    f"{p}: bytes {start}..{stop} are not a range of its members "
-                    "(the file changed since it was planned?)"
-                )
-            head = mm[: first.start()]
-            body = mm[start:stop]
-            tail = mm[tail_start:]
+        first = _member_starts(f, 0, min(size, start + _OVERLAP), first_only=True)
+        tail_start = _root_end(f, size)
+        if not first or tail_start is None or not (first[0] <= start < stop <= tail_start):
+            raise ValueError(
+                f"{p}: bytes {start}..{stop} are not a range of its members (the file changed since it was planned?)"
+            )
+        f.seek(0)
+        head = f.read(first[0])
+        f.seek(start)
+        body = f.read(stop - start)
+        f.seek(tail_start)
+        tail = f.read()
     return io.BufferedReader(_Concat((head, body, tail)))
 
 
