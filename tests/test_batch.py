@@ -312,7 +312,7 @@ def test_member_scan_finds_tags_across_block_boundaries(data_dir, monkeypatch):
 
     path = str(data_dir / NRW)
     ref = members.member_ranges(path, 50_000)
-    for block in (997, 4096, 65_536):           # tags cut by block ends at many places
+    for block in (997, 4096, 65_536):  # tags cut by block ends at many places
         monkeypatch.setattr(members, "_SCAN_BLOCK", block)
         assert members.member_ranges(path, 50_000) == ref
     with open(path, "rb") as f:
