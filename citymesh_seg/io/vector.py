@@ -82,11 +82,12 @@ attributes stay strings (``AUTODETECT_JSON_STRINGS=NO``: GDAL would otherwise
 write a string such as 3D BAG's ``"[]"`` as a JSON array).
 Files are written to a temporary name beside the output and renamed into place
 (removed again on failure); an input is never overwritten.
+The columns of a building's features are made in ``vector_columns``, their
+geometry in ``vector_geometry``.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import warnings
@@ -95,61 +96,35 @@ import numpy as np
 import pyproj
 
 from .. import georef
-from ..figures import group_faces
 from . import register_writer
 from .atomic import atomic_output, check_output_path, input_paths
-from .vector_geometry import _multipolygons, _piece_geometry
+
+# the columns (figures, ids, attributes) live in their own module; every name they had here
+# stays importable from here
+from .vector_columns import (  # noqa: F401
+    COLUMNS,
+    LEVELS,
+    RESERVED,
+    _as_text,
+    _azimuth_in,
+    _building,
+    _kind,
+    _polygon_ids,
+    _suffix,
+    attribute_columns,
+)
+from .vector_geometry import _multipolygons, _piece_geometry  # noqa: F401
 
 log = logging.getLogger(__name__)
 
-LEVELS = ("segment", "polygon", "face")
-COLUMNS = [
-    "building_id",
-    "surface_id",
-    "segment",
-    "class",
-    "confidence",
-    "area",
-    "slope",
-    "azimuth",
-    "z_min",
-    "z_max",
-    "method",
-    "type",
-    "parent_id",
-    "lod",
-    "polygon_id",
-]
 #: GeoPackage versions GDAL can write (dataset creation option VERSION)
 GPKG_VERSIONS = ("1.0", "1.1", "1.2", "1.3", "1.4")
-#: names an attribute column may not take as they are (case-insensitive): the package's
-#: columns, the geometry column and the FID column names of GeoPackage / GDAL
-RESERVED = tuple(COLUMNS) + ("geometry", "geom", "fid", "ogc_fid")
 
 
 def _target_crs(mesh, to_crs):
     if to_crs is not None:
         return georef.as_crs(to_crs, name="to_crs")
     return mesh.source_crs or mesh.crs
-
-
-def _azimuth_in(dst, mesh, centers, az):
-    """Azimuth (degrees from north in ``dst``) of azimuths ``az`` (grid north of ``mesh.crs``)
-    at local points ``centers`` (k, 3): the direction turned into ``dst``."""
-    if dst is None or mesh.crs is None or dst == mesh.crs:
-        return az
-    ok = np.isfinite(az)
-    if not ok.any():
-        return az
-    d = np.stack([np.sin(np.radians(az[ok])), np.cos(np.radians(az[ok])), np.zeros(ok.sum())], axis=1)
-    a = georef.transform(centers[ok] + mesh.origin, mesh.crs, dst)
-    b = georef.transform(centers[ok] + mesh.origin + d, mesh.crs, dst)
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    if georef.is_geographic(dst):
-        dx = dx * np.cos(np.radians(a[:, 1]))
-    out = az.copy()
-    out[ok] = np.degrees(np.arctan2(dx, dy)) % 360.0
-    return out
 
 
 def layer_crs(crs):
@@ -175,175 +150,6 @@ def layer_crs(crs):
         f"GIS layers cannot store the CRS {crs.name!r}",
         fix="write the layer in a CRS with an EPSG code (--to-crs, Python to_crs=)",
     )
-
-
-def _polygon_ids(mesh) -> np.ndarray:
-    """(p,) object: gml:id of each source polygon, or ``<building_id>/<index>``."""
-    return np.array([p.id or f"{mesh.id}/{i}" for i, p in enumerate(mesh.polygons)], dtype=object)
-
-
-def _suffix(flag: np.ndarray, text: np.ndarray) -> np.ndarray:
-    """``text`` where ``flag``, else "" (object arrays)."""
-    return np.where(flag, text.astype(object), "")
-
-
-def _building(seg, level, dst):
-    """Columns (dict of (F,) arrays, z_min/z_max missing) and geometry of one building.
-
-    The figures of the features: ``seg.parts`` (segment level) or ``seg.figures_of``
-    the polygon pieces / faces.
-
-    Geometry: points (N, 3) of all open rings back to back (local coordinates),
-    ring sizes (R,), number of rings of each polygon part (P,) and number of parts
-    of each feature (F,).
-    """
-    mesh = seg.mesh
-    m = mesh.n_faces
-    names, ci = np.unique(seg.classes, return_inverse=True)
-    ci = ci.astype(np.int64)
-    lab = seg.labels
-    fp = mesh.face_polygon
-    have_polys = len(mesh.polygons) > (int(fp.max()) if m else -1)
-    if not have_polys:  # a mesh without source polygons: every face is its own polygon
-        fp = np.arange(m)
-    pids = _polygon_ids(mesh) if have_polys else np.char.add(f"{mesh.id}/", np.arange(m).astype(str)).astype(object)
-    if level == "face":
-        fig = seg.figures_of(np.arange(m), m)
-        sid = np.char.add(f"{mesh.id}/face", np.arange(m).astype(str)).astype(object)
-        poly_id = pids[fp]
-        pts = mesh.vertices[mesh.faces].reshape(-1, 3)
-        ring_sizes = np.full(m, 3, np.int64)
-        part_rings = np.ones(m, np.int64)
-        feat_parts = np.ones(m, np.int64)
-    else:
-        # pieces: the faces of one polygon in one segment with one class
-        pc, order, starts = group_faces(fp, lab, ci)
-        pfirst = order[starts]
-        p_of = fp[pfirst]
-        n_in = np.diff(np.r_[starts, m])
-        whole = n_in == np.bincount(fp, minlength=len(pids))[p_of]
-        if level == "polygon":
-            fid = pc
-            fig = seg.figures_of(pc, len(starts))
-            ps, ps_order, ps_starts = group_faces(fp, lab)
-            multi_seg = np.bincount(fp[ps_order[ps_starts]], minlength=len(pids))[p_of] > 1
-            multi_cls = np.bincount(ps[pfirst])[ps[pfirst]] > 1
-            poly_id = pids[p_of]
-            sid = (
-                poly_id
-                + _suffix(multi_seg, np.char.add("/segment", lab[pfirst].astype(str)))
-                + _suffix(multi_cls, np.char.add("/", names[ci[pfirst]]))
-            )
-        else:  # the Segmentation's (segment, class) parts
-            fig = seg.parts
-            fid, f_seg = fig["part"], fig["segment"]
-            multi_cls = np.bincount(f_seg)[f_seg] > 1
-            sid = np.char.add(f"{mesh.id}/segment", f_seg.astype(str)).astype(object) + _suffix(
-                multi_cls, np.char.add("/", fig["class"])
-            )
-            poly_id = np.full(len(f_seg), None, dtype=object)
-        pts, ring_sizes, part_rings, feat_parts = _piece_geometry(
-            mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(fig["area"])
-        )
-    n = len(fig["area"])
-    at = mesh.attributes
-    lod = at.get("lod")
-    cols = {
-        "building_id": np.full(n, mesh.id, dtype=object),
-        "surface_id": sid,
-        "segment": fig["segment"].astype(np.int64),
-        "class": fig["class"].astype(object),
-        "confidence": fig["confidence"],
-        "area": fig["area"],
-        "slope": fig["slope"],
-        "azimuth": _azimuth_in(dst, mesh, fig["center"], fig["azimuth"]),
-        "method": np.full(n, seg.method or "", dtype=object),
-        "type": np.full(n, at.get("type"), dtype=object),
-        "parent_id": np.full(n, at.get("parent"), dtype=object),
-        "lod": np.full(n, None if lod is None else str(lod), dtype=object),
-        "polygon_id": poly_id,
-    }
-    return cols, (pts, ring_sizes, part_rings, feat_parts)
-
-
-def _kind(v):
-    if isinstance(v, bool):
-        return "bool"
-    if isinstance(v, (int, np.integer)):
-        return "int"
-    if isinstance(v, (float, np.floating)):
-        return "float"
-    if isinstance(v, str):
-        return "str"
-    return "json"
-
-
-def _as_text(v):
-    """A value as a string column entry: strings as they are, everything else as JSON."""
-    if v is None or isinstance(v, str):
-        return v
-    if isinstance(v, np.generic):
-        v = v.item()
-    return json.dumps(v, ensure_ascii=False, default=str)
-
-
-def attribute_columns(per_building, taken=RESERVED):
-    """Columns of the input's own attributes, one value per building.
-
-    Parameters
-    ----------
-    per_building : list of dict (``mesh.attributes["attributes"]``, JSON-able)
-    taken : names already used by the layer (compared ignoring case)
-
-    Returns ``{column name: (b,) array}`` in order of first appearance. Names are
-    kept; a name that equals a taken one (ignoring case: GeoPackage column names
-    are case-insensitive) gets the prefix "attr_", and a number ("attr_class_2")
-    if another attribute has that name already. Values: numbers stay numbers where every
-    building that has the attribute gives a number (int64 where all are integers,
-    else float64), likewise booleans and strings; a name with values of mixed
-    types becomes strings (JSON for non-strings); nested values (dict, list) are
-    JSON strings. A building without the attribute gets null.
-    """
-    import pandas as pd
-
-    names: dict = {}
-    for d in per_building:
-        for k in d or {}:
-            names.setdefault(k, None)
-    # names: an attribute keeps its own name unless a package column has it; the renamed
-    # ones (attr_<name>, attr_<name>_2, ...) come second and avoid every name already given
-    taken_cf = {t.casefold() for t in taken}
-    col_names: dict = {}
-    used: set = set(taken_cf)
-    for name in names:
-        cf = str(name).casefold()
-        if cf not in taken_cf and cf not in used:
-            col_names[name] = str(name)
-            used.add(cf)
-    for name in names:
-        if name in col_names:
-            continue
-        base = f"attr_{name}"
-        col, i = base, 2
-        while col.casefold() in used:
-            col, i = f"{base}_{i}", i + 1
-        col_names[name] = col
-        used.add(col.casefold())
-    out = {}
-    for name in names:
-        vals = [(d or {}).get(name) for d in per_building]
-        present = [v for v in vals if v is not None]
-        kinds = {_kind(v) for v in present}
-        if kinds and kinds <= {"bool"}:
-            col = pd.array(vals, dtype="boolean")
-        elif kinds and kinds <= {"int"} and all(-(2**63) <= int(v) < 2**63 for v in present):
-            col = pd.array([None if v is None else int(v) for v in vals], dtype="Int64")
-        elif kinds and kinds <= {"int", "float"}:
-            col = np.array([np.nan if v is None else float(v) for v in vals], dtype=np.float64)
-        else:
-            col = np.array([_as_text(v) for v in vals], dtype=object)
-        out[col_names[name]] = col
-    return out
 
 
 def as_segmentations(items) -> list:
