@@ -14,7 +14,7 @@ threaded parent, QGIS or Dask, is never forked). What every chunk does (the
 :class:`Job`: method, parameters, reader options) is sent once per worker by
 the pool's initializer, never per task, and each worker limits BLAS / OpenMP
 threads to one (``threadpoolctl``), so N workers use N cores. At most
-``2 * jobs`` chunks are in flight; results come back in input order, so the
+``jobs + 1`` chunks are in flight; results come back in input order, so the
 output of ``jobs=N`` equals that of ``jobs=1``.
 
 Progress is measured in bytes of input (a chunk's share of the run's bytes);
@@ -36,10 +36,12 @@ from .segment import Cancelled, Progress, report
 
 log = logging.getLogger(__name__)
 
-#: default chunk size: a file larger than twice this is cut into member ranges
-CHUNK_BYTES = 16 << 20
+#: largest chunk: a file larger than twice the chunk size is cut into member ranges.
+#: A chunk's Segmentations take about 10-20 times its bytes in the parent while they
+#: wait to be written, and ``jobs + 1`` chunks can be waiting: this bounds the parent.
+CHUNK_BYTES = 4 << 20
 #: smallest chunk when a run is cut finer to keep every worker busy
-MIN_CHUNK_BYTES = 2 << 20
+MIN_CHUNK_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -322,7 +324,7 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
     )
     try:
         report(progress, 0.0, f"{len(chunks)} chunks on {min(jobs, len(chunks))} workers")
-        for res in _ordered(pool, chunks, 2 * jobs):
+        for res in _ordered(pool, chunks, jobs + 1):
             done += res.chunk.nbytes
             report(progress, done / total, f"{os.path.basename(res.chunk.path)}: {len(res.results)} buildings")
             yield res
