@@ -273,6 +273,18 @@ def contiguous_labels(labels: np.ndarray) -> np.ndarray:
     return np.unique(lab, return_inverse=True)[1].astype(np.int64).reshape(-1)
 
 
+@functools.cache
+def _init_param_names(init, cls_name: str) -> tuple[str, ...]:
+    """Sorted parameter names of an ``__init__`` (``TypeError`` for ``*args`` / ``**kwargs``)."""
+    if init is object.__init__:
+        return ()
+    params = list(inspect.signature(init).parameters.values())[1:]  # drop self
+    for p in params:
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            raise TypeError(f"{cls_name}.__init__ must list its parameters explicitly (no *args / **kwargs), found {p}")
+    return tuple(sorted(p.name for p in params))
+
+
 class Segmenter:
     """Base class: parameters in ``__init__``, work in ``fit``.
 
@@ -292,16 +304,9 @@ class Segmenter:
     # --------------------------------------------------------------- params
     @classmethod
     def _get_param_names(cls) -> list[str]:
-        init = cls.__init__
-        if init is object.__init__:
-            return []
-        params = list(inspect.signature(init).parameters.values())[1:]  # drop self
-        for p in params:
-            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-                raise TypeError(
-                    f"{cls.__name__}.__init__ must list its parameters explicitly (no *args / **kwargs), found {p}"
-                )
-        return sorted(p.name for p in params)
+        """The ``__init__`` parameter names, sorted (a new list per call; the signature
+        is inspected once per class: ``inspect.signature`` cost 0.3 s per 900 buildings)."""
+        return list(_init_param_names(cls.__init__, cls.__name__))
 
     def get_params(self, deep: bool = True) -> dict:
         """The ``__init__`` parameters and their current values (``deep`` is accepted for sklearn)."""
