@@ -19,6 +19,53 @@ from ..result import Segmentation
 log = logging.getLogger(__name__)
 
 
+class IdClaims:
+    """The building ids taken in one output: ``claim((source, id))`` gives ``id`` itself
+    when free, else ``id_2``, ``id_3``, ... (suffixes below the last one taken for
+    ``id`` are all used, so they are not scanned again: linear in the copies);
+    ``resolve(source, ref, k)`` the id of the k-th copy of ``ref`` (the last one
+    when there are fewer, ``ref`` itself when it was never claimed)."""
+
+    def __init__(self):
+        self.used: set = set()
+        self.claims: dict = {}  # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
+        self.last: dict = {}  # original id -> its last suffix taken
+
+    def claim(self, key) -> str:
+        k = self.last.get(key[1], 1)
+        new = key[1] if k == 1 else f"{key[1]}_{k}"
+        while new in self.used:
+            k += 1
+            new = f"{key[1]}_{k}"
+        self.used.add(new)
+        if k > 1:
+            self.last[key[1]] = k
+        self.claims.setdefault(key, []).append(new)
+        return new
+
+    def resolve(self, src, ref, k):
+        lst = self.claims.get((src, str(ref)))
+        return ref if lst is None else lst[min(k, len(lst) - 1)]
+
+
+def with_mesh(item, mesh):
+    """``item`` (BuildingMesh / Segmentation) with ``mesh`` in place of its own."""
+    if isinstance(item, BuildingMesh):
+        return mesh
+    return Segmentation(mesh, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
+
+
+def warn_renamed(logger, n: int, first) -> None:
+    """The one warning per output when ``n`` building ids were renamed (``first`` is one of them)."""
+    if n:
+        logger.warning(
+            "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
+            "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
+            n,
+            first,
+        )
+
+
 def unique_ids(items):
     """``items`` (BuildingMesh / Segmentation) with building ids made unique for one output.
 
@@ -32,20 +79,11 @@ def unique_ids(items):
     """
     items = list(items)
     meshes = [getattr(it, "mesh", it) for it in items]
-    used: set = set()
-    claims: dict = {}  # (source, original id) -> [new id of the 1st, 2nd, ... occurrence]
+    ids = IdClaims()
+    claims, claim, resolve = ids.claims, ids.claim, ids.resolve
 
     def source(m):
         return m.attributes.get("source_path")
-
-    def claim(key):
-        new, k = key[1], 1
-        while new in used:
-            k += 1
-            new = f"{key[1]}_{k}"
-        used.add(new)
-        claims.setdefault(key, []).append(new)
-        return new
 
     copy_no = []  # which occurrence of its (source, id) each mesh is: 0, 1, ...
     new_ids = []
@@ -53,12 +91,6 @@ def unique_ids(items):
         key = (source(m), str(m.id))
         copy_no.append(len(claims.get(key, ())))
         new_ids.append(claim(key))
-
-    def resolve(src, ref, k):
-        lst = claims.get((src, str(ref)))
-        if lst is None:
-            return ref
-        return lst[min(k, len(lst) - 1)]
 
     # parents that are not meshes: one id per copy of their parts
     mesh_keys = {(source(m), str(m.id)) for m in meshes}
@@ -88,21 +120,10 @@ def unique_ids(items):
             changed |= ch != list(attrs["children"])
             attrs["children"] = ch
         if changed:
-            nm = m.replace(id=new, attributes=attrs)
-            it = (
-                nm
-                if isinstance(it, BuildingMesh)
-                else Segmentation(nm, it.labels, it.classes, it.confidence, it.normals, it.method, it.params)
-            )
+            it = with_mesh(it, m.replace(id=new, attributes=attrs))
         out.append(it)
     if n_renamed:
-        first = next(m.id for m, n in zip(meshes, new_ids) if n != m.id)
-        log.warning(
-            "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
-            "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
-            n_renamed,
-            first,
-        )
+        warn_renamed(log, n_renamed, next(m.id for m, n in zip(meshes, new_ids) if n != m.id))
     return out
 
 

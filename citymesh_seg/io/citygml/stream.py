@@ -65,7 +65,7 @@ from ...mesh import BuildingMesh
 from ...result import Segmentation
 from .. import StreamWriter, register_stream_writer
 from ..atomic import check_output_path, temp_path
-from ..results import as_meshes
+from ..results import IdClaims, as_meshes, warn_renamed, with_mesh
 from .writer import _Writer, check_options, needs_3, warn_version_3
 
 log = logging.getLogger("citymesh_seg.io.citygml")
@@ -79,23 +79,10 @@ class RunIds:
     incrementally; rules in the module docstring). Keeps ids only."""
 
     def __init__(self):
-        self.used: set = set()
-        self.claims: dict = {}  # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
+        self.ids = IdClaims()
+        self.used, self.claims, self._claim = self.ids.used, self.ids.claims, self.ids.claim
         self.seen: dict = {}  # (source, original id) -> meshes seen with it
-        self.last: dict = {}  # original id -> its last suffix taken
         self.renamed, self.first = 0, None
-
-    def _claim(self, key) -> str:
-        k = self.last.get(key[1], 1)  # the suffixes below are taken: not scanned again
-        new = key[1] if k == 1 else f"{key[1]}_{k}"
-        while new in self.used:
-            k += 1
-            new = f"{key[1]}_{k}"
-        self.used.add(new)
-        if k > 1:
-            self.last[key[1]] = k
-        self.claims.setdefault(key, []).append(new)
-        return new
 
     def _copy(self, key, k) -> str:
         """The id of the k-th occurrence of ``key`` (claimed now if not yet)."""
@@ -125,21 +112,10 @@ class RunIds:
                 attrs = dict(attrs or m.attributes, parent=p)
         if attrs is None:
             return item
-        nm = m.replace(id=new, attributes=attrs)
-        return (
-            nm
-            if isinstance(item, BuildingMesh)
-            else Segmentation(nm, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
-        )
+        return with_mesh(item, m.replace(id=new, attributes=attrs))
 
     def warn(self) -> None:
-        if self.renamed:
-            log.warning(
-                "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
-                "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
-                self.renamed,
-                self.first,
-            )
+        warn_renamed(log, self.renamed, self.first)
 
 
 class _Group:

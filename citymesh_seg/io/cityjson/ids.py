@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import logging
 
-from ...mesh import BuildingMesh
-from ...result import Segmentation
+from ..results import IdClaims, warn_renamed, with_mesh
 
 log = logging.getLogger(__package__)
 
@@ -33,24 +32,12 @@ class RunIds:
     """The ids of one output so far; ``take(item)`` returns the item with its ids made unique."""
 
     def __init__(self):
-        self.used: set = set()
-        self.claims: dict = {}  # (source, original id) -> [id of the 1st, 2nd, ... occurrence]
+        self.ids = IdClaims()
+        self.used, self.claims = self.ids.used, self.ids.claims
+        self._claim, self._resolve = self.ids.claim, self.ids.resolve
         self.meshes: set = set()  # (source, original id) of the meshes taken
         self.renamed = 0
         self.first_renamed = None
-
-    def _claim(self, key) -> str:
-        new, k = key[1], 1
-        while new in self.used:
-            k += 1
-            new = f"{key[1]}_{k}"
-        self.used.add(new)
-        self.claims.setdefault(key, []).append(new)
-        return new
-
-    def _resolve(self, src, ref, k):
-        lst = self.claims.get((src, str(ref)))
-        return ref if lst is None else lst[min(k, len(lst) - 1)]
 
     def take(self, item):
         """``item`` (BuildingMesh / Segmentation) with its id, ``parent`` and ``children`` resolved."""
@@ -79,19 +66,8 @@ class RunIds:
                 attrs = dict(attrs or m.attributes, children=ch)
         if attrs is None:
             return item
-        nm = m.replace(id=new, attributes=attrs)
-        return (
-            nm
-            if isinstance(item, BuildingMesh)
-            else Segmentation(nm, item.labels, item.classes, item.confidence, item.normals, item.method, item.params)
-        )
+        return with_mesh(item, m.replace(id=new, attributes=attrs))
 
     def warn(self) -> None:
         """The one warning per output of ``io.results.unique_ids``, when ids were renamed."""
-        if self.renamed:
-            log.warning(
-                "%d building id(s) occur more than once (e.g. %r, from overlapping inputs): later ones "
-                "are written as <id>_2, <id>_3, ... (the original in attributes['source_id'])",
-                self.renamed,
-                self.first_renamed,
-            )
+        warn_renamed(log, self.renamed, self.first_renamed)
