@@ -454,6 +454,28 @@ def test_installation_joins_its_building_and_multisolid(tmp_path):
     assert m.crs.to_epsg() == 7415
 
 
+def test_installation_without_parents_joins_the_building_that_names_it(tmp_path):
+    """A part without "parents" is found through its parent's "children" (one index of the
+    children, not a scan of every object per part): with 3 000 buildings and an
+    installation per building, each joins its own building."""
+    doc = _cube(extra_obj={"children": ["inst"]})
+    doc["vertices"] += [[0, 0, 10000], [0, -2000, 10000], [10000, -2000, 10000], [10000, 0, 10000]]
+    inst = {
+        "type": "BuildingInstallation",
+        "geometry": [{"type": "MultiSurface", "lod": "2", "boundaries": [[[8, 9, 10, 11]]]}],
+    }
+    objs = doc["CityObjects"]
+    objs["inst"] = inst
+    for k in range(3000):
+        objs[f"b{k}"] = dict(objs["abc"], children=[f"i{k}"])
+        objs[f"i{k}"] = inst
+    meshes = {m.id: m for m in cms.read(_write(tmp_path, "kids.city.json", doc))}
+    assert len(meshes) == 3001
+    assert meshes["abc"].attributes["installations"] == ["inst"]
+    assert all(meshes[f"b{k}"].attributes["installations"] == [f"i{k}"] for k in range(3000))
+    assert all(len(m.polygons) == 7 for m in meshes.values())
+
+
 # ============================================================== CityJSONSeq
 def _poly_summary(meshes):
     return {

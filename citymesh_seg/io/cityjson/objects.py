@@ -101,6 +101,17 @@ def _str_list(x) -> list:
     return [v for v in x if isinstance(v, str)] if isinstance(x, list) else []
 
 
+def _parents_by_children(objs: dict) -> dict[str, list[str]]:
+    """{child id: ids of the objects whose ``children`` name it, in file order}: one pass
+    over the objects (a part without ``parents`` is looked up here, not by a scan each)."""
+    out: dict[str, list[str]] = {}
+    for pid, po in objs.items():
+        if isinstance(po, dict):
+            for c in _str_list(po.get("children")):
+                out.setdefault(c, []).append(pid)
+    return out
+
+
 def _object_failed(ctx: _Ctx, opts: dict, meta: dict, oid, exc: InputError):
     """Report a CityObject that cannot be read; it is skipped, the others are read."""
     msg = _message(exc)
@@ -131,6 +142,7 @@ def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[
     types = opts["types"]
     joins: dict[str, list[str]] = {}
     failed = set()
+    child_of = None  # {child id: [parent ids]} from the "children" members, made when first needed
     for oid, o in objs.items():
         where = f"{ctx.where}CityObjects[{oid!r}]"
         if not isinstance(o, dict):
@@ -161,9 +173,9 @@ def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[
         if o["type"] in JOIN_PARENT_TYPES:
             parents = [p for p in _str_list(o.get("parents")) if p in objs]
             if not parents:
-                parents = [
-                    pid for pid, po in objs.items() if isinstance(po, dict) and oid in _str_list(po.get("children"))
-                ]
+                if child_of is None:
+                    child_of = _parents_by_children(objs)
+                parents = child_of.get(oid, [])
             parent = parents[0] if parents else None
             if parent is None or not isinstance(objs[parent], dict) or objs[parent].get("type") not in types:
                 if o.get("geometry"):
