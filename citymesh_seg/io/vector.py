@@ -21,7 +21,7 @@ segment level has one feature per segment.
   triangles fall into different segments or classes is split there (a piece is
   the union of its triangles, taken in the polygon's plane, with the triangles'
   own 3D vertices and the polygon's orientation; triangles folded or far out of
-  the plane are written as they are, see ``_union_in_plane``). ``polygon_id`` is the
+  the plane are written as they are, see ``vector_geometry._union_pieces``). ``polygon_id`` is the
   polygon's gml:id, or ``<building_id>/<polygon index>`` when it has none;
   ``surface_id`` is the ``polygon_id``, followed by ``/segment<k>`` when the
   polygon's faces lie in more than one segment, and by ``/<class>`` when its

@@ -2,7 +2,7 @@
 
 The part of ``io/vector.py`` that turns a building's source polygons, split by
 segment and class, into rings: a polygon whole where all its triangles are in one
-feature, else the union of its triangles in the polygon's plane (``_union_in_plane``),
+feature, else the union of its triangles in the polygon's plane (``_union_pieces``),
 assembled into shapely MultiPolygons in one vectorized call (``_multipolygons``).
 """
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
-from shapely.geometry.polygon import orient
 
 
 def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -57,47 +56,73 @@ def _planes(pts, ring_start, sizes, ext):
     return origin, u, np.cross(n, u)
 
 
-def _union_in_plane(tri, uv, area, origin, u, w, rtol: float = 1e-3):
-    """Union of the triangles of one polygon piece in the polygon's plane.
+def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float = 1e-3):
+    """Union of the triangles of each polygon piece in its polygon's plane, for all the
+    split pieces of a building at once.
 
-    tri (t, 3, 3) local coordinates, uv (t, 3, 2) the same in the plane's (u, w)
-    axes, area: the triangles' total (3D) area; origin, u, w (3,) the plane.
+    faces (T,) the pieces' faces back to back, piece (T,) int64 the piece (0 .. J-1) of
+    each, poly (J,) int64 each piece's polygon; origin, u, w (p, 3) the polygons'
+    planes (``_planes``).
 
-    Returns a list of polygons, each a list of open rings (k, 3), exterior first,
-    oriented like the polygon (exterior counter-clockwise about its normal, holes
-    clockwise). Every vertex gets back the 3D position of the triangle vertex it
-    comes from (a point the union creates is put on the plane), so the piece's
-    outline is the triangles' outline in 3D even where the polygon is not quite
-    plane. None when the union's area in the plane differs from the triangles'
-    by more than ``rtol`` (triangles folded or far out of the plane, overlapping,
-    or slivers that union to nothing): the caller keeps the triangles then. On
-    the real files of ../shared/data, 2 % of the split pieces are kept as
-    triangles, nearly all of them slivers whose union differs by more than 10 %.
+    Returns the rings of the pieces' polygon parts: points (N, 3) open rings back to
+    back (local coordinates), their sizes (R,), and per ring its piece (R,) and its
+    part within the piece (R,); a part's exterior comes first (counter-clockwise
+    about the polygon's normal), then its holes (clockwise). Every vertex gets back
+    the 3D position of the triangle vertex it comes from (a point the union creates is
+    put on the plane), so the outline is the triangles' outline in 3D even where the
+    polygon is not quite plane. A piece whose union's area in the plane differs from
+    its triangles' (3D) area by more than ``rtol`` (triangles folded or far out of the
+    plane, overlapping, or slivers that union to nothing) is given as its triangles,
+    one part each. On the real files of ../shared/data, 2 % of the split pieces are
+    kept as triangles, nearly all of them slivers whose union differs by more than 10 %.
+    GEOS runs once per piece (the union); everything else is one vectorized pass.
     """
-    merged = shapely.buffer(shapely.union_all(shapely.polygons(uv), grid_size=None), 0)
-    if not area > 0 or abs(merged.area - area) > rtol * area:
-        return None
-    polys = [orient(g, 1.0) for g in getattr(merged, "geoms", [merged]) if g.geom_type == "Polygon" and not g.is_empty]
-    rings2 = [np.asarray(r.coords)[:-1] for g in polys for r in [g.exterior, *g.interiors]]
-    if not rings2:
-        return None
-    flat = np.concatenate(rings2)
-    # exact match of the union's vertices with the triangles' (GEOS keeps input coordinates)
-    cand = uv.reshape(-1, 2)
-    _, inv = np.unique(np.concatenate([cand, flat]), axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    src = np.full(int(inv.max()) + 1, -1, np.int64)
-    src[inv[: len(cand)][::-1]] = np.arange(len(cand))[::-1]
-    hit = src[inv[len(cand) :]]
-    pts = np.where(
-        (hit >= 0)[:, None], tri.reshape(-1, 3)[np.maximum(hit, 0)], origin + flat[:, :1] * u + flat[:, 1:2] * w
+    tri = mesh.vertices[mesh.faces[faces]]  # (T, 3, 3)
+    p = poly[piece]
+    rel = tri - origin[p][:, None, :]
+    uv = np.stack([(rel @ u[p][:, :, None])[..., 0], (rel @ w[p][:, :, None])[..., 0]], axis=-1)
+    bounds = np.r_[0, np.cumsum(np.bincount(piece, minlength=n_pieces))]
+    tris = shapely.polygons(uv)
+    merged = shapely.buffer(
+        np.array([shapely.union_all(tris[a:b], grid_size=None) for a, b in zip(bounds[:-1], bounds[1:])], object), 0
     )
-    rings = np.split(pts, np.cumsum([len(r) for r in rings2])[:-1])
-    out, k = [], 0
-    for g in polys:
-        out.append(rings[k : k + 1 + len(g.interiors)])
-        k += 1 + len(g.interiors)
-    return out
+    area = np.bincount(piece, mesh.face_areas[faces], minlength=n_pieces)
+    ok = np.flatnonzero((area > 0) & ~(np.abs(shapely.area(merged) - area) > rtol * area))
+    parts, pi = shapely.get_parts(merged[ok], return_index=True)
+    keep = (shapely.get_type_id(parts) == shapely.GeometryType.POLYGON) & ~shapely.is_empty(parts)
+    parts, pi = shapely.orient_polygons(parts[keep], exterior_cw=False), ok[pi[keep]]
+    part_no = np.arange(len(pi)) - np.searchsorted(pi, pi)  # get_parts keeps the pieces' order
+    rings, ri = shapely.get_rings(parts, return_index=True)
+    xy, ci = shapely.get_coordinates(rings, return_index=True)
+    open_ = np.r_[ci[1:] == ci[:-1], False]  # drop each ring's closing point
+    xy, ci = xy[open_], ci[open_]
+    r_piece, r_part = pi[ri], part_no[ri]
+    # exact match of the union's vertices with the triangles' of the same piece (GEOS keeps input coordinates)
+    c_piece = np.repeat(piece, 3)
+    f_piece = r_piece[ci]
+    keys = np.concatenate([np.c_[c_piece, uv.reshape(-1, 2)], np.c_[f_piece, xy]])
+    _, inv = np.unique(keys, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    nc = len(c_piece)
+    src = np.full(int(inv.max()) + 1 if len(inv) else 0, -1, np.int64)
+    src[inv[:nc][::-1]] = np.arange(nc)[::-1]
+    hit = src[inv[nc:]]
+    fp = poly[f_piece]
+    pts = np.where(
+        (hit >= 0)[:, None], tri.reshape(-1, 3)[np.maximum(hit, 0)], origin[fp] + xy[:, :1] * u[fp] + xy[:, 1:2] * w[fp]
+    )
+    # pieces without a usable union: their triangles
+    done = np.zeros(n_pieces, bool)
+    done[pi] = True
+    t_of = np.flatnonzero(~done[piece])
+    t_part = t_of - bounds[piece[t_of]]  # a piece's faces are contiguous: one part per triangle
+    sizes = np.r_[np.bincount(ci, minlength=len(rings)), np.full(len(t_of), 3)].astype(np.int64)
+    return (
+        np.concatenate([pts, tri[t_of].reshape(-1, 3)]),
+        sizes,
+        np.r_[r_piece, piece[t_of]].astype(np.int64),
+        np.r_[r_part, t_part].astype(np.int64),
+    )
 
 
 def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piece_feat, n_feat):
@@ -105,7 +130,7 @@ def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piec
 
     A piece that is a whole source polygon is that polygon's rings (gathered for
     all such pieces at once); the others are the union of their triangles in the
-    polygon's plane, or their triangles (``_union_in_plane``).
+    polygon's plane, or their triangles (``_union_pieces``).
     """
     t_pts, t_start, t_size, poly_ring0, poly_nr = _ring_table(mesh, have_polys)
     # ring level records (piece, part within the piece, ring id): whole pieces first, vectorized
@@ -114,36 +139,25 @@ def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piec
     r_part = [np.zeros(len(r_piece[0]), np.int64)]
     r_id = [_ranges(poly_ring0[p_of[wj]], poly_nr[p_of[wj]])]
     split = np.flatnonzero(~whole)
-    extra, e_piece, e_part = [], [], []
+    e_pts, e_sizes = np.zeros((0, 3)), np.zeros(0, np.int64)
     if len(split):
-        faces = np.concatenate([order[starts[j] : starts[j] + n_in[j]] for j in split])
+        faces = order[_ranges(starts[split], n_in[split])]
+        s_piece = np.repeat(np.arange(len(split)), n_in[split])
         polys = np.unique(fp[faces])
         origin, u, w = (np.zeros((len(poly_nr), 3)) for _ in range(3))
         origin[polys], u[polys], w[polys] = _planes(t_pts, t_start, t_size, poly_ring0[polys])
-        area = mesh.face_areas
-        for j in split:
-            g = order[starts[j] : starts[j] + n_in[j]]
-            p = p_of[j]
-            tri = mesh.vertices[mesh.faces[g]]
-            rel = tri - origin[p]
-            uv = np.stack([rel @ u[p], rel @ w[p]], axis=-1)
-            parts = _union_in_plane(tri, uv, area[g].sum(), origin[p], u[p], w[p]) or [[t] for t in tri]
-            for k, part in enumerate(parts):
-                extra.extend(part)
-                e_piece.extend([j] * len(part))
-                e_part.extend([k] * len(part))
-    e_sizes = np.array([len(r) for r in extra], np.int64)
-    r_piece.append(np.array(e_piece, np.int64))
-    r_part.append(np.array(e_part, np.int64))
-    r_id.append(len(t_size) + np.arange(len(extra)))
+        e_pts, e_sizes, e_piece, e_part = _union_pieces(mesh, faces, s_piece, p_of[split], len(split), origin, u, w)
+        r_piece.append(split[e_piece])
+        r_part.append(e_part)
+        r_id.append(len(t_size) + np.arange(len(e_sizes)))
     r_piece, r_part, r_id = (np.concatenate(x) for x in (r_piece, r_part, r_id))
     # rings in feature order, then piece, part and their own order (exterior first)
     rank = np.empty(len(piece_feat), np.int64)
     rank[np.argsort(piece_feat, kind="stable")] = np.arange(len(piece_feat))
     o = np.lexsort((np.arange(len(r_id)), r_part, rank[r_piece]))
     r_piece, r_part, r_id = r_piece[o], r_part[o], r_id[o]
-    all_pts = np.concatenate([t_pts] + extra) if extra else t_pts
-    all_start = np.r_[t_start, len(t_pts) + np.r_[0, np.cumsum(e_sizes)[:-1]]] if extra else t_start
+    all_pts = np.concatenate([t_pts, e_pts])
+    all_start = np.r_[t_start, len(t_pts) + np.r_[0, np.cumsum(e_sizes)[:-1]]] if len(e_sizes) else t_start
     all_size = np.r_[t_size, e_sizes]
     ring_sizes = all_size[r_id]
     pts = all_pts[_ranges(all_start[r_id], ring_sizes)]
