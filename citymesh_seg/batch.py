@@ -171,7 +171,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
     name = os.path.basename(chunk.path)
     try:
         stream = open_stream(chunk.path, **opts)
-        for i, mesh in enumerate(stream):
+        for i, mesh in enumerate(_oriented_groups(stream)):
             report(progress, 0.0, f"{name}: building {i + 1}: {mesh.id}")
             try:
                 out.results.append(
@@ -206,6 +206,28 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
         out.results = []  # a file that fails as a whole gives no building
     out.seconds = time.perf_counter() - t0
     return out
+
+
+#: buildings oriented together (``orient.orient_meshes``): up to this many, or this many faces
+GROUP_MESHES, GROUP_FACES = 64, 50_000
+
+
+def _oriented_groups(meshes):
+    """The meshes of an iterator, in order, with ``face_flip`` cached by one
+    ``orient_meshes`` call per group of buildings (most buildings have a few hundred
+    faces, where a call per building is nearly all overhead)."""
+    from .orient import orient_meshes
+
+    group, faces = [], 0
+    for mesh in meshes:
+        group.append(mesh)
+        faces += mesh.n_faces
+        if len(group) >= GROUP_MESHES or faces >= GROUP_FACES:
+            orient_meshes(group)
+            yield from group
+            group, faces = [], 0
+    orient_meshes(group)
+    yield from group
 
 
 def _sub(progress, building_id):

@@ -18,7 +18,8 @@ are consistently wound across manifold edges and point away from the inside:
    normals point on average toward the building's area-weighted centroid rather
    than away from it (a wall or roof of a building faces away from its centre).
 
-A mesh orients itself once: ``BuildingMesh.face_flip`` caches ``orient()`` and
+A mesh orients itself once: ``BuildingMesh.face_flip`` caches ``orient()`` (or
+``orient_meshes`` fills it for many small meshes in one call) and
 ``outward_normals`` the normals after it; ``normalize(mesh, with_orientation=True)``
 hands the flips on to the normalized copy (they do not change under translation and
 uniform scaling), so segmenters and ``classify`` share one ``orient()`` per building.
@@ -93,10 +94,15 @@ def consistent_flips(faces: np.ndarray, active: np.ndarray | None = None):
     return flip, component, orientable
 
 
-def orient(vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:
+def orient(
+    vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = None, group: np.ndarray | None = None
+) -> np.ndarray:
     """Per-face flip mask (m,) bool making faces consistent and outward.
 
-    vertices (n, 3) float64 local coordinates, faces (m, 3) int64.
+    vertices (n, 3) float64 local coordinates, faces (m, 3) int64, areas (m,) the
+    faces' areas (computed when None). ``group`` (m,) int64, non-decreasing: several
+    buildings back to back (no vertex shared between groups), each oriented about its
+    own centroid, as one call per building would (``orient_many``).
     """
     m = len(faces)
     if m == 0:
@@ -109,7 +115,14 @@ def orient(vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = N
     v0 = vertices[f[:, 0]]
     area = 0.5 * np.linalg.norm(cross, axis=1) if areas is None else areas
     cent = vertices[f].mean(axis=1)
-    g = (cent * area[:, None]).sum(axis=0) / max(area.sum(), 1e-300)
+    if group is None:
+        g = (cent * area[:, None]).sum(axis=0) / max(area.sum(), 1e-300)
+    else:  # each face's building centroid
+        at = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        wsum = (
+            np.add.reduceat(cent * area[:, None], at, axis=0) / np.maximum(np.add.reduceat(area, at), 1e-300)[:, None]
+        )
+        g = np.repeat(wsum, np.diff(np.r_[at, m]), axis=0)
     ncomp = len(orientable)
     # per-face decision unit: the component when orientable, else the face itself
     unit = np.where(active & (comp >= 0), comp, -1)
@@ -118,6 +131,7 @@ def orient(vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = N
     nunits = ncomp + len(bad)
     act = np.flatnonzero(active)
     u = unit[act]
+    g = g[act] if g.ndim == 2 else g
     vol = np.bincount(u, np.einsum("ij,ij->i", v0[act] - g, cross[act]) / 6.0, nunits)
     closed = _closed_units(f[act], u, nunits)
     outward = np.bincount(u, np.einsum("ij,ij->i", cent[act] - g, cross[act]), nunits)
@@ -133,6 +147,37 @@ def orient(vertices: np.ndarray, faces: np.ndarray, areas: np.ndarray | None = N
         n_dup = face_cross(vertices, faces[dup])
         flip[dup] = np.einsum("ij,ij->i", n_rep, n_dup) < 0
     return flip
+
+
+def orient_many(vertices: list, faces: list, areas: list) -> list:
+    """``orient`` of many small meshes in one call: lists of vertices (n_i, 3), faces
+    (m_i, 3) and face areas (m_i,) per mesh; returns the flip masks (m_i,) bool.
+
+    The meshes' faces are put back to back (vertex indices shifted), so that the
+    numpy / csgraph calls of ``orient`` run once for all of them instead of once per
+    building (about 2 ms each on a building of a hundred faces, nearly all call
+    overhead). Components never span two meshes, and each mesh's open components are
+    judged about its own centroid, so the flips are those of one call per mesh.
+    """
+    if not faces:
+        return []
+    nv = np.r_[0, np.cumsum([len(v) for v in vertices])]
+    nf = np.array([len(f) for f in faces], np.int64)
+    f = np.concatenate([np.asarray(fi, np.int64).reshape(-1, 3) + nv[i] for i, fi in enumerate(faces)])
+    flip = orient(np.concatenate(vertices), f, np.concatenate(areas), np.repeat(np.arange(len(faces)), nf))
+    return np.split(flip, np.cumsum(nf)[:-1])
+
+
+def orient_meshes(meshes) -> None:
+    """Cache ``face_flip`` on each BuildingMesh of ``meshes`` from one ``orient_many``
+    call (meshes whose flips are cached already are left as they are); ``batch``
+    does this for a chunk's buildings before segmenting them one by one."""
+    todo = [m for m in meshes if "face_flip" not in vars(m)]
+    flips = orient_many([m.vertices for m in todo], [m.faces for m in todo], [m.face_areas for m in todo])
+    for m, flip in zip(todo, flips):
+        flip = np.array(flip, bool)
+        flip.setflags(write=False)
+        vars(m)["face_flip"] = flip  # the cached_property's slot, as BuildingMesh.face_flip fills it
 
 
 def _closed_units(f: np.ndarray, unit: np.ndarray, nunits: int) -> np.ndarray:
