@@ -25,7 +25,6 @@ from .errors import CityMeshError, CRSError, NotACityModelError
 from .georef import as_crs
 from .io import check_reader_options, open_stream, readable_suffixes, save
 from .io.vector import COLUMNS, LEVELS, to_geodataframe
-from .pipeline import segment_mesh
 from .render import CLASS_COLORS, OTHER_COLOR
 from .segment import Cancelled, Progress, available_methods, report
 
@@ -49,13 +48,9 @@ __all__ = [
     "OTHER_COLOR",
     "LEVELS",
     "COLUMNS",
-    "READ_SHARE",
 ]
 
 log = logging.getLogger(__name__)
-
-#: share of the progress range spent reading the files (the rest: segmenting)
-READ_SHARE = 0.1
 
 
 def expand_paths(paths: Iterable) -> list[str]:
@@ -178,8 +173,9 @@ def segment_files(
     progress : ``progress(fraction, message) -> bool``; False cancels (raises Cancelled)
     reader_options : further reader options, e.g. ``{"missing": "skip"}`` for KML
     jobs : worker processes (``citymesh_seg.batch``; None: the cores); 1 (default)
-        reads every file first, then segments in this process, with progress per
-        building; more run the files' chunks in a pool, progress per chunk
+        runs in this process, building by building as they are read (progress by
+        bytes read, a message per building); more run the files' chunks in a pool,
+        progress per chunk
     params : further parameters of the method
 
     Returns
@@ -198,38 +194,11 @@ def segment_files(
     from .pipeline import make_segmenter
 
     make_segmenter(method, k=k, random_state=random_state, **params)  # bad parameters fail before reading
-    if jobs != 1:
-        return _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options, jobs, params)
-    meshes, failures = read_files(
-        paths, lod=lod, crs=crs, progress=progress, share=READ_SHARE, **(reader_options or {})
-    )
-    weights = [max(m.n_faces, 1) for m in meshes]
-    total = float(sum(weights)) or 1.0
-    done = 0.0
-    results = []
-    for i, (mesh, w) in enumerate(zip(meshes, weights)):
-        lo = READ_SHARE + (1 - READ_SHARE) * done / total
-        span = (1 - READ_SHARE) * w / total
-        report(progress, lo, f"building {i + 1}/{len(meshes)}: {mesh.id}")
-
-        def sub(fraction, message, _lo=lo, _span=span, _id=mesh.id):
-            if progress is None:
-                return True
-            return progress(min(max(_lo + _span * float(fraction), 0.0), 1.0), f"{_id}: {message}")
-
-        try:
-            results.append(segment_mesh(mesh, method, k=k, per=per, random_state=random_state, progress=sub, **params))
-        except Cancelled:
-            raise
-        except (CityMeshError, ValueError) as exc:
-            failures.append((mesh.id, str(exc)))
-        done += w
-    report(progress, 1.0, f"{len(results)} buildings segmented, {len(failures)} failed")
-    return results, failures
+    return _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options, jobs, params)
 
 
 def _segment_in_pool(paths, method, k, per, lod, crs, random_state, progress, reader_options, jobs, params):
-    """``segment_files`` through ``batch.run`` with ``jobs`` worker processes."""
+    """``segment_files`` through ``batch.run`` (``jobs`` 1: in this process)."""
     from . import batch
 
     job = batch.Job(

@@ -115,6 +115,7 @@ class ChunkResult:
     notices: list = field(default_factory=list)
     meta: dict = field(default_factory=dict)
     seconds: float = 0.0
+    n_buildings: int = 0  # meshes read (segmented or failed in segmenting)
 
 
 def plan_chunks(paths, jobs: int = 1, chunk_bytes: int | None = None) -> list[Chunk]:
@@ -151,13 +152,15 @@ def _is_citygml(path) -> bool:
         return False
 
 
-def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> ChunkResult:
+def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: int = 0) -> ChunkResult:
     """Read, segment and classify the buildings of one chunk.
 
     A file that cannot be read is one Failure (stage "read", no building id); a
     building the reader skipped or that cannot be segmented is a Failure of its
-    own and the others go on. ``progress`` (fractions in [0, 1] of this chunk,
-    by building) may cancel (Cancelled).
+    own and the others go on. ``progress`` (fractions in [0, 1] of this chunk, by
+    bytes read where the reader tells them, CityGML) may cancel (Cancelled); its
+    messages number the buildings from ``first + 1`` (the buildings of the chunks
+    before, when one process runs them all).
     """
     from .api import PART_FAILURE_KEYS, skip_notice
     from .io import open_stream
@@ -171,8 +174,10 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
     name = os.path.basename(chunk.path)
     try:
         stream = open_stream(chunk.path, **opts)
-        for i, mesh in enumerate(_oriented_groups(stream)):
-            report(progress, 0.0, f"{name}: building {i + 1}: {mesh.id}")
+        for i, (mesh, done) in enumerate(_oriented_groups(stream)):
+            out.n_buildings += 1
+            frac = min(done / max(chunk.nbytes, 1), 1.0)
+            report(progress, frac, f"building {first + i + 1}: {mesh.id} ({name})")
             try:
                 out.results.append(
                     segment_mesh(
@@ -181,7 +186,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
                         k=job.k,
                         per=job.per,
                         random_state=job.random_state,
-                        progress=_sub(progress, mesh.id),
+                        progress=_sub(progress, frac, mesh.id),
                         **job.params,
                     )
                 )
@@ -209,33 +214,37 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None) -> Chunk
 
 
 #: buildings oriented together (``orient.orient_meshes``): up to this many, or this many faces
-GROUP_MESHES, GROUP_FACES = 64, 50_000
+GROUP_MESHES, GROUP_FACES = 32, 50_000
 
 
-def _oriented_groups(meshes):
-    """The meshes of an iterator, in order, with ``face_flip`` cached by one
-    ``orient_meshes`` call per group of buildings (most buildings have a few hundred
-    faces, where a call per building is nearly all overhead)."""
+def _oriented_groups(stream):
+    """``(mesh, bytes read when it was read)`` for the meshes of a reader stream, in
+    order, with ``face_flip`` cached by one ``orient_meshes`` call per group of
+    buildings (most buildings have a few hundred faces, where a call per building is
+    nearly all overhead). The bytes (``meta["bytes_read"]``, 0 when the reader does
+    not tell) are the building's own, not the read-ahead's."""
     from .orient import orient_meshes
 
     group, faces = [], 0
-    for mesh in meshes:
-        group.append(mesh)
+    for mesh in stream:
+        group.append((mesh, stream.meta.get("bytes_read", 0)))
         faces += mesh.n_faces
         if len(group) >= GROUP_MESHES or faces >= GROUP_FACES:
-            orient_meshes(group)
+            orient_meshes([m for m, _ in group])
             yield from group
             group, faces = [], 0
-    orient_meshes(group)
+    orient_meshes([m for m, _ in group])
     yield from group
 
 
-def _sub(progress, building_id):
+def _sub(progress, at: float, building_id):
+    """A segmenter's progress: its messages under the building's id, at the chunk's
+    fraction ``at`` (a building is a small step of a chunk)."""
     if progress is None:
         return None
 
     def sub(fraction, message):
-        return progress(0.0, f"{building_id}: {message}")
+        return progress(at, f"{building_id}: {message}")
 
     return sub
 
@@ -327,6 +336,7 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
         yield from _run_dask(chunks, job, scheduler, parts_dir, progress, total)
         return
     if jobs == 1 or len(chunks) <= 1:
+        n = 0
         for c in chunks:
             lo, span = done / total, c.nbytes / total
 
@@ -334,8 +344,9 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
                 return progress is None or progress(min(_lo + _span * float(fraction), 1.0), message)
 
             report(progress, lo, f"reading {os.path.basename(c.path)}")
-            res = run_chunk(c, job, sub if progress is not None else None)
+            res = run_chunk(c, job, sub if progress is not None else None, first=n)
             done += c.nbytes
+            n += res.n_buildings
             yield res
         return
     ctx = _mp_context()

@@ -266,18 +266,20 @@ def test_resume_skips_the_chunks_done_before_an_interruption(data_dir, tmp_path,
     calls = []
     real = batch.run_chunk
 
-    def counted(chunk, job, progress=None):
+    def counted(chunk, job, progress=None, first=0):
         calls.append(chunk.index)
         if len(calls) == 4:
             raise KeyboardInterrupt  # the run is interrupted in its 4th chunk
-        return real(chunk, job, progress)
+        return real(chunk, job, progress, first)
 
     monkeypatch.setattr(batch, "run_chunk", counted)
     with pytest.raises(KeyboardInterrupt):
         list(batch.run([path], job, chunk_bytes=200_000, resume=parts))
     assert len(list((tmp_path / "o.gpkg.parts").glob("*.key"))) == 3
     calls.clear()
-    monkeypatch.setattr(batch, "run_chunk", lambda c, j, p=None: (calls.append(c.index), real(c, j, p))[1])
+    monkeypatch.setattr(
+        batch, "run_chunk", lambda c, j, p=None, first=0: (calls.append(c.index), real(c, j, p, first))[1]
+    )
     again = [r for c in batch.run([path], job, chunk_bytes=200_000, resume=parts) for r in c.results]
     n_chunks = len(batch.plan_chunks([path], chunk_bytes=200_000))
     assert calls == list(range(3, n_chunks))  # the first three were loaded

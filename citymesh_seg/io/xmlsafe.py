@@ -211,6 +211,10 @@ class _Closing(io.RawIOBase):
     def readable(self):
         return True
 
+    def consumed(self) -> int:
+        """Compressed bytes read so far (progress through the file on disk)."""
+        return self._raw.tell()
+
     def peek_head(self, n) -> bytes:
         """The first ``n`` decompressed bytes; reading then starts again at 0."""
         head = self._gz.read(n)

@@ -58,7 +58,7 @@ def leftovers(tmp_path):
 
 
 def test_cancel_between_buildings(plugin, tmp_path):
-    fb = CancelingFeedback(lambda kind, v: kind == "info" and str(v).startswith("building 3/"))
+    fb = CancelingFeedback(lambda kind, v: kind == "info" and str(v).startswith("building 3:"))
     run({"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
     assert len(fb.buildings_started()) == 3  # of 15: it stopped at once
     assert max(fb.progresses) < 50
@@ -81,7 +81,7 @@ def test_cancel_inside_a_segmentation(plugin, tmp_path):
 
 
 def test_cancel_while_reading(plugin, tmp_path, berlin):
-    fb = CancelingFeedback(lambda kind, v: kind == "debug" and "reading" in str(v) and "5 buildings" in str(v))
+    fb = CancelingFeedback(lambda kind, v: kind == "debug" and str(v).startswith("reading "))
     run({"INPUT": [str(berlin)], "OUTPUT": str(tmp_path / "out.gpkg")}, fb)
     assert fb.buildings_started() == []
     assert leftovers(tmp_path) == []
@@ -101,7 +101,7 @@ def test_cancel_while_writing_removes_the_file(plugin, tmp_path):
 def test_cancel_export_writes_nothing(plugin, tmp_path):
     import processing
 
-    fb = CancelingFeedback(lambda kind, v: kind == "info" and str(v).startswith("building 2/"))
+    fb = CancelingFeedback(lambda kind, v: kind == "info" and str(v).startswith("building 2:"))
     with pytest.raises(QgsProcessingException, match="Canceled"):
         processing.run(
             "citymesh_seg:export", {"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "x.gml")}, feedback=fb

@@ -111,7 +111,7 @@ def test_run_json_two_inputs_and_method(qp_env, tmp_path, berlin, plugin):
     layer = QgsVectorLayer(str(out), "both", "ogr")
     assert layer.featureCount() == res["FEATURES"] > 0
     assert {f["method"] for f in layer.getFeatures()} == {"planar"}
-    assert any(line.startswith("building 16/") for line in doc["log"]["info"])
+    assert any(line.startswith("building 16:") for line in doc["log"]["info"])
 
 
 def test_run_export(qp_env, tmp_path, plugin):

@@ -58,7 +58,13 @@ def test_segment_mesh_orients_once(method, orient_calls):
 
 @pytest.mark.parametrize("method", available_methods())
 def test_segment_files_orients_once_per_building(method, orient_calls, sample_dir):
+    """The buildings are oriented together (``orient_meshes``, one call for the 15
+    houses of a group) and nothing orients them again."""
     results, failures = api.segment_files(sample_dir / "neighbourhood.gml", method)
     assert failures == [] and len(results) == 15
-    assert len(orient_calls) == len(results)
-    assert all(call is res.mesh.faces for call, res in zip(orient_calls, results))
+    assert len(orient_calls) == 1
+    np.testing.assert_array_equal(
+        orient_calls[0],
+        np.concatenate([r.mesh.faces + sum(q.mesh.n_vertices for q in results[:i]) for i, r in enumerate(results)]),
+    )
+    assert all(np.array_equal(r.normals, r.mesh.outward_normals) for r in results)

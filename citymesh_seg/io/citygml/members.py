@@ -117,9 +117,14 @@ class _Concat(io.RawIOBase):
     def __init__(self, parts):
         self._parts = [memoryview(b) for b in parts if len(b)]
         self._i = self._pos = 0
+        self._served = 0
 
     def readable(self):
         return True
+
+    def consumed(self) -> int:
+        """Bytes served so far (progress through the range, header included)."""
+        return self._served
 
     def readinto(self, buf) -> int:
         while self._i < len(self._parts):
@@ -128,6 +133,7 @@ class _Concat(io.RawIOBase):
             if n > 0:
                 buf[:n] = part[self._pos : self._pos + n]
                 self._pos += n
+                self._served += n
                 return n
             self._i, self._pos = self._i + 1, 0
         return 0

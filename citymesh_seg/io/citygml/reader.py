@@ -87,7 +87,8 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     Parameters
     ----------
     path : str, .gml / .citygml / .xml, optionally gzip-compressed
-    meta : dict filled with ``version`` and ``crs`` (the file's CRS)
+    meta : dict filled with ``version`` and ``crs`` (the file's CRS), and before each
+        building's meshes with ``bytes_read`` (the input's bytes read so far, for progress)
     lod : int | None, the LoD to read (default: the highest one each building has)
     crs : str | pyproj.CRS | None, use this CRS instead of the file's srsName
     target_crs : metric CRS to convert coordinates to (default: the file's CRS,
@@ -150,6 +151,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                             first_error = first_error or exc
                             continue
                         n_read += len(meshes)
+                        meta["bytes_read"] = _consumed(f)
                         for mesh in meshes:
                             if meta.get("crs") is None:
                                 meta["crs"] = mesh.source_crs
@@ -174,6 +176,13 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
             raise first_error
     finally:
         f.close()
+
+
+def _consumed(f) -> int:
+    """Bytes of the input read so far (on disk: compressed bytes for ``.gz``), for
+    progress by bytes (``meta["bytes_read"]``); the parser reads ahead in blocks."""
+    c = getattr(f, "consumed", None) or getattr(getattr(f, "raw", None), "consumed", None)
+    return int(c() if c is not None else f.tell())
 
 
 def _building_failed(meta, path, bldg, exc) -> None:

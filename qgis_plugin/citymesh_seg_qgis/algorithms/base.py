@@ -64,7 +64,7 @@ class ProgressBridge:
     """The package's ``progress(fraction, message) -> bool`` on a QgsProcessingFeedback.
 
     Fraction -> ``setProgress`` (percent, mapped into [start, end]). The
-    per-building messages (``building i/n: id``) and the summaries (``read ...``,
+    per-building messages (``building i: id (file)``) and the summaries (``read ...``,
     ``... buildings segmented ...``) -> ``pushInfo``; the messages from inside a
     reader or a segmentation -> ``pushDebugInfo``, and at most every
     ``text_interval`` seconds ``setProgressText`` (the dialog's label). Returns
