@@ -201,6 +201,47 @@ def test_geopackage_stream_abort_leaves_nothing(sample_dir, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("suffix, to_crs", [(".fgb", None), (".geojson", None), (".geojson", "EPSG:4326")])
+def test_geojson_and_flatgeobuf_streams_equal_the_one_shot_layers(data_dir, tmp_path, monkeypatch, suffix, to_crs):
+    """GeoJSON / FlatGeobuf are staged in a GeoPackage batch by batch and copied as
+    one Arrow stream on close: the file equals the one-shot writer's (GeoJSON byte for
+    byte, RFC 7946 in WGS 84 included), and neither the stage nor a temporary is left."""
+    from citymesh_seg.io import vector_stream
+
+    results = [r for c in batch.run([str(data_dir / NRW)], batch.Job(method="kmeans++")) for r in c.results]
+    monkeypatch.setattr(vector_stream, "BATCH_FACES", 500)
+    (tmp_path / "one").mkdir(), (tmp_path / "many").mkdir()
+    one, many = tmp_path / "one" / f"nrw{suffix}", tmp_path / "many" / f"nrw{suffix}"
+    cms.save(results, str(one), to_crs=to_crs)
+    with cms.open_writer(str(many), to_crs=to_crs) as w:
+        assert isinstance(w, vector_stream.StagedLayerStream) and not hasattr(w, "add_failures")
+        for i in range(0, len(results), 7):
+            w.write(results[i : i + 7])
+    a, b = pyogrio.read_dataframe(one), pyogrio.read_dataframe(many)
+    assert len(a) == len(b) > 500 and a.drop(columns="geometry").equals(b.drop(columns="geometry"))
+    assert all(g.equals_exact(h, 0) for g, h in zip(a.geometry, b.geometry, strict=True))
+    ia, ib = pyogrio.read_info(one), pyogrio.read_info(many)
+    assert (ia["crs"], ia["layer_name"]) == (ib["crs"], ib["layer_name"]) == (ia["crs"], "nrw")
+    if suffix == ".geojson":
+        assert one.read_bytes() == many.read_bytes()
+        assert (b'"crs"' in many.read_bytes()[:400]) == (to_crs is None)  # RFC 7946 has no crs member
+    assert [p.name for p in (tmp_path / "many").iterdir()] == [many.name]
+
+
+def test_staged_stream_abort_leaves_nothing(sample_dir, tmp_path, monkeypatch):
+    from citymesh_seg.io import vector_stream
+
+    results = [r for c in batch.run([str(sample_dir / "neighbourhood.gml")], batch.Job()) for r in c.results]
+    monkeypatch.setattr(vector_stream, "BATCH_FACES", 20)
+    with pytest.raises(RuntimeError):
+        with cms.open_writer(str(tmp_path / "x.fgb")) as w:
+            w.write(results[:3])
+            assert any(p.name.endswith(".stage.gpkg") for p in tmp_path.iterdir())  # batches went to the stage
+            w.write(results[3:])
+            raise RuntimeError("stop")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_segmentations_pickle_to_equal_read_only_objects(sample_dir):
     results = [
         r for c in batch.run([str(sample_dir / "neighbourhood.gml")], batch.Job(method="planar")) for r in c.results

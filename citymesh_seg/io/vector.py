@@ -280,18 +280,12 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
     check_output_path(path, input_paths(results))
     gdf = to_geodataframe(results, level=level, to_crs=to_crs, attributes=attributes)
     stem = os.path.basename(path)[: -len(suffix)]
-    dataset_options, layer_options = {}, {}
+    dataset_options, layer_options = {}, _layer_options(driver, gdf.crs)
     if driver == "GPKG":
         dataset_options["VERSION"] = version
         name = layer or "segments"
     else:
         name = layer or stem
-        if driver == "GeoJSON" and is_rfc7946_crs(gdf.crs):
-            # 15 decimals: GDAL's RFC 7946 default (7) snap-rounds with GEOS and reshapes walls
-            layer_options.update(RFC7946="YES", COORDINATE_PRECISION="15")
-        if driver == "GeoJSON":
-            # strings stay strings: GDAL would write an attribute "[]" as a JSON array
-            layer_options["AUTODETECT_JSON_STRINGS"] = "NO"
     # a GeoPackage that holds other layers keeps them: only this layer is replaced
     keep = driver == "GPKG" and _other_layers(path, name)
     if keep:
@@ -319,6 +313,18 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
             )
     log.info("%s: %d features (%s level) in layer %r", path, len(gdf), level, name)
     return path
+
+
+def _layer_options(driver: str, crs) -> dict:
+    """GDAL layer creation options of a ``driver`` layer in ``crs`` (the layer's)."""
+    opts = {}
+    if driver == "GeoJSON":
+        if is_rfc7946_crs(crs):
+            # 15 decimals: GDAL's RFC 7946 default (7) snap-rounds with GEOS and reshapes walls
+            opts.update(RFC7946="YES", COORDINATE_PRECISION="15")
+        # strings stay strings: GDAL would write an attribute "[]" as a JSON array
+        opts["AUTODETECT_JSON_STRINGS"] = "NO"
+    return opts
 
 
 def _other_layers(path, name) -> list[str]:

@@ -1,4 +1,7 @@
-"""GeoPackage layers written building by building (``io.open_writer``), in bounded memory.
+"""GIS layers written building by building (``io.open_writer``), in bounded memory.
+
+GeoPackage: ``GeoPackageStream``; GeoJSON and FlatGeobuf: ``StagedLayerStream``
+(a GeoPackage stage, copied into the format as one Arrow stream on close).
 
 Buildings given to :meth:`GeoPackageStream.write` are kept until a batch holds
 ``BATCH_FACES`` faces; the batch then becomes features (``to_geodataframe``,
@@ -16,8 +19,7 @@ a non-spatial ``errors`` layer (``batch.ERROR_COLUMNS``) of the same file.
 
 ``attributes=True`` is not streamed: the type of an attribute column (numbers
 where every building gives numbers, else strings) depends on every building, so
-such a layer is made in one piece on close, like GeoJSON and FlatGeobuf layers
-(whose drivers cannot append) — memory then grows with the run.
+such a layer is made in one piece on close — memory then grows with the run.
 """
 
 from __future__ import annotations
@@ -30,18 +32,34 @@ from .. import georef
 from ..errors import CRSError
 from . import StreamWriter, register_stream_writer, writer_for
 from .atomic import atomic_output, check_output_path, input_paths
-from .vector import GPKG_VERSIONS, _other_layers, _target_crs, _write, as_segmentations, to_geodataframe
+from .vector import (
+    _DRIVERS,
+    GPKG_VERSIONS,
+    _layer_options,
+    _other_layers,
+    _target_crs,
+    _write,
+    as_segmentations,
+    layer_crs,
+    to_geodataframe,
+)
 
 log = logging.getLogger("citymesh_seg.io.vector")
 
 #: faces per appended batch
 BATCH_FACES = 50_000
+#: features per Arrow batch when a staged layer is copied into GeoJSON / FlatGeobuf
+BATCH_FEATURES = 20_000
 #: the non-spatial layer of a run's failures
 ERRORS_LAYER = "errors"
 
 
-class GeoPackageStream(StreamWriter):
-    """Streaming form of the GeoPackage writer (options: those of ``vector._write``)."""
+class _BatchedLayer(StreamWriter):
+    """Buildings appended in batches to a GeoPackage layer at ``self._stage`` (the
+    output's temporary file here; ``StagedLayerStream`` stages elsewhere). Options:
+    those of ``vector._write``."""
+
+    _failures: list
 
     def __init__(self, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
         self.path = os.fspath(path)
@@ -62,7 +80,7 @@ class GeoPackageStream(StreamWriter):
         self._crs = self._first = None
         self._warned_crs = False
         self._n_features = 0
-        self._ctx = self._tmp = None
+        self._ctx = self._tmp = self._stage = None
 
     # -- StreamWriter ---------------------------------------------------------------
     def write(self, items) -> None:
@@ -77,27 +95,27 @@ class GeoPackageStream(StreamWriter):
             if self._faces >= BATCH_FACES:
                 self._flush()
 
-    def add_failures(self, failures) -> None:
-        """Failures (``batch.Failure``) to write as the ``errors`` layer."""
-        self._failures.extend(failures)
-
     def close(self):
         if not self._streaming:
             path = super().close()
-            self._write_errors_to(path)
+            self._errors_to(path)
             return path
         if self._ctx is None:  # nothing written: a valid, empty layer
             _write([], self.path, **{**self._opts, "to_crs": self._to_crs})
-            self._write_errors_to(self.path)
+            self._errors_to(self.path)
             return self.path
         self._flush(final=True)
-        self._write_errors_to(self._tmp)
-        if not self._failures:
-            _drop_table(self._tmp, ERRORS_LAYER)  # an earlier run's list, copied with the kept layers
+        self._finish()
         ctx, self._ctx = self._ctx, None
         ctx.__exit__(None, None, None)  # the atomic rename
         log.info("%s: %d features (%s level) in layer %r", self.path, self._n_features, self._level, self._name)
         return self.path
+
+    def _finish(self) -> None:
+        """What the temporary output still needs once every batch is in its stage."""
+
+    def _errors_to(self, target) -> None:
+        """Write the run's failures into ``target`` (a GeoPackage only)."""
 
     def abort(self) -> None:
         if not self._streaming:
@@ -115,11 +133,12 @@ class GeoPackageStream(StreamWriter):
         """Output checks and the temporary file, at the first building."""
         inputs = input_paths([first])
         check_output_path(self.path, inputs)
-        keep = _other_layers(self.path, self._name)
+        keep = self._kept_layers()
         if keep:
             log.info("%s: layer %r replaced, the other layers (%s) kept", self.path, self._name, ", ".join(keep))
         self._ctx = atomic_output(self.path, inputs, keep_existing=bool(keep))
         self._tmp = self._ctx.__enter__()
+        self._stage = self._stage_path()
         self._keep = bool(keep)
         self._first = first.mesh
         self._crs = self._to_crs if self._to_crs is not None else _target_crs(first.mesh, None)
@@ -167,7 +186,7 @@ class GeoPackageStream(StreamWriter):
             warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
             pyogrio.write_dataframe(
                 gdf,
-                self._tmp,
+                self._stage,
                 layer=self._name,
                 driver="GPKG",
                 geometry_type="MultiPolygon Z",
@@ -177,7 +196,30 @@ class GeoPackageStream(StreamWriter):
         self._created = True
         self._n_features += len(gdf)
 
-    def _write_errors_to(self, target) -> None:
+    def _kept_layers(self) -> list[str]:
+        return []
+
+    def _stage_path(self) -> str:
+        return self._tmp
+
+
+class GeoPackageStream(_BatchedLayer):
+    """Streaming form of the GeoPackage writer (options: those of ``vector._write``),
+    with the run's failures as an ``errors`` layer (``add_failures``)."""
+
+    def add_failures(self, failures) -> None:
+        """Failures (``batch.Failure``) to write as the ``errors`` layer."""
+        self._failures.extend(failures)
+
+    def _kept_layers(self) -> list[str]:
+        return _other_layers(self.path, self._name)
+
+    def _finish(self) -> None:
+        self._errors_to(self._tmp)
+        if not self._failures:
+            _drop_table(self._tmp, ERRORS_LAYER)  # an earlier run's list, copied with the kept layers
+
+    def _errors_to(self, target) -> None:
         if not self._failures:
             return
         import geopandas as gpd  # noqa: F401  (pandas through geopandas' import)
@@ -208,4 +250,63 @@ def _drop_table(gpkg, name: str) -> None:
         con.close()
 
 
+class StagedLayerStream(_BatchedLayer):
+    """Streaming form of the GeoJSON and FlatGeobuf writers, whose GDAL drivers cannot
+    append: the batches go to a GeoPackage staged beside the output's temporary
+    file, which ``close`` copies into the output's format as one Arrow stream
+    (pyogrio ``open_arrow`` -> ``write_arrow``: batches of features, never the whole
+    layer in memory), with the one-shot writer's layer name and layer options
+    (RFC 7946 GeoJSON in WGS 84, JSON strings kept strings). Failures go to
+    ``OUT.errors.csv`` (``batch.write_errors``): these formats hold one layer."""
+
+    def __init__(self, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
+        super().__init__(path, level=level, to_crs=to_crs, layer=layer, attributes=attributes)
+        suffix = os.path.splitext(self.path)[1]
+        self._driver = _DRIVERS[suffix.lower()]
+        if self._streaming:
+            self._name = layer or os.path.basename(self.path)[: -len(suffix)]
+
+    def _stage_path(self) -> str:
+        return self._tmp + ".stage.gpkg"
+
+    def _finish(self) -> None:
+        import pyogrio
+        from pyogrio.raw import write_arrow
+
+        crs = layer_crs(self._crs) if self._crs is not None else None
+        opts = _layer_options(self._driver, crs)
+        if crs is not None:  # as pyogrio.write_dataframe gives it to GDAL
+            epsg = crs.to_epsg()
+            crs = f"EPSG:{epsg}" if epsg else crs.to_wkt("WKT1_GDAL")
+        try:
+            with pyogrio.open_arrow(self._stage, layer=self._name, batch_size=BATCH_FEATURES) as (meta, stream):
+                write_arrow(
+                    stream,
+                    self._tmp,
+                    layer=self._name,
+                    driver=self._driver,
+                    geometry_name=meta["geometry_name"] or "geometry",
+                    geometry_type="MultiPolygon Z",
+                    crs=crs,
+                    layer_options=opts or None,
+                )
+        finally:
+            _remove(self._stage)
+
+    def abort(self) -> None:
+        stage = self._stage
+        super().abort()
+        if stage is not None:
+            _remove(stage)
+
+
+def _remove(path) -> None:
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
+
+
 register_stream_writer("GeoPackage", GeoPackageStream)
+register_stream_writer("GeoJSON", StagedLayerStream)
+register_stream_writer("FlatGeobuf", StagedLayerStream)
