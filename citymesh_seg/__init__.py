@@ -9,41 +9,41 @@ Public API::
     results, failures = cms.segment_files(["a.gml", "b.dae"], method="planar")
     cms.save(results, "out.gpkg")
 
-The segmentation entry points are loaded on first use, so ``import citymesh_seg``
-stays light for readers and ``citymesh-seg info``.
+Every name is imported on first use (PEP 562, ``_lazy``), so ``import citymesh_seg``
+costs next to nothing: the command line's ``--help`` and ``info`` import only what they use.
 """
 
-from . import georef  # noqa: F401  (public: cms.georef)
-from .classes import SurfaceClass
-from .errors import CityMeshError, CRSError, GeometryError, InputError, UnknownFormatError
-from .io import open_stream, open_writer, read, readable_suffixes, save
-from .mesh import SURFACE_CLASSES, BuildingMesh
-from .normalize import Normalization, normalize
-from .polygons import SourcePolygon
+from . import _lazy
 
 __version__ = "0.1.0"
 
+#: public name -> the submodule that defines it, imported on first use (``_lazy``): ``import
+#: citymesh_seg`` (and ``citymesh-seg --help``) imports neither numpy nor pyproj nor scipy
 _LAZY = {
-    "segment_mesh": ("pipeline", "segment_mesh"),
-    "classify": ("classify", "classify"),
-    "Segmentation": ("result", "Segmentation"),
-    "segment_files": ("api", "segment_files"),
-    "to_layer": ("api", "to_layer"),
-    "available_methods": ("segment", "available_methods"),
-    "get_segmenter": ("segment", "get_segmenter"),
+    "SurfaceClass": "classes",
+    "CityMeshError": "errors",
+    "CRSError": "errors",
+    "GeometryError": "errors",
+    "InputError": "errors",
+    "UnknownFormatError": "errors",
+    "open_stream": "io",
+    "open_writer": "io",
+    "read": "io",
+    "readable_suffixes": "io",
+    "save": "io",
+    "SURFACE_CLASSES": "mesh",
+    "BuildingMesh": "mesh",
+    "Normalization": "normalize",
+    "normalize": "normalize",
+    "SourcePolygon": "polygons",
+    "segment_mesh": "pipeline",
+    "classify": "classify",
+    "Segmentation": "result",
+    "segment_files": "api",
+    "to_layer": "api",
+    "available_methods": "segment",
+    "get_segmenter": "segment",
 }
-
-
-def __getattr__(name):
-    if name in _LAZY:
-        import importlib
-
-        mod, attr = _LAZY[name]
-        value = getattr(importlib.import_module(f"{__name__}.{mod}"), attr)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 __all__ = [
     "BuildingMesh",
@@ -71,3 +71,6 @@ __all__ = [
     "SurfaceClass",
     "open_writer",
 ]
+
+# every submodule is an attribute too, imported on first use (cms.georef, cms.io)
+__getattr__, __dir__ = _lazy.lazy_names(__name__, _LAZY, [*__all__, "georef"])

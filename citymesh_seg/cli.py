@@ -49,8 +49,8 @@ def _reader_options(args) -> dict:
 
 
 def cmd_info(args) -> int:
-    from .api import expand_paths_found, skip_notice
     from .info import file_info, format_info
+    from .inputs import expand_paths_found, skip_notice  # not api: it imports the GIS writers
 
     failed = 0
     for path, in_folder in expand_paths_found(args.paths):

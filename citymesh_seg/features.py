@@ -9,9 +9,12 @@ Shapes: ``vertices (n, 3) float64`` and ``faces (m, 3) int64``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
+
+if TYPE_CHECKING:  # scipy is imported by the graph functions: reading a mesh needs none of it
+    import scipy.sparse as sp
 
 
 def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -111,6 +114,8 @@ def adjacent_pairs(edges: np.ndarray, edge_of_corner: np.ndarray) -> tuple[np.nd
 
 def adjacency_matrix(pairs: np.ndarray, m: int, weights: np.ndarray | None = None) -> sp.csr_matrix:
     """Symmetric sparse (m, m) matrix of face adjacency from ``pairs (p, 2)``."""
+    import scipy.sparse as sp
+
     w = np.ones(len(pairs)) if weights is None else np.asarray(weights, dtype=np.float64)
     a = sp.coo_matrix((w, (pairs[:, 0], pairs[:, 1])), shape=(m, m))
     return (a + a.T).tocsr()
@@ -134,6 +139,8 @@ def edge_graph(n_vertices: int, edges: np.ndarray, weights: np.ndarray) -> sp.cs
     weights are raised to at least 1e-12 of the largest, so that a zero-length
     edge (coincident vertices) stays an edge of the graph.
     """
+    import scipy.sparse as sp
+
     keep = edges[:, 0] != edges[:, 1]
     e, w = edges[keep], np.asarray(weights, dtype=np.float64)[keep]
     w = np.maximum(w, 1e-12 * max(float(w.max()) if len(w) else 1.0, 1e-300))
@@ -160,6 +167,8 @@ def dijkstra_chunks(graph: sp.csr_matrix, sources, callback=None, fraction=(0.0,
     message)``, if given, is called before each chunk with a fraction inside
     ``fraction = (start, end)``; it may raise to stop.
     """
+    from scipy.sparse.csgraph import dijkstra
+
     sources = np.asarray(sources, dtype=np.int64)
     n = graph.shape[0]
     chunk = max(1, DIJKSTRA_CHUNK_ELEMENTS // max(n, 1))

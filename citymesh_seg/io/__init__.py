@@ -25,8 +25,11 @@ log = logging.getLogger(__name__)
 
 _READERS: dict[str, Reader] = {}
 _WRITERS: dict[str, Writer] = {}
-_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "vector", "vector_stream", "segfile")
-_loaded = False
+#: the modules that register readers (and writers), and those that register writers only: finding a
+#: reader imports the first (``citymesh-seg info`` imports no GIS library), a writer all
+_READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile")
+_MODULES = _READER_MODULES + ("vector", "vector_stream", "segfile")
+_loaded: set = set()
 
 
 @dataclass(frozen=True)
@@ -141,16 +144,16 @@ def register_writer(format: str, *suffixes: str):
     return deco
 
 
-def _load_modules():
-    global _loaded
-    if not _loaded:
-        for name in _MODULES:
+def _load_modules(names: tuple = _MODULES) -> None:
+    """Import the format modules ``names`` (default: all), which register their readers and writers."""
+    for name in names:
+        if name not in _loaded:
             importlib.import_module(f"{__name__}.{name}")
-        _loaded = True
+            _loaded.add(name)
 
 
 def _match(path, table: dict, kind: str):
-    _load_modules()
+    _load_modules(_READER_MODULES if table is _READERS else _MODULES)
     name = os.path.basename(str(path)).lower()
     best = max((s for s in table if name.endswith(s)), key=len, default=None)
     if best is None:
@@ -171,7 +174,7 @@ def reader_options() -> frozenset:
     """Every keyword option some reader takes. One run passes the same options to files
     of every format (``lod`` means nothing to an OBJ file), so an option is accepted
     when any reader knows it, and refused when none does (a typo)."""
-    _load_modules()
+    _load_modules(_READER_MODULES)
     return frozenset(o for r in _READERS.values() for o in r.options)
 
 
@@ -192,7 +195,7 @@ def writers() -> tuple[Writer, ...]:
 
 
 def readable_suffixes() -> tuple[str, ...]:
-    _load_modules()
+    _load_modules(_READER_MODULES)
     return tuple(sorted(_READERS))
 
 

@@ -5,29 +5,14 @@
     labels = seg.fit_predict(mesh)            # (m,) int64, one segment per face
 
 Each method module registers its class with ``@register(name)`` when imported;
-the imports at the bottom of this file (one line per method) make them all
-available.
+``registry.BUILTIN`` names the package's methods and their modules (one line per
+method), which are imported when a method's class is first asked for: listing
+the methods (``available_methods()``, ``citymesh-seg --help``) imports none of
+them. The other names here are imported on first use too (``_lazy``).
 """
 
-# one import per method module: importing it registers the method
-from . import (
-    kmeans,  # noqa: E402,F401  "kmeans++"
-    planar,  # noqa: E402,F401  "planar"
-    sharp_vertices,  # noqa: E402,F401  "sharp-vertex"
-    spectral,  # noqa: E402,F401  "spectral"
-)
-from .base import (
-    SEGMENTERS,
-    Cancelled,
-    Progress,
-    Segmenter,
-    available_methods,
-    contiguous_labels,
-    get_segmenter,
-    register,
-    report,
-)
-from .kmeans import KMeansPP, kmeans_pp  # noqa: E402
+from .. import _lazy
+from .registry import SEGMENTERS, available_methods, get_segmenter, register
 
 __all__ = [
     "SEGMENTERS",
@@ -42,3 +27,17 @@ __all__ = [
     "KMeansPP",
     "kmeans_pp",
 ]
+
+#: name -> the submodule that defines it, imported on first use
+_LAZY = {
+    "Segmenter": "base",
+    "Progress": "base",
+    "Cancelled": "base",
+    "report": "base",
+    "contiguous_labels": "base",
+    "KMeansPP": "kmeans",
+    "kmeans_pp": "kmeans",
+}
+
+# the method modules (kmeans, planar, ...) are attributes too, imported on first use
+__getattr__, __dir__ = _lazy.lazy_names(__name__, _LAZY, __all__)

@@ -1,4 +1,4 @@
-"""Segmenter API (scikit-learn style), the method registry and the progress protocol.
+"""Segmenter API (scikit-learn style) and the progress protocol (the method registry: ``registry``).
 
 A segmenter is a small class::
 
@@ -39,12 +39,15 @@ import logging
 import math
 import numbers
 from collections.abc import Callable
-from typing import ClassVar, Protocol, TypeVar
+from typing import ClassVar, Protocol
 
 import numpy as np
 
 from ..errors import CityMeshError
 from ..mesh import BuildingMesh
+
+# the registry has its own module (listing the methods imports none of them); its names stay importable from here
+from .registry import SEGMENTERS, available_methods, get_segmenter, register  # noqa: F401
 
 logger = logging.getLogger(__name__)
 
@@ -393,63 +396,3 @@ class Segmenter:
                 f"building {mesh.id} has no faces; there is nothing to segment "
                 f"(check the reader's skipped polygons: {len(mesh.skipped)} skipped)"
             )
-
-
-# ---------------------------------------------------------------- registry
-#: method name -> Segmenter subclass
-SEGMENTERS: dict[str, type[Segmenter]] = {}
-
-S = TypeVar("S", bound=type)
-
-
-def register(name: str) -> Callable[[S], S]:
-    """Class decorator: make a Segmenter subclass available as ``name``.
-
-    Raises TypeError unless ``cls.parameters`` declares exactly its ``__init__`` parameters.
-    """
-
-    def deco(cls):
-        if not (isinstance(cls, type) and issubclass(cls, Segmenter)):
-            raise TypeError(f"@register({name!r}) needs a Segmenter subclass, got {cls!r}")
-        other = SEGMENTERS.get(name)
-        if other is not None and other.__qualname__ != cls.__qualname__:
-            raise ValueError(
-                f"segmentation method {name!r} is already registered by {other.__module__}.{other.__qualname__}"
-            )
-        names, declared = set(cls._get_param_names()), set(cls.parameters)
-        if names != declared:
-            raise TypeError(
-                f"{cls.__name__}.parameters must declare exactly the __init__ parameters; "
-                f"undeclared: {sorted(names - declared)}, not in __init__: {sorted(declared - names)}"
-            )
-        cls.name = name
-        SEGMENTERS[name] = cls
-        return cls
-
-    return deco
-
-
-def available_methods() -> tuple[str, ...]:
-    """Registered method names, sorted."""
-    return tuple(sorted(SEGMENTERS))
-
-
-def get_segmenter(name: str, **params) -> Segmenter:
-    """An instance of the method registered as ``name`` with these parameters.
-
-    Raises ValueError naming the known methods when ``name`` is unknown, and the
-    method's parameters when a parameter is unknown.
-    """
-    cls = SEGMENTERS.get(name)
-    if cls is None:
-        raise ValueError(
-            f"unknown segmentation method {name!r}; known methods: "
-            f"{', '.join(available_methods()) or '(none registered)'}"
-        )
-    unknown = sorted(set(params) - set(cls._get_param_names()))
-    if unknown:
-        raise ValueError(
-            f"method {name!r} has no parameter {', '.join(map(repr, unknown))}; "
-            f"its parameters: {', '.join(cls._get_param_names())}"
-        )
-    return cls(**params)

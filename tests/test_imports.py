@@ -1,0 +1,161 @@
+"""What importing the package and starting the command imports (issue 13: lazy imports).
+
+Each check runs in a fresh interpreter and looks at ``sys.modules``: ``import
+citymesh_seg``, the command's parser and every ``--help`` import none of the heavy
+libraries (not even numpy), ``citymesh-seg info`` none of the segmentation, GIS
+writer, plotting, point-cloud or cluster ones. The public names still resolve, and
+the method registry lists its methods without importing them.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+import citymesh_seg
+from citymesh_seg.segment import SEGMENTERS, Segmenter, available_methods, get_segmenter, register
+from citymesh_seg.segment.base import Int
+from citymesh_seg.segment.registry import BUILTIN
+
+#: none of these is imported by ``import citymesh_seg`` or by the command's --help
+STARTUP_FREE = (
+    "numpy",
+    "scipy",
+    "sklearn",
+    "pyproj",
+    "shapely",
+    "geopandas",
+    "pyogrio",
+    "pandas",
+    "matplotlib",
+    "open3d",
+    "dask",
+    "lxml",
+    "collada",
+)
+#: nor these by ``citymesh-seg info`` (reading needs numpy, pyproj, lxml; Collada pycollada)
+INFO_FREE = ("scipy", "sklearn", "shapely", "geopandas", "pyogrio", "pandas", "matplotlib", "open3d", "dask", "pyamg")
+METHOD_MODULES = tuple(target.partition(":")[0] for target in BUILTIN.values())
+
+REPORT = "import json, sys; print(json.dumps(sorted(sys.modules)))"
+
+
+def loaded_after(code: str, *args: str) -> set[str]:
+    """The modules in ``sys.modules`` after ``code`` ran in a fresh interpreter (top-level
+    names and the full dotted names)."""
+    done = subprocess.run(
+        [sys.executable, "-c", f"{code}\n{REPORT}", *args], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    names = json.loads(done.stdout.splitlines()[-1])
+    return set(names) | {n.split(".")[0] for n in names}
+
+
+def test_import_package_is_light():
+    assert not loaded_after("import citymesh_seg").intersection(STARTUP_FREE)
+
+
+@pytest.mark.parametrize("argv", [[], ["info"], ["segment"], ["sample-data"]], ids=lambda a: " ".join(a) or "top")
+def test_help_imports_nothing_heavy(argv):
+    code = (
+        "import contextlib, io, sys, citymesh_seg.cli as cli\n"
+        "cli.build_parser()\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        f"    cli.main({argv + ['--help']!r})"
+    )
+    loaded = loaded_after(code)
+    assert not loaded.intersection(STARTUP_FREE)
+    assert not loaded.intersection(METHOD_MODULES)  # the method choices come from the registry's table
+
+
+@pytest.mark.parametrize("name", ["neighbourhood.gml", "neighbourhood.city.json", "neighbourhood.dae"])
+def test_info_imports_no_segmentation_or_gis_library(sample_dir, name):
+    code = (
+        "import contextlib, io, sys, citymesh_seg.cli as cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert cli.main(['info', sys.argv[1]]) == 0"
+    )
+    loaded = loaded_after(code, str(sample_dir / name))
+    assert not loaded.intersection(INFO_FREE)
+    assert "numpy" in loaded and "citymesh_seg.info" in loaded  # it did read
+    assert not loaded.intersection(METHOD_MODULES + ("citymesh_seg.api", "citymesh_seg.io.vector"))
+
+
+def test_every_public_name_resolves():
+    code = (
+        "import citymesh_seg as cms\n"
+        "import citymesh_seg.pipeline, citymesh_seg.normalize  # submodules named like functions\n"
+        "from citymesh_seg import *\n"
+        "assert callable(cms.classify) and callable(cms.normalize), (cms.classify, cms.normalize)\n"
+        "missing = [n for n in cms.__all__ if getattr(cms, n, None) is None]\n"
+        "assert not missing, missing\n"
+        "assert set(cms.__all__) <= set(dir(cms)) and 'georef' in dir(cms)\n"
+        "assert cms.georef.as_crs and cms.io.read is cms.read and cms.segment.get_segmenter is cms.get_segmenter"
+    )
+    loaded_after(code)
+    for name in citymesh_seg.__all__:
+        assert getattr(citymesh_seg, name) is not None
+    with pytest.raises(AttributeError):
+        citymesh_seg.no_such_name  # noqa: B018
+    assert not hasattr(citymesh_seg, "a.b")
+
+
+def test_registry_lists_without_importing():
+    code = (
+        "from citymesh_seg.segment import SEGMENTERS, available_methods\n"
+        "names = available_methods()\n"
+        "assert names == tuple(sorted(SEGMENTERS)) and 'planar' in SEGMENTERS and len(SEGMENTERS) >= 4, names"
+    )
+    assert not loaded_after(code).intersection(METHOD_MODULES + ("numpy",))
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN))
+def test_builtin_table_names_the_registered_classes(name):
+    cls = SEGMENTERS[name]
+    assert f"{cls.__module__}:{cls.__qualname__}" == BUILTIN[name]
+    assert cls.name == name and name in available_methods()
+
+
+def test_registering_at_run_time():
+    @register("test-one-segment")
+    class OneSegment(Segmenter):
+        parameters = {"n_segments": Int(1)}
+
+        def __init__(self, *, n_segments=1):
+            self.n_segments = n_segments
+
+    try:
+        assert "test-one-segment" in available_methods() and SEGMENTERS["test-one-segment"] is OneSegment
+        assert isinstance(get_segmenter("test-one-segment", n_segments=2), OneSegment)
+        assert list(SEGMENTERS)[-1] == "test-one-segment"
+
+        class Other(Segmenter):
+            pass
+
+        with pytest.raises(ValueError, match="'planar' is already registered by citymesh_seg.segment.planar"):
+            register("planar")(Other)
+    finally:
+        del SEGMENTERS["test-one-segment"]
+    assert "test-one-segment" not in available_methods()
+
+
+def test_info_finds_the_files_as_the_api_does(sample_dir, tmp_path):
+    """``inputs`` (light, for ``info``) and ``api`` give the same files and notices."""
+    from citymesh_seg import api, inputs
+    from citymesh_seg.errors import InputError, NotACityModelError
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "b.gml").write_text("")
+    (tmp_path / "a.city.json").write_text("")
+    (tmp_path / "notes.txt").write_text("")
+    paths = [tmp_path, sample_dir / "neighbourhood.gml"]
+    assert inputs.expand_paths_found(paths) == api.expand_paths_found(paths)
+    assert [p for p, _ in inputs.expand_paths_found(paths)][:2] == [
+        str(tmp_path / "a.city.json"),
+        str(tmp_path / "sub" / "b.gml"),
+    ]
+    for exc in (NotACityModelError("x.json", "a JSON document"), InputError("x.gml", "broken")):
+        assert inputs.skip_notice("x", exc) == api.skip_notice("x", exc)
