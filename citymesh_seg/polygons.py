@@ -58,10 +58,19 @@ def open_ring(points: np.ndarray) -> np.ndarray:
     return p
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (k, 3) arrays: ``np.cross`` for 3-vectors, the same
+    products and differences (bitwise equal results) without its axis handling,
+    which costs more than the arithmetic on the small arrays of one building."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def newell(ring: np.ndarray) -> np.ndarray:
     """Newell vector of a ring (k, 3): direction = normal, length = 2 * area."""
     nxt = np.roll(ring, -1, axis=0)
-    return np.cross(ring, nxt).sum(axis=0) if len(ring) else np.zeros(3)
+    return cross(ring, nxt).sum(axis=0) if len(ring) else np.zeros(3)
 
 
 def _ring_newell_vectors(points: np.ndarray, ring_start: np.ndarray) -> np.ndarray:
@@ -76,7 +85,7 @@ def _ring_newell_vectors(points: np.ndarray, ring_start: np.ndarray) -> np.ndarr
     nxt = np.arange(1, n + 1)
     nxt[ring_end - 1] = ring_start
     p = points - points[ring_start[ring_of]]
-    c = np.cross(p, p[nxt])
+    c = cross(p, p[nxt])
     return np.add.reduceat(c, ring_start, axis=0) if n else np.zeros((0, 3))
 
 
@@ -219,9 +228,9 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     # 2D frame per polygon from the exterior's Newell normal
     nn = normal / np.where(ext_area > 0, 2 * ext_area, 1.0)[:, None]
     helper = np.where(np.abs(nn[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    u = np.cross(nn, helper)
+    u = cross(nn, helper)
     u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
-    w = np.cross(nn, u)
+    w = cross(nn, u)
     rp = ring_poly.repeat(sizes)
     rel = pts - pts[ring_start[ext_idx]][rp]
     uv = np.stack([np.einsum("ij,ij->i", rel, u[rp]), np.einsum("ij,ij->i", rel, w[rp])], axis=1)
@@ -267,7 +276,7 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     good = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     faces, face_polygon = faces[good], face_polygon[good]
     # orient triangles like their polygon (earcut output order is not guaranteed)
-    fn = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    fn = cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     kept_normal = nn[np.searchsorted(cand, kept)]
     flip = np.einsum("ij,ij->i", fn, kept_normal[face_polygon]) < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]

@@ -45,15 +45,15 @@ def _ring_table(mesh, have_polys: bool):
 def _planes(pts, ring_start, sizes, ext):
     """Origin (k, 3) and axes u, w (k, 3) of the plane of each exterior ring ``ext`` (k,)
     (Newell normal n; u, w, n right-handed, so counter-clockwise in (u, w) = about n)."""
-    from ..polygons import _ring_newell_vectors
+    from ..polygons import _ring_newell_vectors, cross
 
     n = _ring_newell_vectors(pts, ring_start)[ext]
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     helper = np.where(np.abs(n[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    u = np.cross(n, helper)
+    u = cross(n, helper)
     u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
     origin = np.add.reduceat(pts, ring_start, axis=0)[ext] / sizes[ext, None] if len(pts) else np.zeros((0, 3))
-    return origin, u, np.cross(n, u)
+    return origin, u, cross(n, u)
 
 
 def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float = 1e-3):
