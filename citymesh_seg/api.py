@@ -21,8 +21,9 @@ import logging
 import os
 from collections.abc import Iterable
 
-from .errors import CityMeshError, CRSError, NotACityModelError
+from .errors import CityMeshError, CRSError
 from .georef import as_crs
+from .inputs import expand_paths_found, skip_notice
 from .io import check_reader_options, open_stream, readable_suffixes, save
 from .io.vector import COLUMNS, LEVELS, to_geodataframe
 from .render import CLASS_COLORS, OTHER_COLOR
@@ -58,27 +59,6 @@ def expand_paths(paths: Iterable) -> list[str]:
     return [p for p, _ in expand_paths_found(paths)]
 
 
-def expand_paths_found(paths: Iterable) -> list[tuple[str, bool]]:
-    """``(absolute path, found_in_folder)`` for the files of ``paths``.
-
-    ``found_in_folder`` is True for files a folder gave (not named by the user):
-    such a file that turns out not to be a city model (an ``.xml`` / ``.json``
-    of metadata, codelists or schema catalogues in a delivery) is skipped with a
-    notice instead of being reported as a failure (:func:`skip_notice`).
-    """
-    suffixes = readable_suffixes()
-    out = []
-    for p in paths:
-        p = os.fspath(p)
-        if os.path.isdir(p):
-            for root, dirs, files in os.walk(p):
-                dirs.sort()
-                out.extend((os.path.join(root, f), True) for f in sorted(files) if f.lower().endswith(suffixes))
-        else:
-            out.append((p, False))
-    return [(os.path.abspath(p), found) for p, found in out]
-
-
 #: reader meta keys that list the parts of a file (buildings, CityJSONSeq lines,
 #: objects) that could not be read while the rest of the file was
 PART_FAILURE_KEYS = ("failed_buildings", "failed_features")
@@ -87,14 +67,6 @@ PART_FAILURE_KEYS = ("failed_buildings", "failed_features")
 def part_failures(path, meta: dict) -> list[tuple[str, str]]:
     """``(file: part, message)`` for the parts of a file its reader skipped as broken."""
     return [(f"{path}: {what}", str(why)) for key in PART_FAILURE_KEYS for what, why in meta.get(key) or ()]
-
-
-def skip_notice(path, exc) -> str | None:
-    """The one-line notice for a folder's file that is not a city model, or None
-    when ``exc`` is a real failure to report."""
-    if isinstance(exc, NotACityModelError):
-        return f"skipped {path}: not a city model ({exc.what})"
-    return None
 
 
 def _reader_options(lod=None, crs=None, **options) -> dict:

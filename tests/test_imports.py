@@ -143,19 +143,23 @@ def test_registering_at_run_time():
 
 
 def test_info_finds_the_files_as_the_api_does(sample_dir, tmp_path):
-    """``inputs`` (light, for ``info``) and ``api`` give the same files and notices."""
+    """``inputs`` (light, for ``info``) is where ``api`` takes its file list from: a
+    folder gives its readable files, sorted and recursively, flagged as found in a
+    folder; a named file is taken as it is; only a NotACityModelError is a notice."""
     from citymesh_seg import api, inputs
     from citymesh_seg.errors import InputError, NotACityModelError
 
+    assert api.expand_paths_found is inputs.expand_paths_found and api.skip_notice is inputs.skip_notice
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "b.gml").write_text("")
     (tmp_path / "a.city.json").write_text("")
     (tmp_path / "notes.txt").write_text("")
-    paths = [tmp_path, sample_dir / "neighbourhood.gml"]
-    assert inputs.expand_paths_found(paths) == api.expand_paths_found(paths)
-    assert [p for p, _ in inputs.expand_paths_found(paths)][:2] == [
-        str(tmp_path / "a.city.json"),
-        str(tmp_path / "sub" / "b.gml"),
+    paths = [tmp_path, sample_dir / "neighbourhood.gml", tmp_path / "notes.txt"]
+    assert inputs.expand_paths_found(paths) == [
+        (str(tmp_path / "a.city.json"), True),
+        (str(tmp_path / "sub" / "b.gml"), True),
+        (str((sample_dir / "neighbourhood.gml").resolve()), False),
+        (str(tmp_path / "notes.txt"), False),
     ]
-    for exc in (NotACityModelError("x.json", "a JSON document"), InputError("x.gml", "broken")):
-        assert inputs.skip_notice("x", exc) == api.skip_notice("x", exc)
+    assert inputs.skip_notice("x", NotACityModelError("x.json", "a JSON document")).startswith("skipped x: not a city")
+    assert inputs.skip_notice("x", InputError("x.gml", "broken")) is None
