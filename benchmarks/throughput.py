@@ -9,7 +9,9 @@ write a GeoPackage, exactly what ``citymesh-seg segment`` does), the time of
 ``lxml.etree.parse`` alone on the same file measured in the same run, their
 ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
 ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs.
-Times are the best of ``--repeat`` runs.
+Times are the best of ``--repeat`` runs, after one untimed run per method in this
+process (the package imports its libraries on first use; the pool's workers do
+pay their imports, as in a real run).
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ def main():
         synth = Path(tmp) / "synthetic_nrw.gml"
         info = make_city(NRW, synth, a.mb)
         files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"), (synth, f"synthetic ({info['copies']} x NRW)")]
+        for method in a.methods.split(","):  # warm-up: the package imports its libraries lazily
+            end_to_end(BERLIN, method, 1, Path(tmp) / "warm-up.gpkg")
         print(
             f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
             f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8}"

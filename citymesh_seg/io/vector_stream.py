@@ -46,8 +46,9 @@ from .vector import (
 
 log = logging.getLogger("citymesh_seg.io.vector")
 
-#: faces per appended batch
-BATCH_FACES = 50_000
+#: faces per appended batch: small enough that, in a pool run, the parent turns
+#: buildings into features while the workers segment (a 20 MB run has ~30 000 faces)
+BATCH_FACES = 10_000
 #: features per Arrow batch when a staged layer is copied into GeoJSON / FlatGeobuf
 BATCH_FEATURES = 20_000
 #: the non-spatial layer of a run's failures
