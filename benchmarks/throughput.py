@@ -47,10 +47,12 @@ def best(f, repeat):
 
 
 def end_to_end(path, method, jobs, out) -> int:
-    """What the CLI does: chunks through batch.run, buildings streamed to the writer."""
+    """What the CLI does: chunks through batch.run (the pool's workers make the
+    GeoPackage features, ``Job.layer_level``), buildings streamed to the writer."""
     n = 0
+    job = batch.Job(method=method, layer_level="segment")
     with cms.open_writer(out) as sink:
-        for item in batch.iter_buildings(batch.run([str(path)], batch.Job(method=method), jobs=jobs)):
+        for item in batch.iter_buildings(batch.run([str(path)], job, jobs=jobs)):
             if not isinstance(item, batch.Failure):
                 sink.write([item])
                 n += 1

@@ -94,6 +94,10 @@ class Job:
     random_state: int | None = 0
     params: dict = field(default_factory=dict)
     reader_options: dict = field(default_factory=dict)
+    #: a GIS layer level ("segment", "polygon", "face"): a pool's workers make the
+    #: features of their buildings at it (``vector_columns.prepare_layer``), so that
+    #: the parent, which writes, only transforms and appends them; None: not done
+    layer_level: str | None = None
 
     def check(self) -> None:
         """ValueError for an unknown method / parameter / reader option, before reading."""
@@ -102,6 +106,8 @@ class Job:
 
         make_segmenter(self.method, k=self.k, random_state=self.random_state, **self.params)
         check_reader_options(self.reader_options)
+        if self.layer_level not in (None, "segment", "polygon", "face"):
+            raise ValueError(f"layer_level={self.layer_level!r}: use segment, polygon, face or None")
 
 
 @dataclass
@@ -267,7 +273,13 @@ def _init_worker(job: Job, log_level: int) -> None:
 
 
 def _worker_chunk(chunk: Chunk) -> ChunkResult:
-    return run_chunk(chunk, _WORKER_JOB)
+    res = run_chunk(chunk, _WORKER_JOB)
+    if _WORKER_JOB.layer_level is not None:
+        from .io.vector_columns import prepare_layer
+
+        for seg in res.results:
+            prepare_layer(seg, _WORKER_JOB.layer_level)
+    return res
 
 
 def default_jobs() -> int:

@@ -192,6 +192,7 @@ def cmd_segment(args) -> int:
         random_state=args.seed,
         params=_method_params(args.param),
         reader_options=reader_options,
+        layer_level=args.level if writer.format in ("GeoPackage", "GeoJSON", "FlatGeobuf") else None,
     )
     try:
         job.check()

@@ -44,9 +44,13 @@ class Segmentation:
             a.setflags(write=False)
         return cls(mesh, *arrs, method=method, params=dict(params or {}))
 
-    # -- pickling (process pools, Dask): the fields; the cached tables are recomputed --
+    # -- pickling (process pools, Dask): the fields and what writers derived ahead
+    # (``derive``); the cached tables are recomputed --
     def __getstate__(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        state = {f.name: getattr(self, f.name) for f in fields(self)}
+        if self.__dict__.get("_derived"):
+            state["_derived"] = self.__dict__["_derived"]
+        return state
 
     def __setstate__(self, state: dict) -> None:
         """Restore the fields with the arrays read-only, as ``build`` makes them."""
@@ -54,6 +58,17 @@ class Segmentation:
             state[name].setflags(write=False)
         for name, value in state.items():
             object.__setattr__(self, name, value)
+
+    def derive(self, key, value) -> None:
+        """Keep ``value``, something a writer derives from this result (``key``: the
+        writer's, e.g. the GIS layer's features of this building at one level), with
+        the result: it is pickled along, so a pool's worker derives it where the result
+        is made and the parent only writes it."""
+        self.__dict__.setdefault("_derived", {})[key] = value
+
+    def derived(self, key):
+        """The value ``derive`` kept under ``key``, or None."""
+        return self.__dict__.get("_derived", {}).get(key)
 
     @property
     def building_id(self) -> str:

@@ -101,6 +101,29 @@ def test_cli_jobs_output_equals_jobs_1(data_dir, tmp_path):
     assert all(g.equals_exact(h, 1e-9) for g, h in zip(a.geometry, b.geometry))
 
 
+@pytest.mark.parametrize("level", ["segment", "polygon", "face"])
+def test_layer_prepared_in_a_worker_equals_the_layer_made_in_the_parent(data_dir, level):
+    """A pool's workers make each building's features (``Job.layer_level``,
+    ``prepare_layer``) and the parent only transforms them: after pickling, the layer
+    equals the one made from scratch, in the input CRS and in WGS 84 (the azimuths
+    are turned in the parent)."""
+    from citymesh_seg.io.vector import to_geodataframe
+    from citymesh_seg.io.vector_columns import prepare_layer
+
+    segs = [r for c in batch.run([str(data_dir / NRW)], batch.Job(method="kmeans++")) for r in c.results][:30]
+    shipped = pickle.loads(pickle.dumps(segs))
+    for s in shipped:
+        prepare_layer(s, level)
+    shipped = pickle.loads(pickle.dumps(shipped))
+    assert all(s.derived(("layer", level)) is not None for s in shipped)
+    for to_crs in (None, "EPSG:4326"):
+        a, b = to_geodataframe(segs, level=level, to_crs=to_crs), to_geodataframe(shipped, level=level, to_crs=to_crs)
+        assert len(a) > 30 and a.drop(columns="geometry").equals(b.drop(columns="geometry"))
+        assert all(g.equals_exact(h, 0) for g, h in zip(a.geometry, b.geometry, strict=True))
+    with pytest.raises(ValueError, match="layer_level"):
+        batch.Job(layer_level="segments").check()
+
+
 def test_failures_are_recorded_per_file_and_building(sample_dir, tmp_path):
     bad = tmp_path / "broken.gml"
     bad.write_text("<core:CityModel xmlns:core='http://www.opengis.net/citygml/2.0'><oops></core:CityModel>")

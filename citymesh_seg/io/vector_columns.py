@@ -73,12 +73,33 @@ def _building(seg, level, dst):
     """Columns (dict of (F,) arrays, z_min/z_max missing) and geometry of one building.
 
     The figures of the features: ``seg.parts`` (segment level) or ``seg.figures_of``
-    the polygon pieces / faces.
+    the polygon pieces / faces; what does not depend on the output CRS ``dst``
+    (everything but the azimuth) comes from ``layer_parts``.
 
     Geometry: points (N, 3) of all open rings back to back (local coordinates),
     ring sizes (R,), number of rings of each polygon part (P,) and number of parts
     of each feature (F,).
     """
+    cols, center, azimuth, geometry = layer_parts(seg, level)
+    cols = dict(cols, azimuth=_azimuth_in(dst, seg.mesh, center, azimuth))
+    return cols, geometry
+
+
+def layer_parts(seg, level):
+    """The part of ``_building`` that does not depend on the output CRS: columns but
+    the azimuth, the features' centres (F, 3) and grid azimuths (F,), and the
+    geometry; from ``prepare_layer`` when it was done for ``level``, else made now."""
+    got = seg.derived(("layer", level))
+    return got if got is not None else _layer_parts(seg, level)
+
+
+def prepare_layer(seg, level) -> None:
+    """Make ``layer_parts(seg, level)`` now and keep it with ``seg`` (``Segmentation.derive``):
+    a pool's worker does this, so that the parent only transforms and writes."""
+    seg.derive(("layer", level), _layer_parts(seg, level))
+
+
+def _layer_parts(seg, level):
     mesh = seg.mesh
     m = mesh.n_faces
     names, ci = np.unique(seg.classes, return_inverse=True)
@@ -138,14 +159,13 @@ def _building(seg, level, dst):
         "confidence": fig["confidence"],
         "area": fig["area"],
         "slope": fig["slope"],
-        "azimuth": _azimuth_in(dst, mesh, fig["center"], fig["azimuth"]),
         "method": np.full(n, seg.method or "", dtype=object),
         "type": np.full(n, at.get("type"), dtype=object),
         "parent_id": np.full(n, at.get("parent"), dtype=object),
         "lod": np.full(n, None if lod is None else str(lod), dtype=object),
         "polygon_id": poly_id,
     }
-    return cols, (pts, ring_sizes, part_rings, feat_parts)
+    return cols, fig["center"], fig["azimuth"], (pts, ring_sizes, part_rings, feat_parts)
 
 
 def _kind(v):
