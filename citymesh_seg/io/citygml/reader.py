@@ -57,6 +57,7 @@ from ..xmlsafe import (
 )
 from .attributes import _object_attributes
 from .elements import (
+    GML_IDS,
     INTERIOR,
     OWNERS,
     SOLIDS,
@@ -78,6 +79,24 @@ log = logging.getLogger("citymesh_seg.io.citygml")
 
 _VERSION_NS = re.compile(r"http://www\.opengis\.net/citygml/(?:[a-z]+/)?(\d\.\d)")
 _LOD_PROP = re.compile(r"^lod([0-4])(Solid|MultiSolid|MultiSurface|Geometry|FootPrint|RoofEdge|CompositeSurface)$")
+
+
+# The element walks of ``_read_building`` as compiled XPath (node sets come in
+# document order, so the order is that of ``el.iter()``): lxml walks the tree in C
+# and Python sees only the elements that matter, not every ring and posList.
+_XNS = {"g1": GML_IDS[0][1:].split("}")[0], "g2": GML_IDS[1][1:].split("}")[0], "xl": XLINK_HREF[1:].split("}")[0]}
+#: elements with a gml:id (GML 3.1 or 3.2)
+_WITH_ID = etree.XPath("descendant-or-self::*[@g1:id or @g2:id]", namespaces=_XNS)
+#: candidates for a ``lodN...`` geometry property (``_LOD_PROP`` decides)
+_LOD_NAMED = etree.XPath("descendant-or-self::*[starts-with(local-name(), 'lod')]")
+#: polygon-like elements (``SURFACES``) and childless xlinks (``len(e) == 0``: no
+#: element, comment or processing-instruction child)
+_SURFACE_OR_LINK = etree.XPath(
+    "descendant-or-self::*["
+    + " or ".join(f"local-name() = '{n}'" for n in sorted(SURFACES))
+    + " or (@xl:href and not(*|comment()|processing-instruction()))]",
+    namespaces=_XNS,
+)
 
 
 @register_reader("CityGML", ".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz")
@@ -266,14 +285,12 @@ class _Geom:
 def _read_building(st: _File, bldg):
     """All meshes (the building's own and one per BuildingPart) of one Building element."""
     ids = {}
-    for e in bldg.iter():
-        gid = _gml_id(e) if isinstance(e.tag, str) else None
-        if gid is not None:
-            ids[gid] = e
+    for e in _WITH_ID(bldg):
+        ids[_gml_id(e)] = e
     first_owner: dict = {}  # polygon element -> owner of the first geometry that reaches it
     order: dict = {}  # polygon element -> rank of its first reach (file order)
     geoms: dict = {}  # owner -> [_Geom]
-    for prop in bldg.iter():
+    for prop in _LOD_NAMED(bldg):
         m = _LOD_PROP.match(_local(prop.tag))
         if not m:
             continue
@@ -373,7 +390,7 @@ def _surfaces(st: _File, prop, ids):
     seen = set()
     while stack:
         el = stack.pop()
-        for e in el.iter():
+        for e in _SURFACE_OR_LINK(el):
             name = _local(e.tag)
             if name in SURFACES:
                 yield e
