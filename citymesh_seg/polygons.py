@@ -146,17 +146,21 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndar
         h ^= h >> np.uint64(29)
         h *= np.uint64(0xBF58476D1CE4E5B9)
         h ^= h >> np.uint64(32)
-    hsum = np.zeros(n, dtype=np.uint64)
-    np.add.at(hsum, point_poly, h)
-    hxor = np.zeros(n, dtype=np.uint64)
-    np.bitwise_xor.at(hxor, point_poly, h)
     count = np.bincount(point_poly, minlength=n)
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    # sum and xor per polygon over its run of points (point_poly is non-decreasing):
+    # reduceat, wrapping like add.at / bitwise_xor.at, without their per-element cost
+    hsum, hxor = np.zeros(n, dtype=np.uint64), np.zeros(n, dtype=np.uint64)
+    ne = np.flatnonzero(count)
+    if len(ne):
+        with np.errstate(over="ignore"):
+            hsum[ne] = np.add.reduceat(h, starts[ne])
+        hxor[ne] = np.bitwise_xor.reduceat(h, starts[ne])
     keys = np.stack([hsum, hxor, count.astype(np.uint64)], axis=1)
     _, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     if (cnt == 1).all():
         return out
-    starts = np.r_[0, np.cumsum(count)[:-1]]
     for g in np.flatnonzero(cnt > 1):  # only polygons that collide (rare): exact check
         classes: list[tuple[np.ndarray, list]] = []  # (sorted points, members) of equal polygons
         for j in np.flatnonzero(inv == g):
@@ -174,6 +178,20 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndar
                 if j != keep:
                     out[j] = keep
     return out
+
+
+def _quad_turn(uv: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """For quads of ``uv`` (N, 2) starting at ``start`` (k,): +1 when strictly convex
+    counter-clockwise, -1 when strictly convex clockwise, 0 otherwise (a reflex or
+    nearly collinear corner: relative to the quad's size, 1e-9)."""
+    if not len(start):
+        return np.zeros(0, np.int64)
+    q = uv[start[:, None] + np.arange(4)]  # (k, 4, 2)
+    e = np.roll(q, -1, axis=1) - q
+    f = np.roll(e, -1, axis=1)
+    z = e[..., 0] * f[..., 1] - e[..., 1] * f[..., 0]  # (k, 4) turn at each corner
+    eps = 1e-9 * (np.ptp(q, axis=1) ** 2).sum(axis=1)
+    return np.where((z > eps[:, None]).all(axis=1), 1, np.where((z < -eps[:, None]).all(axis=1), -1, 0))
 
 
 def triangulate(polygons: list[SourcePolygon], tol: float):
@@ -239,34 +257,52 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     poly_ring_end = np.r_[ext_idx[1:], len(rings)]
     q = np.round(pts / tol).astype(np.int64)
     dup_of = _duplicates(q, rp, len(cand), [polygons[i] for i in cand])
-    tri_chunks, tri_poly, kept = [], [], []
-    for j, i in enumerate(cand):
-        if not area[j] > area_tol[j]:
-            skipped.append((i, f"zero area ({area[j]:.3g})"))
-            continue
-        if dup_of[j] >= 0:
-            o = cand[dup_of[j]]
-            skipped.append(
-                (i, f"duplicate of polygon {polygons[o].id or o} (the same points: a double-sided or repeated face)")
-            )
-            continue
+    first_size = sizes[poly_first_ring]
+    one_ring = (poly_ring_end - poly_first_ring) == 1
+    p0 = ring_start[poly_first_ring]
+    ok = area > area_tol  # (NaN areas fail too)
+    for j in np.flatnonzero(~ok):
+        skipped.append((cand[j], f"zero area ({area[j]:.3g})"))
+    for j in np.flatnonzero(ok & (dup_of >= 0)):
+        o = cand[dup_of[j]]
+        skipped.append(
+            (cand[j], f"duplicate of polygon {polygons[o].id or o} (the same points: a double-sided or repeated face)")
+        )
+    ok &= dup_of < 0
+    # triangles and strictly convex quads (most walls) without a call each: earcut gives a
+    # convex quad (0 1 2 3) the triangles (2 3 0)(2 0 1) counter-clockwise, (1 0 3)(1 3 2)
+    # clockwise; anything else (holes, more points, collinear or reflex corners) goes to it
+    tri1 = ok & one_ring & (first_size == 3)
+    quad = ok & one_ring & (first_size == 4)
+    turn = _quad_turn(uv, p0[quad])
+    ccw, cw = np.flatnonzero(quad)[turn > 0], np.flatnonzero(quad)[turn < 0]
+    quad[:] = False
+    quad[ccw] = quad[cw] = True
+    t_poly = [np.flatnonzero(tri1), np.repeat(ccw, 2), np.repeat(cw, 2)]
+    t_idx = [
+        p0[tri1][:, None] + [0, 1, 2],
+        (p0[ccw][:, None] + [2, 3, 0, 2, 0, 1]).reshape(-1, 3),
+        (p0[cw][:, None] + [1, 0, 3, 1, 3, 2]).reshape(-1, 3),
+    ]
+    for j in np.flatnonzero(ok & ~tri1 & ~quad):
         r0, r1 = poly_first_ring[j], poly_ring_end[j]
-        p0 = ring_start[r0]
         p1 = ring_start[r1] if r1 < len(rings) else len(pts)
-        ends = (ring_start[r0:r1] - p0 + sizes[r0:r1]).astype(np.uint32)
-        if r1 - r0 == 1 and sizes[r0] == 3:
-            t = np.array([0, 1, 2], dtype=np.int64)
-        else:
-            t = _triangulate_2d(uv[p0:p1], ends)
+        ends = (ring_start[r0:r1] - p0[j] + sizes[r0:r1]).astype(np.uint32)
+        t = _triangulate_2d(uv[p0[j] : p1], ends)
         if len(t) == 0:
-            skipped.append((i, "triangulation failed (self-intersecting or collinear ring)"))
+            skipped.append((cand[j], "triangulation failed (self-intersecting or collinear ring)"))
             continue
-        tri_chunks.append(t.reshape(-1, 3) + p0)
-        tri_poly.append(np.full(len(t) // 3, len(kept), dtype=np.int64))
-        kept.append(i)
+        t_idx.append(t.reshape(-1, 3) + p0[j])
+        t_poly.append(np.full(len(t) // 3, j, dtype=np.int64))
+    t_poly = np.concatenate(t_poly).astype(np.int64)
+    order = np.argsort(t_poly, kind="stable")  # polygon order, each polygon's triangles in their order
+    t_poly = t_poly[order]
+    made = np.unique(t_poly)
+    kept = [cand[j] for j in made]
     if not kept:
         return (np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), [], sorted(skipped))
-    tri = np.concatenate(tri_chunks)
+    tri = np.concatenate(t_idx).astype(np.int64)[order]
+    tri_poly = [np.searchsorted(made, t_poly)]
     # merge coincident points: quantize to the tolerance grid (q above)
     _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
     vertices = pts[first]
