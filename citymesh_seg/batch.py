@@ -8,7 +8,8 @@ the recorded :class:`Failure` of its buildings). Nothing needs the whole run in
 memory: :func:`run` yields the chunks' results in input order, and a caller
 writes them as they come.
 
-``jobs=1`` runs every chunk in this process. ``jobs=N`` runs them in a pool of N
+``jobs=1`` runs every chunk in this process (with one BLAS thread too, as a
+worker has). ``jobs=N`` runs them in a pool of N
 worker processes (``multiprocessing``, started with *forkserver* so that a
 threaded parent, QGIS or Dask, is never forked). What every chunk does (the
 :class:`Job`: method, parameters, reader options) is sent once per worker by
@@ -356,7 +357,8 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
                 return progress is None or progress(min(_lo + _span * float(fraction), 1.0), message)
 
             report(progress, lo, f"reading {os.path.basename(c.path)}")
-            res = run_chunk(c, job, sub if progress is not None else None, first=n)
+            with _one_blas_thread():  # as in a worker: results do not depend on --jobs
+                res = run_chunk(c, job, sub if progress is not None else None, first=n)
             done += c.nbytes
             n += res.n_buildings
             yield res
@@ -379,6 +381,15 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
         raise
     finally:
         pool.join()
+
+
+def _one_blas_thread():
+    """BLAS / OpenMP limited to one thread for a chunk run in this process, as in the
+    pool's workers and the Dask tasks: the same libraries with the same thread count
+    give the same floating-point results, whatever ``--jobs`` is."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
 
 
 def _mp_context():
@@ -473,9 +484,7 @@ def run_chunk_to_part(chunk: Chunk, job: Job, parts_dir) -> dict:
     a small summary: ``{"index", "part", "buildings", "failures", "seconds"}``."""
     import pickle
 
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1):
+    with _one_blas_thread():
         res = run_chunk(chunk, job)
     path = _part_path(parts_dir, chunk)
     tmp = f"{path}.{os.getpid()}.tmp"
