@@ -77,6 +77,23 @@ def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return adjacent_pairs(*edge_face_incidence(faces))
 
 
+def face_adjacency_many(faces: list) -> list:
+    """:func:`face_adjacency` of many small meshes in one call: ``faces`` a list of
+    (m_i, 3) arrays, each indexing its own vertices; returns ``(pairs, shared_edge)``
+    per mesh, equal to one call each. The meshes go back to back (vertex and face
+    indices shifted), so pairs never join two meshes and come out grouped by mesh
+    in each mesh's own order."""
+    if not faces:
+        return []
+    nf = np.array([len(f) for f in faces], np.int64)
+    nv = np.array([int(np.max(f)) + 1 if len(f) else 0 for f in faces], np.int64)
+    v0, f0 = np.r_[0, np.cumsum(nv)[:-1]], np.r_[0, np.cumsum(nf)]
+    allf = np.concatenate([np.asarray(f, np.int64).reshape(-1, 3) + v for f, v in zip(faces, v0)])
+    pairs, shared = face_adjacency(allf)
+    cut = np.searchsorted(pairs[:, 0], f0)
+    return [(pairs[a:b] - f0[i], shared[a:b] - v0[i]) for i, (a, b) in enumerate(zip(cut[:-1], cut[1:]))]
+
+
 def adjacent_pairs(edges: np.ndarray, edge_of_corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`face_adjacency` from the output of :func:`edge_face_incidence` (when it is at hand).
 

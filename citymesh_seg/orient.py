@@ -169,15 +169,26 @@ def orient_many(vertices: list, faces: list, areas: list) -> list:
 
 
 def orient_meshes(meshes) -> None:
-    """Cache ``face_flip`` on each BuildingMesh of ``meshes`` from one ``orient_many``
-    call (meshes whose flips are cached already are left as they are); ``batch``
-    does this for a chunk's buildings before segmenting them one by one."""
+    """Cache ``face_flip`` and the face adjacency on each BuildingMesh of ``meshes``
+    from one ``orient_many`` and one ``features.face_adjacency_many`` call (meshes
+    whose caches are filled already are left as they are); ``batch`` does this for
+    a chunk's buildings before segmenting them one by one (``classify`` and the
+    segmenters read both)."""
+    from .features import face_adjacency_many
+
     todo = [m for m in meshes if "face_flip" not in vars(m)]
     flips = orient_many([m.vertices for m in todo], [m.faces for m in todo], [m.face_areas for m in todo])
     for m, flip in zip(todo, flips):
-        flip = np.array(flip, bool)
-        flip.setflags(write=False)
-        vars(m)["face_flip"] = flip  # the cached_property's slot, as BuildingMesh.face_flip fills it
+        vars(m)["face_flip"] = _read_only(flip.astype(bool))  # the cached_property's slot
+    todo = [m for m in meshes if "_adjacency" not in vars(m)]
+    for m, (pairs, edges) in zip(todo, face_adjacency_many([m.faces for m in todo])):
+        vars(m)["_adjacency"] = (_read_only(pairs), _read_only(edges))  # BuildingMesh._adjacency's slot
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
 
 
 def _closed_units(f: np.ndarray, unit: np.ndarray, nunits: int) -> np.ndarray:

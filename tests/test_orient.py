@@ -66,8 +66,8 @@ def test_berlin_every_closed_building_has_positive_volume(data_dir):
 
 
 def test_many_meshes_in_one_call_flip_as_one_call_each(data_dir):
-    """``orient_meshes`` (one ``orient`` over many buildings back to back) gives every
-    mesh the flips of its own ``orient`` call: Berlin's closed solids, the CityEngine Collada
+    """``orient_meshes`` (one ``orient`` and one face adjacency over many buildings back
+    to back) gives every mesh the flips and adjacency of its own calls: Berlin's closed solids, the CityEngine Collada
     city of 686 soups with flipped and double-sided faces, and the sample houses with
     faces flipped on purpose (1 700 faces flipped in all, so the test can fail)."""
     from citymesh_seg.orient import orient_meshes
@@ -76,11 +76,16 @@ def test_many_meshes_in_one_call_flip_as_one_call_each(data_dir):
         *cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"),
         *cms.read(data_dir / "collada/cityengine/virtualCity.dae"),
     ]
+    from citymesh_seg.features import face_adjacency
+
     own = [orient(m.vertices, m.faces, m.face_areas) for m in meshes]
+    adj = [face_adjacency(m.faces) for m in meshes]
     assert sum(int(f.sum()) for f in own) > 1700
     orient_meshes(meshes)
-    for m, f in zip(meshes, own, strict=True):
+    for m, f, (pairs, edges) in zip(meshes, own, adj, strict=True):
         assert np.array_equal(m.face_flip, f) and not m.face_flip.flags.writeable
+        assert np.array_equal(m.face_adjacency, pairs) and np.array_equal(m.face_adjacency_edges, edges)
+        assert not m.face_adjacency.flags.writeable
     np.testing.assert_array_equal(
         meshes[5].outward_normals, oriented_normals(meshes[5].vertices, meshes[5].faces, own[5])
     )
