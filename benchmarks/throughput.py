@@ -11,13 +11,16 @@ ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
 ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs.
 Times are the best of ``--repeat`` runs, after one untimed run per method in this
 process (the package imports its libraries on first use; the pool's workers do
-pay their imports, as in a real run).
+pay their imports, as in a real run). The last three columns time the
+``citymesh-seg segment`` command itself in a new process (interpreter start and
+imports included, in the parent and in the workers): what a user waits for.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -59,6 +62,15 @@ def end_to_end(path, method, jobs, out) -> int:
     return n
 
 
+def command(path, method, jobs, out) -> None:
+    """The ``citymesh-seg segment`` command itself, in a new process: wall time includes
+    the interpreter's start and the imports, in the parent and in the pool's workers."""
+    cli = Path(sys.executable).with_name("citymesh-seg")
+    run = [str(cli)] if cli.exists() else [sys.executable, "-m", "citymesh_seg.cli"]
+    args = ["segment", str(path), "-o", str(out), "--method", method, "--jobs", str(jobs)]
+    subprocess.run(run + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mb", type=float, default=20.0, help="size of the synthetic file")
@@ -73,21 +85,23 @@ def main():
             end_to_end(BERLIN, method, 1, Path(tmp) / "warm-up.gpkg")
         print(
             f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
-            f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8}"
+            f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8} {'CLI s':>7} {'ratio':>6} {'speed-up':>8}"
         )
         for path, label in files:
             t_xml, _ = best(lambda p=path: etree.parse(str(p)), a.repeat)
             mb = os.path.getsize(path) / 1e6
             for method in a.methods.split(","):
-                t1 = None
+                t1 = c1 = None
                 for jobs in (1, 2):
                     out = Path(tmp) / f"o{jobs}.gpkg"
                     t, n = best(lambda p=path, m=method, j=jobs, o=out: end_to_end(p, m, j, o), a.repeat)
-                    t1 = t if jobs == 1 else t1
+                    c, _ = best(lambda p=path, m=method, j=jobs, o=out: command(p, m, j, o), a.repeat)
+                    t1, c1 = (t, c) if jobs == 1 else (t1, c1)
                     up = f"{t1 / t:8.2f}" if jobs == 2 else f"{'':>8}"
+                    cup = f"{c1 / c:8.2f}" if jobs == 2 else f"{'':>8}"
                     print(
                         f"{label:<26} {mb:6.1f} {n:6d} {method:<9} {jobs:4d} {t:7.2f} {n / t:7.1f} "
-                        f"{t_xml:7.3f} {t / t_xml:6.1f} {up}",
+                        f"{t_xml:7.3f} {t / t_xml:6.1f} {up} {c:7.2f} {c / t_xml:6.1f} {cup}",
                         flush=True,
                     )
 
