@@ -226,10 +226,12 @@ GROUP_MESHES, GROUP_FACES = 32, 50_000
 
 def _oriented_groups(stream):
     """``(mesh, bytes read when it was read)`` for the meshes of a reader stream, in
-    order, with ``face_flip`` cached by one ``orient_meshes`` call per group of
-    buildings (most buildings have a few hundred faces, where a call per building is
-    nearly all overhead). The bytes (``meta["bytes_read"]``, 0 when the reader does
-    not tell) are the building's own, not the read-ahead's."""
+    order, with ``face_flip``, the adjacency and the face classes cached by one
+    ``orient_meshes`` and one ``cache_face_classes`` call per group of buildings
+    (most buildings have a few hundred faces, where a call per building is nearly
+    all overhead). The bytes (``meta["bytes_read"]``, 0 when the reader does not
+    tell) are the building's own, not the read-ahead's."""
+    from .classify import cache_face_classes
     from .orient import orient_meshes
 
     group, faces = [], 0
@@ -237,11 +239,17 @@ def _oriented_groups(stream):
         group.append((mesh, stream.meta.get("bytes_read", 0)))
         faces += mesh.n_faces
         if len(group) >= GROUP_MESHES or faces >= GROUP_FACES:
-            orient_meshes([m for m, _ in group])
+            _prepare([m for m, _ in group], orient_meshes, cache_face_classes)
             yield from group
             group, faces = [], 0
-    orient_meshes([m for m, _ in group])
+    _prepare([m for m, _ in group], orient_meshes, cache_face_classes)
     yield from group
+
+
+def _prepare(meshes, *steps) -> None:
+    """Run each grouped step (``orient_meshes``, ``cache_face_classes``) on ``meshes``."""
+    for step in steps:
+        step(meshes)
 
 
 def _sub(progress, at: float, building_id):

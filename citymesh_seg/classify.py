@@ -31,6 +31,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .classes import SurfaceClass
+from .features import ranges
 from .figures import vote
 from .mesh import BuildingMesh
 from .result import Segmentation
@@ -41,31 +42,44 @@ CEILING = SurfaceClass.OUTER_CEILING  # overhangs, eaves, passage ceilings (not 
 CLASSES = (ROOF, WALL, GROUND, CEILING, SurfaceClass.OUTER_FLOOR, SurfaceClass.CLOSURE)
 
 
-def _rays_hit_below(vertices, faces, normals, queries, eps):
+#: (query, target) pairs tested at once by ``_rays_hit_below``
+RAY_PAIRS = 4_000_000
+
+
+def _rays_hit_below(vertices, faces, normals, queries, eps, group=None):
     """For each query face, does a vertical ray down from its centroid hit another face?
 
-    Vectorized in chunks with an xy bounding-box prefilter; vertical faces (zero
-    xy area) are not targets. Returns (q,) bool.
+    ``group`` (m,) int64, non-decreasing: the building of each face when several are
+    back to back (a ray only meets its own building's faces); ``eps`` a scalar or
+    (q,) per query. Vectorized over (query, target) pairs of one building, in
+    chunks, with an xy bounding-box prefilter; vertical faces (zero xy area) are not
+    targets. Returns (q,) bool.
     """
     tri = vertices[faces]  # (m, 3, 3)
+    group = np.zeros(len(faces), np.int64) if group is None else group
     targets = np.flatnonzero(np.abs(normals[:, 2]) > 1e-6)
     t = tri[targets]
     lo, hi = t[:, :, :2].min(axis=1), t[:, :, :2].max(axis=1)
+    ng = int(group[-1]) + 1 if len(group) else 0
+    t_count = np.bincount(group[targets], minlength=ng)
+    t_start = np.r_[0, np.cumsum(t_count)[:-1]]
     c = tri[queries].mean(axis=1)
+    qg = group[queries]
+    per_q = t_count[qg]
+    z_top = c[:, 2] - np.broadcast_to(eps, (len(queries),))
     hit = np.zeros(len(queries), bool)
-    chunk = max(1, 4_000_000 // max(len(targets), 1))
-    for s in range(0, len(queries), chunk):
-        cq = c[s : s + chunk]
-        inside = (
-            (cq[:, None, 0] >= lo[None, :, 0])
-            & (cq[:, None, 0] <= hi[None, :, 0])
-            & (cq[:, None, 1] >= lo[None, :, 1])
-            & (cq[:, None, 1] <= hi[None, :, 1])
-        )
-        qi, ti = np.nonzero(inside)
+    upto = np.cumsum(per_q)
+    s = 0
+    while s < len(queries):
+        e = max(s + 1, int(np.searchsorted(upto, (upto[s - 1] if s else 0) + RAY_PAIRS, side="right")))
+        qi = np.repeat(np.arange(s, e), per_q[s:e])
+        ti = ranges(t_start[qg[s:e]], per_q[s:e])
+        p = c[qi, :2]
+        inside = (p[:, 0] >= lo[ti, 0]) & (p[:, 0] <= hi[ti, 0]) & (p[:, 1] >= lo[ti, 1]) & (p[:, 1] <= hi[ti, 1])
+        qi, ti, p = qi[inside], ti[inside], p[inside]
+        s = e
         if not len(qi):
             continue
-        p = cq[qi, :2]
         a, b, d = t[ti, 0], t[ti, 1], t[ti, 2]
         v0, v1, v2 = b[:, :2] - a[:, :2], d[:, :2] - a[:, :2], p - a[:, :2]
         den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
@@ -77,8 +91,8 @@ def _rays_hit_below(vertices, faces, normals, queries, eps):
         tol = -1e-9
         in_tri = ok & (u >= tol) & (v >= tol) & (w >= tol)
         z = w * a[:, 2] + u * b[:, 2] + v * d[:, 2]
-        below = in_tri & (z < cq[qi, 2] - eps)
-        hit[s + np.unique(qi[below])] = True
+        below = in_tri & (z < z_top[qi])
+        hit[np.unique(qi[below])] = True
     return hit
 
 
@@ -88,29 +102,63 @@ def face_classes(
     """Class and confidence of every face.
 
     Returns classes (m,) str, confidence (m,) float64 in [0, 1], normals (m, 3)
-    oriented outward.
+    oriented outward. With the mesh's own normals, a result ``cache_face_classes``
+    made for the same ``wall_angle`` and ``clearance`` is used.
     """
-    v, f = mesh.vertices, mesh.faces
     if normals is None:
         normals = mesh.outward_normals  # the orientation repair, cached on the mesh
+        got = vars(mesh).get("_face_classes", {}).get((wall_angle, clearance))
+        if got is not None:
+            return got[0], got[1], normals
+    cls, conf = _classes([mesh], [normals], wall_angle, clearance)[0]
+    return cls, conf, normals
+
+
+def cache_face_classes(meshes, wall_angle: float = 10.0, clearance: float = 1.8) -> None:
+    """``face_classes`` of many small meshes in one pass (faces back to back, each
+    mesh its own building), cached on each mesh for these parameters: the same
+    classes and confidences as one call each, without the per-call overhead
+    (``batch`` does this for a chunk's buildings, after ``orient_meshes``)."""
+    todo = [m for m in meshes if m.n_faces and (wall_angle, clearance) not in vars(m).get("_face_classes", {})]
+    for m, (cls, conf) in zip(todo, _classes(todo, [m.outward_normals for m in todo], wall_angle, clearance)):
+        cls.setflags(write=False)
+        conf.setflags(write=False)
+        vars(m).setdefault("_face_classes", {})[(wall_angle, clearance)] = (cls, conf)
+
+
+def _classes(meshes, normals, wall_angle, clearance):
+    """[(classes (m_i,) str, confidence (m_i,))] of ``meshes`` with outward ``normals``
+    (m_i, 3), computed for all of them at once (the rules of the module docstring)."""
+    if not meshes:
+        return []
+    nf = np.array([m.n_faces for m in meshes], np.int64)
+    nv = np.array([m.n_vertices for m in meshes], np.int64)
+    v0, f0 = np.r_[0, np.cumsum(nv)[:-1]], np.r_[0, np.cumsum(nf)[:-1]]
+    v = np.concatenate([m.vertices for m in meshes])
+    f = np.concatenate([m.faces + o for m, o in zip(meshes, v0)])
+    group = np.repeat(np.arange(len(meshes)), nf)
+    normals = np.concatenate(normals)
     phi = np.degrees(np.arcsin(np.clip(normals[:, 2], -1, 1)))
     cls = np.full(len(f), WALL, dtype=object)
     cls[phi >= wall_angle] = ROOF
     down = np.flatnonzero(phi <= -wall_angle)
     if len(down):
-        zmin = v[:, 2].min()
-        extent = float(np.ptp(v, axis=0).max()) if len(v) else 1.0
-        eps = max(1e-3 * extent, 1e-6)
-        below = _rays_hit_below(v, f, normals, down, eps)
+        has_v = nv > 0
+        zmin, extent = np.zeros(len(meshes)), np.ones(len(meshes))
+        if has_v.any():
+            vlo, vhi = np.minimum.reduceat(v, v0[has_v]), np.maximum.reduceat(v, v0[has_v])
+            zmin[has_v], extent[has_v] = vlo[:, 2], (vhi - vlo).max(axis=1)
+        eps = np.maximum(1e-3 * extent, 1e-6)
+        below = _rays_hit_below(v, f, normals, down, eps[group[down]], group)
         # faces sharing an edge with a down-facing face that reach far below it
-        pairs = mesh.face_adjacency
+        pairs = np.concatenate([m.face_adjacency + o for m, o in zip(meshes, f0)])
         fz = v[f][:, :, 2]
         zc = fz.mean(axis=1)
         reach = np.full(len(f), np.inf)
         lowest = fz.min(axis=1)
         for a, b in ((0, 1), (1, 0)):
             np.minimum.at(reach, pairs[:, a], lowest[pairs[:, b]])
-        deep = (zc - reach > clearance) & (zc - zmin > clearance)
+        deep = (zc - reach > clearance) & (zc - zmin[group] > clearance)
         # a connected region of down-facing faces (one ceiling strip, one ground
         # plate) is decided as a whole: ceiling when any of its faces is
         is_down = np.zeros(len(f), bool)
@@ -124,14 +172,18 @@ def face_classes(
         cls[down] = np.where(region_up[region[down]], CEILING, GROUND)
     margin = np.minimum(np.abs(phi - wall_angle), np.abs(phi + wall_angle))
     conf = np.clip(margin / wall_angle, 0.0, 1.0)
-    cls = cls.astype(str)
-    # zero-area slivers have no normal: they take their source polygon's class
-    degenerate = ~np.any(normals, axis=1)
-    if degenerate.any():
-        poly_cls, _ = vote(mesh.face_polygon, cls, mesh.face_areas)
-        cls[degenerate] = poly_cls[degenerate]
-        conf[degenerate] = 0.0
-    return cls, conf, normals
+    out = []
+    for i, m in enumerate(meshes):  # str per mesh: the dtype of a call for that mesh alone
+        c, k = cls[f0[i] : f0[i] + nf[i]].astype(str), conf[f0[i] : f0[i] + nf[i]]
+        # zero-area slivers have no normal: they take their source polygon's class
+        degenerate = ~np.any(normals[f0[i] : f0[i] + nf[i]], axis=1)
+        if degenerate.any():
+            poly_cls, _ = vote(m.face_polygon, c, m.face_areas)
+            k = k.copy()
+            c[degenerate] = poly_cls[degenerate]
+            k[degenerate] = 0.0
+        out.append((c, k))
+    return out
 
 
 def classify(

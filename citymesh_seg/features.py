@@ -40,6 +40,16 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(c, n, out=np.zeros_like(c), where=n > 0)
 
 
+def ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(s, s + l) for s, l in zip(starts, lengths)])``, vectorized (int64)."""
+    lengths = np.asarray(lengths, np.int64)
+    if not len(lengths):
+        return np.zeros(0, np.int64)
+    return np.repeat(np.asarray(starts, np.int64) - np.r_[0, np.cumsum(lengths)[:-1]], lengths) + np.arange(
+        int(lengths.sum())
+    )
+
+
 def face_centroids(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Triangle centroids, (m, 3) float64."""
     return vertices[faces].mean(axis=1)

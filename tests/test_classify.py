@@ -142,3 +142,32 @@ def test_vote_is_area_weighted():
     classes = np.array(["A", "B", "B", "A"])
     cls, share = vote(labels, classes, np.array([10.0, 1.0, 1.0, 1.0]))
     assert cls.tolist() == ["A", "A", "A", "A"] and share[0] == pytest.approx(10 / 12)
+
+
+def test_classes_of_many_buildings_at_once_equal_one_call_each(data_dir, sample_dir):
+    """``cache_face_classes`` (the rays, regions and votes of 32 buildings back to back,
+    as ``batch`` runs them) gives each building the classes, confidences and dtype of
+    its own ``face_classes`` call: the sample houses (ceilings of the overhang and the
+    passage), Berlin and the CityEngine soups; a ray never meets another building."""
+    from citymesh_seg.classify import cache_face_classes, face_classes
+    from citymesh_seg.orient import orient_meshes
+
+    paths = [
+        sample_dir / "neighbourhood.gml",
+        data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml",
+        data_dir / "collada/cityengine/virtualCity.dae",
+    ]
+    own = [face_classes(m)[:2] for p in paths for m in cms.read(p)]
+    meshes = [m for p in paths for m in cms.read(p)]
+    for i in range(0, len(meshes), 32):
+        orient_meshes(meshes[i : i + 32])
+        cache_face_classes(meshes[i : i + 32])
+    assert all(len(vars(m)["_face_classes"]) == 1 for m in meshes if m.n_faces)
+    counts = {}
+    for m, (cls, conf) in zip(meshes, own, strict=True):
+        got, got_conf, _ = face_classes(m)
+        assert got.dtype == cls.dtype and np.array_equal(got, cls) and np.array_equal(got_conf, conf)
+        for c in np.unique(cls):
+            counts[c] = counts.get(c, 0) + int((cls == c).sum())
+    assert counts[SurfaceClass.OUTER_CEILING] > 0
+    assert counts["GroundSurface"] > 100 and counts["RoofSurface"] > 100

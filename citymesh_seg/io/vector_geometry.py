@@ -11,15 +11,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-
-def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """``concatenate([arange(s, s + l) for s, l in zip(starts, lengths)])``, vectorized."""
-    lengths = np.asarray(lengths, np.int64)
-    if not len(lengths):
-        return np.zeros(0, np.int64)
-    return np.repeat(np.asarray(starts, np.int64) - np.r_[0, np.cumsum(lengths)[:-1]], lengths) + np.arange(
-        int(lengths.sum())
-    )
+from ..features import ranges as _ranges
 
 
 def _ring_table(mesh, have_polys: bool):
