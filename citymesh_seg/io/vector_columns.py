@@ -51,11 +51,12 @@ def _azimuth_in(dst, mesh, centers, az):
     d = np.stack([np.sin(np.radians(az[ok])), np.cos(np.radians(az[ok])), np.zeros(ok.sum())], axis=1)
     a = georef.transform(centers[ok] + mesh.origin, mesh.crs, dst)
     b = georef.transform(centers[ok] + mesh.origin + d, mesh.crs, dst)
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    if georef.is_geographic(dst):
-        dx = dx * np.cos(np.radians(a[:, 1]))
     out = az.copy()
-    out[ok] = np.degrees(np.arctan2(dx, dy)) % 360.0
+    if georef.is_geographic(dst):  # the geodesic's azimuth on dst's ellipsoid (lon, lat in degrees)
+        fwd, _, _ = georef.horizontal(dst).get_geod().inv(a[:, 0], a[:, 1], b[:, 0], b[:, 1])
+        out[ok] = np.asarray(fwd) % 360.0
+    else:
+        out[ok] = np.degrees(np.arctan2(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])) % 360.0
     return out
 
 

@@ -228,4 +228,6 @@ def test_segment_layer_is_the_segmentations_parts(data_dir):
     gamma = pyproj.Proj(meshes[0].crs).get_factors(lon, lat).meridian_convergence
     turn = (w["azimuth"] - g["azimuth"] + 180) % 360 - 180
     ok = turn.notna()
-    assert ok.sum() > 50 and np.all(np.abs(turn[ok] - gamma[ok]) < 0.1) and np.all(gamma < -1.0)
+    # the geodesic azimuth on the ellipsoid: the convergence to 1e-4° (a planar
+    # lon * cos(lat) approximation was up to 0.07° off)
+    assert ok.sum() > 50 and np.all(np.abs(turn[ok] - gamma[ok]) < 1e-4) and np.all(gamma < -1.0)
