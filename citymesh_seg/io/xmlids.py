@@ -30,17 +30,24 @@ class XmlIds:
 
     def __init__(self, reserved=()):
         self.used: set = set(reserved)
+        self._last: dict = {}  # base id -> its last suffix taken (the ones below are all used)
 
     def reserve(self, *ids) -> None:
         """Mark ids (already valid) as used."""
         self.used.update(ids)
 
     def take(self, s) -> str:
-        """``xml_id(s)``, or with the first suffix ``_2``, ``_3``, ... that is not used yet; now used."""
+        """``xml_id(s)``, or with the first suffix ``_2``, ``_3``, ... that is not used yet; now used.
+
+        The suffixes below the last one taken for the same id are used already and are
+        not tried again, so n copies of one id cost n steps, not n² / 2."""
         base = xml_id(s)
-        t, n = base, 1
+        n = self._last.get(base, 1)
+        t = base if n == 1 else f"{base}_{n}"
         while t in self.used:
             n += 1
             t = f"{base}_{n}"
         self.used.add(t)
+        if n > 1:
+            self._last[base] = n
         return t

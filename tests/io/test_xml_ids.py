@@ -53,6 +53,28 @@ def test_xml_id_rule():
     assert all(NCNAME.match(t) for t in taken)
 
 
+def test_many_copies_of_one_id_are_linear():
+    """20 000 copies of one id get the next suffixes in order, without scanning again the
+    ones below the last taken; a reserved or taken ``a_3`` is still skipped."""
+    ids = XmlIds(["a_3"])
+    assert [ids.take("a") for _ in range(3)] == ["a", "a_2", "a_4"]
+    assert ids.take("a_5") == "a_5" and ids.take("a") == "a_6"
+    tried = []
+    real = ids.used.__class__
+
+    class Counting(real):
+        def __contains__(self, x):
+            tried.append(x)
+            return super().__contains__(x)
+
+    ids.used = Counting(ids.used)
+    taken = [ids.take("a") for _ in range(20_000)]
+    assert taken == [f"a_{k}" for k in range(7, 20_007)]
+    # two tries per copy (the last suffix taken, then the next): linear, where a scan
+    # from _2 each time would try 20 000 * 10 000 names
+    assert len(tried) == 40_000 and len(set(tried)) == 20_001
+
+
 @pytest.mark.parametrize("version", ["2.0", "3.0"])
 def test_citygml_ids_colliding_after_sanitizing(tmp_path, citygml_schemas, version):
     """Buildings (and polygons) whose ids collide once sanitized: valid, every gml:id distinct,
