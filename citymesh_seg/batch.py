@@ -181,7 +181,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
     name = os.path.basename(chunk.path)
     try:
         stream = open_stream(chunk.path, **opts)
-        for i, (mesh, done) in enumerate(_oriented_groups(stream)):
+        for i, (mesh, done) in enumerate(_prepared_groups(stream)):
             out.n_buildings += 1
             frac = min(done / max(chunk.nbytes, 1), 1.0)
             report(progress, frac, f"building {first + i + 1}: {mesh.id} ({name})")
@@ -220,11 +220,11 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
     return out
 
 
-#: buildings oriented together (``orient.orient_meshes``): up to this many, or this many faces
+#: buildings prepared together (``_prepared_groups``): up to this many, or this many faces
 GROUP_MESHES, GROUP_FACES = 32, 50_000
 
 
-def _oriented_groups(stream):
+def _prepared_groups(stream):
     """``(mesh, bytes read when it was read)`` for the meshes of a reader stream, in
     order, with ``face_flip``, the adjacency and the face classes cached by one
     ``orient_meshes`` and one ``cache_face_classes`` call per group of buildings
@@ -239,17 +239,13 @@ def _oriented_groups(stream):
         group.append((mesh, stream.meta.get("bytes_read", 0)))
         faces += mesh.n_faces
         if len(group) >= GROUP_MESHES or faces >= GROUP_FACES:
-            _prepare([m for m, _ in group], orient_meshes, cache_face_classes)
+            orient_meshes([m for m, _ in group])
+            cache_face_classes([m for m, _ in group])
             yield from group
             group, faces = [], 0
-    _prepare([m for m, _ in group], orient_meshes, cache_face_classes)
+    orient_meshes([m for m, _ in group])
+    cache_face_classes([m for m, _ in group])
     yield from group
-
-
-def _prepare(meshes, *steps) -> None:
-    """Run each grouped step (``orient_meshes``, ``cache_face_classes``) on ``meshes``."""
-    for step in steps:
-        step(meshes)
 
 
 def _sub(progress, at: float, building_id):

@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import connected_components
 from .classes import SurfaceClass
 from .features import ranges
 from .figures import vote
-from .mesh import BuildingMesh
+from .mesh import BuildingMesh, _frozen
 from .result import Segmentation
 
 ROOF, WALL, GROUND = SurfaceClass.ROOF, SurfaceClass.WALL, SurfaceClass.GROUND
@@ -121,9 +121,7 @@ def cache_face_classes(meshes, wall_angle: float = 10.0, clearance: float = 1.8)
     (``batch`` does this for a chunk's buildings, after ``orient_meshes``)."""
     todo = [m for m in meshes if m.n_faces and (wall_angle, clearance) not in vars(m).get("_face_classes", {})]
     for m, (cls, conf) in zip(todo, _classes(todo, [m.outward_normals for m in todo], wall_angle, clearance)):
-        cls.setflags(write=False)
-        conf.setflags(write=False)
-        vars(m).setdefault("_face_classes", {})[(wall_angle, clearance)] = (cls, conf)
+        vars(m).setdefault("_face_classes", {})[(wall_angle, clearance)] = (_frozen(cls), _frozen(conf))
 
 
 def _classes(meshes, normals, wall_angle, clearance):

@@ -175,20 +175,15 @@ def orient_meshes(meshes) -> None:
     a chunk's buildings before segmenting them one by one (``classify`` and the
     segmenters read both)."""
     from .features import face_adjacency_many
+    from .mesh import _frozen
 
     todo = [m for m in meshes if "face_flip" not in vars(m)]
     flips = orient_many([m.vertices for m in todo], [m.faces for m in todo], [m.face_areas for m in todo])
     for m, flip in zip(todo, flips):
-        vars(m)["face_flip"] = _read_only(flip.astype(bool))  # the cached_property's slot
+        vars(m)["face_flip"] = _frozen(flip, bool)  # the cached_property's slot
     todo = [m for m in meshes if "_adjacency" not in vars(m)]
     for m, (pairs, edges) in zip(todo, face_adjacency_many([m.faces for m in todo])):
-        vars(m)["_adjacency"] = (_read_only(pairs), _read_only(edges))  # BuildingMesh._adjacency's slot
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
+        vars(m)["_adjacency"] = (_frozen(pairs), _frozen(edges))  # BuildingMesh._adjacency's slot
 
 
 def _closed_units(f: np.ndarray, unit: np.ndarray, nunits: int) -> np.ndarray:

@@ -273,18 +273,18 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     # convex quad (0 1 2 3) the triangles (2 3 0)(2 0 1) counter-clockwise, (1 0 3)(1 3 2)
     # clockwise; anything else (holes, more points, collinear or reflex corners) goes to it
     tri1 = ok & one_ring & (first_size == 3)
-    quad = ok & one_ring & (first_size == 4)
-    turn = _quad_turn(uv, p0[quad])
-    ccw, cw = np.flatnonzero(quad)[turn > 0], np.flatnonzero(quad)[turn < 0]
-    quad[:] = False
-    quad[ccw] = quad[cw] = True
+    quads = np.flatnonzero(ok & one_ring & (first_size == 4))
+    turn = _quad_turn(uv, p0[quads])
+    ccw, cw = quads[turn > 0], quads[turn < 0]
+    simple = tri1.copy()
+    simple[ccw] = simple[cw] = True
     t_poly = [np.flatnonzero(tri1), np.repeat(ccw, 2), np.repeat(cw, 2)]
     t_idx = [
         p0[tri1][:, None] + [0, 1, 2],
         (p0[ccw][:, None] + [2, 3, 0, 2, 0, 1]).reshape(-1, 3),
         (p0[cw][:, None] + [1, 0, 3, 1, 3, 2]).reshape(-1, 3),
     ]
-    for j in np.flatnonzero(ok & ~tri1 & ~quad):
+    for j in np.flatnonzero(ok & ~simple):
         r0, r1 = poly_first_ring[j], poly_ring_end[j]
         p1 = ring_start[r1] if r1 < len(rings) else len(pts)
         ends = (ring_start[r0:r1] - p0[j] + sizes[r0:r1]).astype(np.uint32)
