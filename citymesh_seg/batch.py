@@ -367,7 +367,7 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
             n += res.n_buildings
             yield res
         return
-    ctx = _mp_context()
+    ctx = _mp_context(job)
     pool = ctx.Pool(
         min(jobs, len(chunks)),
         initializer=_init_worker,
@@ -396,12 +396,65 @@ def _one_blas_thread():
     return threadpool_limits(1)
 
 
-def _mp_context():
-    """The forkserver context, with a Python interpreter as its executable: inside QGIS
-    ``sys.executable`` is the QGIS program, which cannot run the forkserver."""
+#: what every worker imports, whatever its chunk: imported once by the forkserver, which
+#: then forks warm workers (each used to pay about 0.7 s of imports on its first chunk)
+WORKER_MODULES = (
+    "citymesh_seg.batch",
+    "citymesh_seg.pipeline",
+    "citymesh_seg.classify",
+    "citymesh_seg.io",
+    "citymesh_seg.io.vector_columns",
+    "citymesh_seg.io.vector_geometry",
+    "scipy.sparse.csgraph",
+    "scipy.spatial",
+    "shapely",
+    "pyproj",
+    "threadpoolctl",
+)
+
+
+def worker_modules(job: Job) -> list[str]:
+    """:data:`WORKER_MODULES` and the module of ``job``'s method if it is one of the
+    package's (the forkserver stops at an import that raises anything but
+    ImportError, so a user's module is left to the worker); nothing is imported here."""
+    from .segment.registry import SEGMENTERS
+
+    entry = SEGMENTERS.loaded(job.method)
+    module = entry.partition(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
+    return list(WORKER_MODULES) + ([module] if module.startswith("citymesh_seg.") else [])
+
+
+def start_workers(paths, job: Job, jobs: int | None) -> bool:
+    """Start the forkserver now if a run over ``paths`` with ``jobs`` will likely use a
+    pool (several files, or more bytes than two of the smallest chunks), so that it
+    imports :func:`worker_modules` while this process goes on (the CLI calls it
+    before opening its writer: on two cores the workers' imports then overlap the
+    parent's). The pool forks its workers from it. Returns whether it was started;
+    does nothing if the forkserver already runs (its preloaded modules stay as they
+    were). Cheap: it lists the files and their sizes, reading nothing."""
+    from multiprocessing import forkserver
+
+    from .inputs import expand_paths_found
+
+    jobs = default_jobs() if jobs is None else int(jobs)
+    found = expand_paths_found(paths)
+    size = sum(os.path.getsize(p) for p, _ in found if os.path.isfile(p))
+    if jobs < 2 or (len(found) < 2 and size <= 2 * MIN_CHUNK_BYTES):
+        return False
+    _mp_context(job)
+    forkserver.ensure_running()
+    return True
+
+
+def _mp_context(job: Job | None = None):
+    """The forkserver context, with a Python interpreter as its executable (inside QGIS
+    ``sys.executable`` is the QGIS program, which cannot run the forkserver) and
+    :func:`worker_modules` preloaded when it starts."""
     import sys
 
     ctx = multiprocessing.get_context("forkserver")
+    if job is not None:
+        ctx.set_forkserver_preload(worker_modules(job))
     name = os.path.basename(sys.executable or "")
     if not name.startswith("python"):
         ver = f"{sys.version_info.major}.{sys.version_info.minor}"

@@ -192,7 +192,8 @@ def cmd_segment(args) -> int:
         random_state=args.seed,
         params=_method_params(args.param),
         reader_options=reader_options,
-        layer_level=args.level if writer.format in ("GeoPackage", "GeoJSON", "FlatGeobuf") else None,
+        # the workers make the GIS features, at the level the writer will use (its default too)
+        layer_level=(args.level or "segment") if writer.format in ("GeoPackage", "GeoJSON", "FlatGeobuf") else None,
     )
     try:
         job.check()
@@ -202,6 +203,8 @@ def cmd_segment(args) -> int:
     # buildings are written as they come; nothing segmented: OUT is still written,
     # valid and empty, so that an earlier run's file never stands in for this run's
     # result (and the exit status is 1)
+    if args.scheduler is None:  # the pool's workers import while this process opens its writer
+        batch.start_workers(args.inputs, job, args.jobs)
     from .resume import Parts
 
     parts = Parts(f"{out}.parts", job) if args.resume else None

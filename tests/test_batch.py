@@ -163,6 +163,33 @@ def test_cancel_terminates_the_workers(sample_dir):
     assert not multiprocessing.active_children()
 
 
+@pytest.mark.parametrize(("suffix", "level"), [(".gpkg", None), (".fgb", "polygon"), (".gml", None)])
+def test_cli_workers_make_the_layer_at_the_writers_level(sample_dir, tmp_path, monkeypatch, suffix, level):
+    """The pool's workers make the GIS features at the level the writer uses, its
+    default (segment) included; for a city-model output they make none."""
+    seen, real = [], batch.run
+
+    def spy(paths, job, **kw):
+        seen.append(job.layer_level)
+        return real(paths, job, **kw)
+
+    monkeypatch.setattr(batch, "run", spy)
+    args = [str(sample_dir / "neighbourhood.gml"), "-o", str(tmp_path / f"o{suffix}"), "--jobs", "1"]
+    assert main(["segment", *args] + (["--level", level] if level else [])) == 0
+    assert seen == [None if suffix == ".gml" else (level or "segment")]
+
+
+def test_worker_modules_import_and_name_the_method():
+    """The forkserver's preload: every module imports (the forkserver would skip one
+    that does not and stop at one that raises), and the method's own is among them."""
+    import importlib
+
+    mods = batch.worker_modules(batch.Job(method="spectral"))
+    assert "citymesh_seg.segment.spectral" in mods
+    for m in mods:
+        importlib.import_module(m)
+
+
 def test_default_jobs_is_the_usable_cores():
     assert batch.default_jobs() == len(os.sched_getaffinity(0))
 
