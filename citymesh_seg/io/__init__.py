@@ -27,7 +27,7 @@ _READERS: dict[str, Reader] = {}
 _WRITERS: dict[str, Writer] = {}
 #: the modules that register readers (and writers), and those that register writers only: finding a
 #: reader imports the first (``citymesh-seg info`` imports no GIS library), a writer all
-_READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile")
+_READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "pointcloud")
 _MODULES = _READER_MODULES + ("vector", "vector_stream", "segfile")
 _loaded: set = set()
 

@@ -77,6 +77,7 @@ from .meshfile_header import (  # noqa: F401
     _stl_check,
     _too_small,
 )
+from .pointcloud.read import CLOUD_OPTIONS, read_ply_points
 
 log = logging.getLogger(__name__)
 
@@ -145,15 +146,20 @@ def triangle_polygons(local_vertices: np.ndarray, faces: np.ndarray) -> tuple:
     return tuple(SourcePolygon(None, (t,)) for t in tris)
 
 
-@register_reader("Mesh", *_SUFFIXES)
-def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None):
+@register_reader("Mesh", *_SUFFIXES, options=("merge_vertices", *CLOUD_OPTIONS))
+def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None, **cloud_options):
     """Yield the one BuildingMesh of an OBJ / PLY / OFF / STL file.
+
+    A PLY file with vertices and no faces (no face element, or 0 faces) is a point
+    cloud: read by ``pointcloud.read_ply_points`` with ``cloud_options`` (``crs``,
+    ``footprints``, ``split``, ``point_classes``), which yields BuildingPoints.
 
     Parameters
     ----------
     path : str | PathLike
     meta : filled with ``format`` ("Mesh"), ``version`` (None), ``crs`` (None), ``subformat``
     merge_vertices : merge exactly coincident vertices (default: only for .stl)
+    cloud_options : the point cloud reader's options (PLY point clouds only; ignored for meshes)
 
     Yields
     ------
@@ -169,6 +175,9 @@ def read_meshfile(path, meta: dict, *, merge_vertices: bool | None = None):
         return
     o3d = require("open3d", "pointcloud", f"reading {suffix} files")
     counts = _header_counts(path, suffix)  # before Open3D reserves what the header announces
+    if suffix == ".ply" and (counts is None or counts[1] == 0):  # vertices, no faces: a point cloud
+        yield from read_ply_points(path, meta, **cloud_options)
+        return
     _check_faces(path, suffix, counts)  # before Open3D crashes on a malformed face
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         m = o3d.io.read_triangle_mesh(path, enable_post_processing=False, print_progress=False)
