@@ -259,6 +259,13 @@ def test_las_stream_writer_and_refusals(ahn, by_footprints, tmp_path):
     with pytest.raises(InputError, match="refusing to overwrite the input file"):
         io.save(other, copy)
     assert not (tmp_path / "two.laz").exists() and copy.read_bytes() == ahn[0].read_bytes()
+    (tmp_path / "p.xyz").write_text("0 0 0\n1 0 0\n0 1 1\n")
+    with pytest.raises(InputError, match=r"building p was not read from a LAS / LAZ file \(XYZ\).*\.gpkg"):
+        io.save([_segmentation(b) for b in io.read(tmp_path / "p.xyz")], tmp_path / "p.laz")
+    with io.open_writer(tmp_path / "none.las"):
+        pass  # no buildings: a valid LAS of no points, and a CSV of the header only
+    assert len(laspy.read(tmp_path / "none.las").points) == 0
+    assert (tmp_path / "none.buildings.csv").read_text().strip() == "number,building_id,n_points"
 
 
 def test_point_layer(by_footprints):

@@ -6,7 +6,6 @@ import numpy as np
 
 from ... import georef
 from ...errors import require
-from ..vector_columns import _azimuth_in
 
 #: the columns of :func:`point_layer`, before the geometry
 POINT_COLUMNS = ("building_id", "segment", "class", "confidence", "slope", "azimuth")
@@ -28,6 +27,8 @@ def point_layer(results, to_crs=None):
     """
     gpd = require("geopandas", "gis", "writing GIS layers")
     import shapely
+
+    from ..vector_columns import _azimuth_in
 
     results = list(results)
     dst = georef.as_crs(to_crs, name="to_crs")
