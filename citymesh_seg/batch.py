@@ -107,8 +107,8 @@ class Job:
 
         make_segmenter(self.method, k=self.k, random_state=self.random_state, **self.params)
         check_reader_options(self.reader_options)
-        if self.layer_level not in (None, "segment", "polygon", "face"):
-            raise ValueError(f"layer_level={self.layer_level!r}: use segment, polygon, face or None")
+        if self.layer_level not in (None, "segment", "polygon", "face", "point"):
+            raise ValueError(f"layer_level={self.layer_level!r}: use segment, polygon, face, point or None")
 
 
 @dataclass
@@ -171,7 +171,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
     """
     from .api import PART_FAILURE_KEYS, skip_notice
     from .io import open_stream
-    from .pipeline import segment_mesh
+    from .pipeline import segment_item
 
     t0 = time.perf_counter()
     out = ChunkResult(chunk)
@@ -187,7 +187,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
             report(progress, frac, f"building {first + i + 1}: {mesh.id} ({name})")
             try:
                 out.results.append(
-                    segment_mesh(
+                    segment_item(
                         mesh,
                         job.method,
                         k=job.k,
@@ -232,20 +232,23 @@ def _prepared_groups(stream):
     all overhead). The bytes (``meta["bytes_read"]``, 0 when the reader does not
     tell) are the building's own, not the read-ahead's."""
     from .classify import cache_face_classes
+    from .mesh import BuildingMesh
     from .orient import orient_meshes
+
+    def prepared(group):
+        meshes = [m for m, _ in group if isinstance(m, BuildingMesh)]  # a cloud has its own caches
+        orient_meshes(meshes)
+        cache_face_classes(meshes)
+        return group
 
     group, faces = [], 0
     for mesh in stream:
         group.append((mesh, stream.meta.get("bytes_read", 0)))
-        faces += mesh.n_faces
+        faces += getattr(mesh, "n_faces", 0)
         if len(group) >= GROUP_MESHES or faces >= GROUP_FACES:
-            orient_meshes([m for m, _ in group])
-            cache_face_classes([m for m, _ in group])
-            yield from group
+            yield from prepared(group)
             group, faces = [], 0
-    orient_meshes([m for m, _ in group])
-    cache_face_classes([m for m, _ in group])
-    yield from group
+    yield from prepared(group)
 
 
 def _sub(progress, at: float, building_id):

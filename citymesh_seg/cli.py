@@ -98,6 +98,17 @@ class ProgressBar:
             self.stream.write("\n")
 
 
+#: ``io.vector_columns.LEVELS``, written out so that ``--help`` imports no GIS library (a test compares them)
+LEVELS = ["segment", "polygon", "face", "point"]
+
+
+def _classes(text: str) -> tuple:
+    try:
+        return tuple(int(c) for c in text.split(",") if c.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--point-classes takes integers separated by commas, got {text!r}") from None
+
+
 def _jobs(text: str) -> int:
     n = int(text)
     if n < 1:
@@ -182,7 +193,14 @@ def cmd_segment(args) -> int:
         return 2
     t0 = time.perf_counter()
     bar = ProgressBar()
-    reader_options = {k: v for k, v in (("lod", args.lod), ("crs", args.crs)) if v is not None}
+    given = (
+        ("lod", args.lod),
+        ("crs", args.crs),
+        ("footprints", args.footprints),
+        ("split", args.split),
+        ("point_classes", args.point_classes),
+    )
+    reader_options = {k: v for k, v in given if v is not None}
     if args.skip_missing:
         reader_options["missing"] = "skip"
     job = batch.Job(
@@ -210,7 +228,7 @@ def cmd_segment(args) -> int:
     parts = Parts(f"{out}.parts", job) if args.resume else None
     failures: list = []
     keep = [] if args.png else None  # the picture needs every building
-    n_done = faces = 0
+    n_done = faces = points = 0
     areas: dict = {}
     try:
         with cio.open_writer(out, **opts) as sink:
@@ -229,11 +247,14 @@ def cmd_segment(args) -> int:
                     continue
                 sink.write([item])
                 n_done += 1
-                faces += item.mesh.n_faces
+                if hasattr(item, "points"):  # a point cloud's result: areas of its facets
+                    points += item.points.n_points
+                else:
+                    faces += item.mesh.n_faces
                 for c, a in item.class_areas().items():
                     areas[c] = areas.get(c, 0.0) + a
-                if keep is not None:
-                    keep.append(item)
+                if keep is not None and getattr(item, "facets", item) is not None:
+                    keep.append(getattr(item, "facets", item))
             if hasattr(sink, "add_failures"):  # a GeoPackage: its "errors" layer
                 sink.add_failures(failures)
         errors_csv = (
@@ -251,8 +272,10 @@ def cmd_segment(args) -> int:
 
         render_classes(keep, args.png, title=f"{args.method}: classes")
     total_area = sum(areas.values()) or 1.0
+    counts = [f"{faces} faces"] if faces or not points else []
+    counts += [f"{points} points"] if points else []
     print(
-        f"{n_done} buildings segmented ({args.method}), {faces} faces, "
+        f"{n_done} buildings segmented ({args.method}), {', '.join(counts)}, "
         f"{time.perf_counter() - t0:.1f} s -> {out}" + (f" and {args.png}" if keep else "")
     )
     for c, a in sorted(areas.items(), key=lambda kv: -kv[1]):
@@ -310,8 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
     sg.add_argument("--k", type=int, help="number of segments (default: the method's)")
     sg.add_argument(
         "--level",
-        choices=["segment", "polygon", "face"],
-        help="GIS layers: one feature per segment (default), source polygon piece or face",
+        choices=LEVELS,
+        help="GIS layers: one feature per segment (default), source polygon piece or face; "
+        "point clouds: per segment (the roof facets and wall polygons, default) or per point (PointZ)",
     )
     sg.add_argument(
         "--per", default="face", choices=["face", "segment"], help="class per face, or area-weighted vote per segment"
@@ -334,6 +358,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--skip-missing",
         action="store_true",
         help="KML/KMZ: segment the models that exist when some linked .dae files are missing",
+    )
+    sg.add_argument(
+        "--footprints",
+        metavar="FILE",
+        help="point clouds: building footprints (any vector file, e.g. a GeoPackage or the BGT SpatiaLite); "
+        "each footprint's points are one building, its id the footprint's",
+    )
+    sg.add_argument(
+        "--split",
+        choices=["footprints", "dbscan", "point_source_id", "none"],
+        help="point clouds: how points become buildings (default: footprints when given, else DBSCAN "
+        "for LAS files with building points (class 6), else one cloud)",
+    )
+    sg.add_argument(
+        "--point-classes",
+        type=_classes,
+        metavar="C,C",
+        help="point clouds: ASPRS classes of building points (default 6 where the file has them, else all)",
     )
     sg.add_argument("--seed", type=int, default=0, help="random seed (default 0: reproducible)")
     sg.add_argument(

@@ -84,3 +84,15 @@ def segment_mesh(
         seg.set_params(n_segments=int(mesh.n_faces))
     labels = seg.fit(mesh, progress=progress).labels_
     return classify(mesh, labels, per=per, method=method, params=seg.get_params())
+
+
+def segment_item(item, method: str = "kmeans++", **options):
+    """:func:`segment_mesh` for a BuildingMesh, ``cloud.segment_points`` (a
+    PointSegmentation) for a BuildingPoints; the same options."""
+    from .points import BuildingPoints
+
+    if isinstance(item, BuildingPoints):
+        from .cloud import segment_points
+
+        return segment_points(item, method, **options)
+    return segment_mesh(item, method, **options)

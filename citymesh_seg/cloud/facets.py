@@ -5,9 +5,11 @@ plane more than ``WALL_ANGLE`` from vertical, so that a footprint can clip it;
 along-wall and z for a wall) and outlined by an **alpha shape**: the union of
 the Delaunay triangles whose circumradius is below ``ALPHA`` times the median
 distance between neighbouring points (holes larger than that are kept: a
-chimney, a courtyard). Each outline point stands for a patch of about one
-spacing, so the outline is grown by half a spacing (mitred) to the surface the
-points sampled, then simplified by a quarter spacing. A roof facet is clipped
+chimney, a courtyard). Each point stands for a patch of about two median
+spacings (uniformly random points at density rho are 0.5 / sqrt(rho) from
+their nearest neighbour, the patch side is 1 / sqrt(rho)), so the outline is
+grown by half a patch, ``GROW`` spacings (mitred), to the surface the points
+sampled, then simplified by half a spacing. A roof facet is clipped
 to the building's footprint where the split gave one (``snap_to_footprint``).
 The polygons are lifted back onto the plane and become a mesh (``BuildingMesh
 .from_polygons``) whose Segmentation has the facet's segment, class, confidence
@@ -28,6 +30,9 @@ from .labels import WALL_ANGLE
 
 #: alpha of the outline, in median neighbour spacings
 ALPHA = 3.0
+#: the outline grows by this many median spacings: half the side of the patch each
+#: point stands for (a point's nearest neighbour is about half that side away)
+GROW = 1.0
 
 
 def _spacing(uv: np.ndarray) -> float:
@@ -57,8 +62,8 @@ def outline(uv: np.ndarray, alpha: float = ALPHA):
     if not keep.any():
         return None
     shape = shapely.coverage_union_all(shapely.polygons(uv[tri[keep]]))
-    shape = shape.buffer(0.5 * spacing, join_style="mitre", mitre_limit=2.0)
-    shape = shapely.simplify(shape, 0.25 * spacing, preserve_topology=True)
+    shape = shape.buffer(GROW * spacing, join_style="mitre", mitre_limit=2.0)
+    shape = shapely.simplify(shape, 0.5 * spacing, preserve_topology=True)
     return None if shape.is_empty else shape
 
 

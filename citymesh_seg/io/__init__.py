@@ -68,7 +68,7 @@ class StreamWriter:
         self.path, self._writer, self._options, self._items = str(path), writer, options, []
 
     def write(self, items) -> None:
-        self._items.extend(items)
+        self._items.extend(items if self._writer.format in POINT_FORMATS else as_models(items))
 
     def close(self):
         items, self._items = self._items, []
@@ -278,6 +278,32 @@ def check_writer_options(path, options) -> Writer:
     return writer
 
 
+#: formats whose writers take a point cloud's result (PointSegmentation) as it is; the
+#: others (CityGML, CityJSON, .seg) take its facets, a Segmentation of polygons
+#: (``as_models``: ``save``, the buffering StreamWriter and the model streams call it)
+POINT_FORMATS = ("LAS", "GeoPackage", "GeoJSON", "FlatGeobuf")
+
+
+def as_models(items) -> list:
+    """``items`` (one item or an iterable) with each PointSegmentation replaced by its
+    facets (a Segmentation), left out where its points gave none; others as they are."""
+    from ..cloud.result import PointSegmentation
+    from ..mesh import BuildingMesh
+    from ..result import Segmentation
+
+    if isinstance(items, (BuildingMesh, Segmentation, PointSegmentation)):
+        items = [items]
+    out = []
+    for it in items:
+        if isinstance(it, PointSegmentation):
+            if it.facets is None:
+                log.info("building %s: its points gave no facet; not written", it.id)
+                continue
+            it = it.facets
+        out.append(it)
+    return out
+
+
 def open_writer(path, **options) -> StreamWriter:
     """A :class:`StreamWriter` for ``path`` (its format's streaming writer, else one
     that buffers and calls the format's writer on close); options checked first."""
@@ -292,4 +318,6 @@ def save(obj, path, **options):
     """Write with the writer registered for the suffix of ``path`` (its options
     checked first: see :func:`check_writer_options`)."""
     writer = check_writer_options(path, options)
+    if writer.format not in POINT_FORMATS:
+        obj = as_models(obj)
     return writer.func(obj, path, **{k: v for k, v in options.items() if v is not None or k in writer.options})

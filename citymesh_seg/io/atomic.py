@@ -139,12 +139,12 @@ def atomic_output(path, inputs=(), keep_existing: bool = False):
 
 
 def input_paths(items) -> list[str]:
-    """The source files of meshes / segmentations (``attributes["source_path"]``, which
-    every reader sets to the absolute path of the file it read)."""
+    """The source files of meshes / clouds / their segmentations (``attributes["source_path"]``,
+    which every reader sets to the absolute path of the file it read)."""
     out = []
     for it in items:
-        mesh = getattr(it, "mesh", it)
-        attrs = getattr(mesh, "attributes", {}) or {}
+        src = getattr(it, "mesh", None) or getattr(it, "points", it)  # a mesh's or a cloud's result
+        attrs = getattr(src, "attributes", {}) or {}
         if attrs.get("source_path"):
             out.append(attrs["source_path"])
     return out

@@ -112,6 +112,7 @@ from .vector_columns import (  # noqa: F401
     _polygon_ids,
     _suffix,
     attribute_columns,
+    geometry_type,
 )
 from .vector_geometry import _multipolygons, _piece_geometry  # noqa: F401
 
@@ -152,20 +153,37 @@ def layer_crs(crs):
     )
 
 
-def as_segmentations(items) -> list:
-    """Segmentation objects of ``items``: a Segmentation, a BuildingMesh, or an iterable of them.
+def as_segmentations(items, level: str = "segment") -> list:
+    """Segmentation objects of ``items``: a Segmentation, a BuildingMesh, a
+    PointSegmentation, or an iterable of them.
 
     A BuildingMesh (not segmented) becomes one segment per source polygon with the
     classes the file gave (``truth``; empty where none), confidence 1 and the
-    file's face normals: a layer of the model as it is.
+    file's face normals: a layer of the model as it is. A PointSegmentation is its
+    facets (a building whose points gave no facet has no feature), or itself at
+    ``level="point"``.
     """
+    from ..cloud.result import PointSegmentation
     from ..mesh import BuildingMesh
     from ..result import Segmentation
 
-    if isinstance(items, (BuildingMesh, Segmentation)):
+    if isinstance(items, (BuildingMesh, Segmentation, PointSegmentation)):
         items = [items]
     out = []
     for it in items:
+        if level == "point":
+            if not isinstance(it, PointSegmentation):
+                raise ValueError(
+                    f"level='point' is for point clouds; {getattr(it, 'id', None) or it.mesh.id} is a mesh: "
+                    "use segment, polygon or face"
+                )
+            out.append(it)
+            continue
+        if isinstance(it, PointSegmentation):
+            if it.facets is None:
+                log.info("building %s: its points gave no facet; not in the layer", it.id)
+                continue
+            it = it.facets
         if isinstance(it, BuildingMesh):
             cls = it.truth if it.truth is not None else np.full(it.n_faces, "", dtype=str)
             it = Segmentation.build(
@@ -198,6 +216,11 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
 
     if level not in LEVELS:
         raise ValueError(f"level={level!r}: use one of {', '.join(LEVELS)}")
+    if level == "point":
+        from .pointcloud.layer import point_layer
+
+        gdf = point_layer(as_segmentations(results, level), to_crs=to_crs)
+        return gdf.set_crs(layer_crs(gdf.crs), allow_override=True) if gdf.crs is not None else gdf
     parts, geoms, counts, attrs = [], [], [], []
     crs, first = None, True
     for seg in as_segmentations(results):
@@ -276,7 +299,7 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
     version = "1.3" if gpkg_version is None else str(gpkg_version)
     if version not in GPKG_VERSIONS:
         raise ValueError(f"gpkg_version={gpkg_version!r}: use one of {', '.join(GPKG_VERSIONS)}")
-    results = as_segmentations(results)
+    results = as_segmentations(results, level)
     check_output_path(path, input_paths(results))
     gdf = to_geodataframe(results, level=level, to_crs=to_crs, attributes=attributes)
     stem = os.path.basename(path)[: -len(suffix)]
@@ -307,7 +330,7 @@ def _write(results, path, level="segment", to_crs=None, layer=None, attributes=F
                 tmp,
                 layer=name,
                 driver=driver,
-                geometry_type="MultiPolygon Z",
+                geometry_type=geometry_type(level),
                 dataset_options=dataset_options or None,
                 layer_options=layer_options or None,
             )

@@ -17,7 +17,14 @@ from .. import georef
 from ..figures import group_faces
 from .vector_geometry import _piece_geometry
 
-LEVELS = ("segment", "polygon", "face")
+LEVELS = ("segment", "polygon", "face", "point")  # "point": point clouds, one PointZ per point
+
+
+def geometry_type(level: str) -> str:
+    """The OGR geometry type of a layer at ``level``."""
+    return "Point Z" if level == "point" else "MultiPolygon Z"
+
+
 COLUMNS = [
     "building_id",
     "surface_id",
@@ -96,7 +103,11 @@ def layer_parts(seg, level):
 
 def prepare_layer(seg, level) -> None:
     """Make ``layer_parts(seg, level)`` now and keep it with ``seg`` (``Segmentation.derive``):
-    a pool's worker does this, so that the parent only transforms and writes."""
+    a pool's worker does this, so that the parent only transforms and writes. For a
+    point cloud's result: on its facets (nothing at the point level)."""
+    seg = getattr(seg, "facets", seg)
+    if seg is None or level == "point":
+        return
     seg.derive(("layer", level), _layer_parts(seg, level))
 
 

@@ -40,6 +40,7 @@ from .vector import (
     _target_crs,
     _write,
     as_segmentations,
+    geometry_type,
     layer_crs,
     to_geodataframe,
 )
@@ -87,12 +88,12 @@ class _BatchedLayer(StreamWriter):
     def write(self, items) -> None:
         if not self._streaming:
             return super().write(items)
-        for seg in as_segmentations(items):
+        for seg in as_segmentations(items, self._level):
             if self._ctx is None:
                 self._open(seg)
             self._check_crs(seg)
             self._batch.append(seg)
-            self._faces += seg.mesh.n_faces
+            self._faces += _source(seg).n_points if self._level == "point" else seg.mesh.n_faces
             if self._faces >= BATCH_FACES:
                 self._flush()
 
@@ -141,8 +142,8 @@ class _BatchedLayer(StreamWriter):
         self._tmp = self._ctx.__enter__()
         self._stage = self._stage_path()
         self._keep = bool(keep)
-        self._first = first.mesh
-        self._crs = self._to_crs if self._to_crs is not None else _target_crs(first.mesh, None)
+        self._first = _source(first)
+        self._crs = self._to_crs if self._to_crs is not None else _target_crs(self._first, None)
         if self._crs is None:
             log.warning(
                 "%s: written without a CRS (the input has none); give the input's CRS "
@@ -151,7 +152,7 @@ class _BatchedLayer(StreamWriter):
             )
 
     def _check_crs(self, seg) -> None:
-        mesh = seg.mesh
+        mesh = _source(seg)
         if (self._crs is None) != (mesh.crs is None):
             none, other = (mesh, self._first) if mesh.crs is None else (self._first, mesh)
             raise CRSError(
@@ -190,7 +191,7 @@ class _BatchedLayer(StreamWriter):
                 self._stage,
                 layer=self._name,
                 driver="GPKG",
-                geometry_type="MultiPolygon Z",
+                geometry_type=geometry_type(self._level),
                 append=not first_batch,
                 dataset_options={"VERSION": self._version} if first_batch and not self._keep else None,
             )
@@ -233,6 +234,11 @@ class GeoPackageStream(_BatchedLayer):
             [(f.file, f.building_id or "", f.stage, f.message) for f in self._failures], columns=list(ERROR_COLUMNS)
         )
         pyogrio.write_dataframe(df, target, layer=ERRORS_LAYER, driver="GPKG", append=False)
+
+
+def _source(seg):
+    """The mesh of a Segmentation, the cloud of a PointSegmentation (the point level)."""
+    return getattr(seg, "mesh", None) or seg.points
 
 
 def _drop_table(gpkg, name: str) -> None:
@@ -287,7 +293,7 @@ class StagedLayerStream(_BatchedLayer):
                     layer=self._name,
                     driver=self._driver,
                     geometry_name=meta["geometry_name"] or "geometry",
-                    geometry_type="MultiPolygon Z",
+                    geometry_type=geometry_type(self._level),
                     crs=crs,
                     layer_options=opts or None,
                 )

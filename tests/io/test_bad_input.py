@@ -96,9 +96,9 @@ def test_unknown_crs(tmp_path):
 
 
 def test_unknown_suffix_and_missing_file(tmp_path):
-    p = tmp_path / "model.xyz"
+    p = tmp_path / "model.abc"
     p.write_text("x")
-    with pytest.raises(UnknownFormatError, match=r"model\.xyz.*known suffixes.*\.gml"):
+    with pytest.raises(UnknownFormatError, match=r"model\.abc.*known suffixes.*\.gml"):
         list(cms.read(p))
     with pytest.raises(InputError, match="no such file"):
         list(cms.read(tmp_path / "missing.gml"))

@@ -63,7 +63,7 @@ from ... import georef
 from ...errors import CRSError, InputError
 from ...mesh import BuildingMesh
 from ...result import Segmentation
-from .. import StreamWriter, register_stream_writer
+from .. import StreamWriter, as_models, register_stream_writer
 from ..atomic import check_output_path, temp_path
 from ..results import IdClaims, as_meshes, warn_renamed, with_mesh
 from .writer import _Writer, check_options, needs_3, warn_version_3
@@ -172,8 +172,7 @@ class CityGMLStream(StreamWriter):
     def write(self, items) -> None:
         if self._done:
             raise ValueError(f"{self.path}: the CityGML stream is closed")
-        if isinstance(items, (BuildingMesh, Segmentation)):
-            items = [items]
+        items = as_models(items)  # a point cloud's result: its facets
         try:
             for item in items:
                 self._add(item)

@@ -49,8 +49,7 @@ import numpy as np
 
 from ... import georef
 from ...errors import CRSError, InputError
-from ...mesh import BuildingMesh
-from ...result import Segmentation
+from .. import as_models
 from ..atomic import atomic_output, temp_path
 from ..results import as_meshes
 from .assemble import JsonText, write_document, write_seq
@@ -187,8 +186,7 @@ class CityJSONStream:
         """Append buildings (BuildingMesh / Segmentation, or an iterable of them)."""
         if self._f is None:
             raise ValueError(f"{self.path}: the writer is closed")
-        if isinstance(items, (BuildingMesh, Segmentation)):
-            items = [items]
+        items = as_models(items)  # a point cloud's result: its facets
         items = [self._ids.take(it) for it in items]
         for it in items:
             src = getattr(it, "mesh", it).attributes.get("source_path")
