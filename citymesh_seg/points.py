@@ -187,9 +187,10 @@ class BuildingPoints:
 
     @cached_property
     def planarity(self) -> np.ndarray:
-        """(n,) float64 in [0, 1]: ``1 - 3 l3 / (l1 + l2 + l3)`` of the eigenvalues
-        l1 >= l2 >= l3 of the covariance of each point's neighbourhood (1 on a plane,
-        0 in an isotropic ball; 1 minus 3 times PCL's "surface variation")."""
+        """(n,) float64 in [0, 1]: ``(l2 - l3) / (l2 + l3)`` of the eigenvalues
+        l1 >= l2 >= l3 of the covariance of each point's neighbourhood: near 1 on a
+        plane (however elongated the neighbourhood: l1 is not used), near 0 on a
+        line, in a ball, across a fold."""
         return _frozen(local_planarity(self.points, self.neighbours))
 
 
@@ -229,8 +230,9 @@ def orient_normals(normals: np.ndarray, points: np.ndarray, footprint=None) -> n
 
 
 def local_planarity(points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """(n,) ``1 - 3 l3 / (l1 + l2 + l3)`` of each point's neighbourhood covariance
-    (itself and ``neighbours`` (n, k)); 0 where the neighbourhood has fewer than 3 points."""
+    """(n,) ``(l2 - l3) / (l2 + l3)`` of each point's neighbourhood covariance (itself
+    and ``neighbours`` (n, k)); 0 where the neighbourhood has fewer than 3 points or
+    is a line (l2 = l3 = 0)."""
     n = len(points)
     if neighbours.shape[1] < 2:
         return np.zeros(n)
@@ -239,5 +241,8 @@ def local_planarity(points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     q = q - q.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", q, q) / nb.shape[1]
     w = np.linalg.eigvalsh(cov)  # ascending
-    total = w.sum(axis=1)
-    return np.clip(np.where(total > 0, 1.0 - 3.0 * w[:, 0] / np.where(total > 0, total, 1.0), 0.0), 0.0, 1.0)
+    w = np.maximum(w, 0.0)
+    total = w[:, 1] + w[:, 0]
+    scale = np.maximum(w[:, 2], 1e-300)
+    ok = total > 1e-12 * scale  # l2 = l3 = 0 (a line, to rounding): no plane
+    return np.where(ok, (w[:, 1] - w[:, 0]) / np.where(ok, total, 1.0), 0.0)

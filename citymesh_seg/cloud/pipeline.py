@@ -83,12 +83,12 @@ def segment_points(
     if k is not None and method == "planar":
         raise ValueError("method 'planar' does not take a number of segments (k / --k)")
     rp = {key: params[key] for key in REGION_PARAMS if key in params}
-    regions, planes = _regions(cloud, rp)
+    regions, planes, point_normals = _regions(cloud, rp)
     segments = _segments(cloud, method, regions, k, random_state, params)
     fp = cloud.footprint
     center = np.array(fp.centroid.coords[0][:2]) if fp is not None and not fp.is_empty else cloud.points[:, :2].mean(0)
     classes, conf, normals, seg_n = classify_points(
-        cloud.points, regions, planes, cloud.normals, center, ground_z=_ground_z(cloud)
+        cloud.points, regions, planes, point_normals, center, ground_z=_ground_z(cloud)
     )
     if per == "segment":
         classes, conf = _vote(segments, classes, conf)
@@ -124,23 +124,28 @@ def _regions(cloud: BuildingPoints, rp: dict):
     (the walls of an airborne cloud, a few points per m2 beside a dense roof)
     have neighbourhoods reaching into the dense ones, so their normals are
     wrong in the first pass; among the leftovers they are each other's
-    neighbours. Regions of the second pass need ``LEFTOVER_SHARE`` of ``min_points``."""
+    neighbours. Regions of the second pass need ``LEFTOVER_SHARE`` of ``min_points``.
+    Returns the regions, their planes and the points' normals (a leftover's from
+    its neighbours among the leftovers)."""
     regions, planes = grow_regions(cloud.points, cloud.normals, cloud.neighbours, cloud.planarity, **rp)
+    normals = cloud.normals
     left = np.flatnonzero(regions < 0)
     if len(left) < 3:
-        return regions, planes
+        return regions, planes, normals
     sub = cloud.subset(left)
     rp2 = dict(rp, min_points=max(3, int(rp.get("min_points", MIN_POINTS) * LEFTOVER_SHARE)))
     lab2, _ = grow_regions(sub.points, sub.normals, sub.neighbours, sub.planarity, **rp2)
+    normals = normals.copy()  # a point in no region is classified by its normal among the leftovers
+    normals[left] = sub.normals
     if not (lab2 >= 0).any():
-        return regions, planes
+        return regions, planes, normals
     regions = regions.copy()
     regions[left] = np.where(lab2 >= 0, lab2 + len(planes.count), -1)
     planes = fit_planes(cloud.points, regions, int(regions.max()) + 1)
     # the regions of both passes compete for the points between them
     dist = rp.get("distance", DISTANCE)
     regions = assign_nearest(cloud.points, cloud.neighbours, regions, planes, dist, rounds=1)
-    return regions, fit_planes(cloud.points, regions, len(planes.count))
+    return regions, fit_planes(cloud.points, regions, len(planes.count)), normals
 
 
 def _ground_z(cloud: BuildingPoints):

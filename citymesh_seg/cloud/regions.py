@@ -45,7 +45,7 @@ from .planes import Planes, fit_planes, plane_distance
 ANGLE_DEG = 10.0
 DISTANCE = 0.15
 MIN_POINTS = 20
-CORE_PLANARITY = 0.8
+CORE_PLANARITY = 0.7
 ASSIGN_ROUNDS = 4
 
 
