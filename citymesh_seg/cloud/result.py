@@ -61,9 +61,23 @@ class PointSegmentation:
         for name, value in state.items():
             object.__setattr__(self, name, value)
 
+    # the cloud's id, CRSs and attributes: what a run's CRS and input checks read of
+    # any result (``getattr(item, "mesh", item)``)
     @property
     def id(self) -> str:
         return self.points.id
+
+    @property
+    def crs(self):
+        return self.points.crs
+
+    @property
+    def source_crs(self):
+        return self.points.source_crs
+
+    @property
+    def attributes(self):
+        return self.points.attributes
 
     @property
     def class_codes(self) -> np.ndarray:

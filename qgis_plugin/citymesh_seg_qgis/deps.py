@@ -37,6 +37,8 @@ LAYERS = (
 #: the package's own reader, PLY/OFF/STL are read through open3d)
 COLLADA = (("collada", "pycollada"),)
 MESH = (("open3d", "open3d"),)
+#: point clouds: normals through open3d, LAS / LAZ through laspy (lazrs decodes LAZ)
+LAS = (("open3d", "open3d"), ("laspy", "laspy"), ("lazrs", "lazrs"))
 BY_SUFFIX = {
     ".dae": COLLADA,
     ".kml": COLLADA,
@@ -44,6 +46,10 @@ BY_SUFFIX = {
     ".ply": MESH,
     ".off": MESH,
     ".stl": MESH,
+    ".pcd": MESH,
+    ".xyz": MESH,
+    ".las": LAS,
+    ".laz": LAS,
 }
 
 #: used by some segmentation methods, imported when they run (a missing one is

@@ -356,3 +356,26 @@ def test_jobs_give_the_layer_of_one_process(plugin, tmp_path, berlin):
             (f["surface_id"], f["class"], round(f["area"], 9), f.geometry().asWkt(6)) for f in layer.getFeatures()
         ]
     assert len(layers[1]) > 100 and layers[1] == layers[2]
+
+
+def test_point_cloud_gives_its_facets(plugin, tmp_path):
+    """A building's point cloud (City3D PLY, local coordinates) through the algorithm:
+    its roof facets and walls as MultiPolygonZ, the figures the package computes."""
+    from citymesh_seg.api import segment_files, to_layer
+
+    from .conftest import SHARED
+
+    ply = SHARED / "data" / "pointcloud" / "city3d" / "001.ply"
+    out = tmp_path / "cloud.gpkg"
+    res = run_segment({"INPUT": [str(ply)], "OUTPUT": str(out)})
+    assert res["BUILDINGS"] == 1 and res["FAILED"] == 0
+    results, failures = segment_files([ply], "kmeans++", random_state=0)
+    assert not failures
+    gdf = to_layer(results, level="segment")
+    layer = QgsVectorLayer(str(out), "cloud", "ogr")
+    assert layer.isValid() and layer.wkbType() == QgsWkbTypes.MultiPolygonZ
+    feats = list(layer.getFeatures())
+    assert len(feats) == len(gdf) and {"RoofSurface", "WallSurface"} <= {f["class"] for f in feats}
+    assert math.isclose(sum(f["area"] for f in feats), float(gdf["area"].sum()), rel_tol=1e-9)
+    for f in feats:  # a roof facet's slope is that of a roof, a wall's within 10 degrees of vertical
+        assert (f["slope"] > 80) == (f["class"] == "WallSurface")

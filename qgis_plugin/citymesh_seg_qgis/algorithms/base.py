@@ -33,7 +33,8 @@ ICON = os.path.join(os.path.dirname(os.path.dirname(__file__)), "icon.png")
 FALLBACK_METHODS = ("kmeans++",)
 DEFAULT_METHOD = "kmeans++"
 INPUT_FORMATS = (
-    "CityGML (.gml .citygml .xml), CityJSON (.json .city.json .jsonl), Collada (.dae), KML/KMZ, OBJ/PLY/OFF/STL"
+    "CityGML (.gml .citygml .xml), CityJSON (.json .city.json .jsonl), Collada (.dae), KML/KMZ, OBJ/PLY/OFF/STL; "
+    "point clouds LAS/LAZ, PLY, PCD, XYZ (one building per file, or split by DBSCAN: roof facets and walls)"
 )
 
 
