@@ -138,10 +138,24 @@ def test_one_point_and_collinear_points(points, message):
     assert (res.labels == -1).all() and res.facets is None and np.isnan(res.slope).all()
 
 
-def test_methods_without_point_clouds_are_refused():
+def test_unknown_methods_are_refused():
     cloud = BuildingPoints("b", np.random.default_rng(0).random((100, 3)))
     with pytest.raises(ValueError, match="does not take point clouds; use one of planar, kmeans"):
-        segment_points(cloud, "spectral")
+        segment_points(cloud, "watershed")
+
+
+@pytest.mark.parametrize("method", ["spectral", "sharp-vertex"])
+def test_mesh_methods_run_on_the_meshed_points(sampled, method):
+    """spectral and sharp-vertex segment the ball-pivoting surface through the points:
+    every point gets a segment, and the classes are the planar regions' as for kmeans++."""
+    from citymesh_seg.cloud.surface import reconstruct
+
+    _, pc, planar = sampled[1]
+    mesh = reconstruct(pc)
+    assert np.array_equal(mesh.vertices, pc.points) and mesh.n_faces > pc.n_points
+    res = segment_points(pc.without_truth(), method, random_state=0)
+    assert (res.labels >= 0).all() and len(np.unique(res.labels)) >= 2
+    assert (res.classes == planar.classes).all()
 
 
 def test_cli_levels_are_the_writers():
@@ -156,7 +170,13 @@ def ahn_outputs(data_dir, tmp_path_factory):
     the default method the points (GPKG, --level point) and the LAZ written back."""
     out = tmp_path_factory.mktemp("ahn")
     args = [str(data_dir / AHN), "--crs", "EPSG:7415", "--footprints", str(data_dir / BGT), "--jobs", "1"]
-    runs = (("facets.gpkg", ["--method", "planar"]), ("points.gpkg", ["--level", "point"]), ("out.laz", []))
+    runs = (
+        ("facets.gpkg", ["--method", "planar"]),
+        ("points.gpkg", ["--level", "point"]),
+        ("out.laz", []),
+        ("facets.gml", ["--method", "planar"]),
+        ("facets.city.json", ["--method", "planar"]),
+    )
     for name, extra in runs:
         assert main(["segment", *args, "-o", str(out / name), *extra]) == 0
     return out
@@ -208,3 +228,20 @@ def test_pool_equals_in_process_on_clouds(data_dir):
     assert len(one) == len(two) == 4
     for a, b in zip(one, two):
         assert np.array_equal(a.labels, b.labels) and np.array_equal(a.classes, b.classes)
+
+
+def test_ahn3_facets_as_citygml_and_cityjson(ahn_outputs, citygml_schemas):
+    """The facets as city models: CityGML valid against the official schema, and both
+    read back with the facets' classes and areas (the GeoPackage's)."""
+    from lxml import etree
+
+    doc = etree.parse(str(ahn_outputs / "facets.gml"))
+    assert citygml_schemas["2.0"].validate(doc), citygml_schemas["2.0"].error_log
+    layer = pyogrio.read_dataframe(ahn_outputs / "facets.gpkg")
+    want = layer.groupby("class")["area"].sum()
+    for name in ("facets.gml", "facets.city.json"):
+        meshes = list(cms.read(ahn_outputs / name))
+        assert len({m.id for m in meshes}) == 139
+        for cls, area in want.items():
+            got = sum(float(m.face_areas[m.truth == cls].sum()) for m in meshes)
+            assert got == pytest.approx(area, rel=1e-4), (name, cls)  # coordinates written to the mm

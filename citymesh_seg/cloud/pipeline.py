@@ -12,8 +12,10 @@ polygons:
   region, and a facet is a planar region (labelled with its points' majority
   cluster), so classes and areas do not depend on K.
 
-The graph methods (spectral, sharp-vertex) need a surface: they are refused on
-points, with the message naming the methods that take them.
+* ``spectral``, ``sharp-vertex``: the mesh methods, on the surface that Open3D's
+  ball pivoting meshes through the points (``surface``: the points are its
+  vertices, each point takes its faces' majority label); their parameters as
+  for meshes.
 
 Labels per point follow ``per`` as for meshes: ``"face"`` (each point its
 plane's class) or ``"segment"`` (the majority class of the point's segment).
@@ -31,8 +33,10 @@ from .planes import fit_planes
 from .regions import DISTANCE, MIN_POINTS, assign_nearest, grow_regions
 from .result import PointSegmentation
 
+#: the mesh methods that run on a surface meshed from the points (``surface``)
+SURFACE_METHODS = ("spectral", "sharp-vertex")
 #: methods that take point clouds
-POINT_METHODS = ("planar", "kmeans++")
+POINT_METHODS = ("planar", "kmeans++") + SURFACE_METHODS
 #: grow_regions' parameters, which every point method takes (``--param angle=8``)
 REGION_PARAMS = ("angle", "distance", "min_points", "core_planarity")
 
@@ -43,6 +47,18 @@ def _segments(cloud: BuildingPoints, method, regions, k, random_state, params):
         if unknown:
             raise ValueError(f"planar on points: unknown parameter(s) {sorted(unknown)}; it takes {REGION_PARAMS}")
         return regions
+    if method in SURFACE_METHODS:
+        from ..pipeline import make_segmenter
+        from .surface import point_labels, reconstruct
+
+        mesh = reconstruct(cloud)
+        if mesh.n_faces < 2:
+            raise ValueError(f"{method} on points: ball pivoting meshed no surface of {cloud.id}; use planar")
+        own = {key: v for key, v in params.items() if key not in REGION_PARAMS}
+        seg = make_segmenter(method, k=k, random_state=random_state, **own)
+        if k is None and "n_segments" in seg.get_params() and mesh.n_faces < (seg.get_params()["n_segments"] or 0):
+            seg.set_params(n_segments=mesh.n_faces)
+        return point_labels(mesh, seg.fit(mesh).labels_)
     from ..segment.kmeans import kmeans_pp
 
     kp = {key: v for key, v in params.items() if key in ("seeding", "max_iter", "tol")}
@@ -68,9 +84,10 @@ def segment_points(
 ) -> PointSegmentation:
     """Segment and classify one building's points (see the module docstring).
 
-    method : "planar" or "kmeans++"; k : K of kmeans++ (default 5)
+    method : one of ``POINT_METHODS``; k : K of kmeans++ (default 5) or of a mesh method
     params : ``grow_regions`` options (angle (deg), distance (m), min_points,
-        core_planarity) and, for kmeans++, seeding / max_iter / tol
+        core_planarity); for kmeans++ seeding / max_iter / tol; for spectral and
+        sharp-vertex their own (as for meshes)
     Raises ValueError for a method that does not take points or a cloud of fewer
     than 3 points.
     """
