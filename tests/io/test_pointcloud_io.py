@@ -286,3 +286,21 @@ def test_point_layer(by_footprints):
     turned = wgs["azimuth"] - layer["azimuth"]
     ok = np.isfinite(turned)
     assert ok.any() and (np.abs(turned[ok]) < 3).all() and (np.abs(turned[ok]) > 0).all()
+
+
+def test_terrain_points_give_each_building_its_ground_level(data_dir):
+    """Ground and water points (ASPRS 2, 9) are kept as context: each BGT building gets
+    the median height of those within 3 m of its points (an independent computation)."""
+    import laspy
+    from scipy.spatial import cKDTree
+
+    las = laspy.read(data_dir / "pointcloud/ahn3_delft/ahn3_cropped_1.laz")
+    xyz = np.column_stack([las.x, las.y, las.z])
+    ground = xyz[np.isin(np.asarray(las.classification), (2, 9))]
+    tree = cKDTree(ground[:, :2])
+    opts = {"crs": "EPSG:7415", "footprints": data_dir / "pointcloud/ahn3_delft/bgt_pand.sqlite"}
+    blds = list(io.read(data_dir / "pointcloud/ahn3_delft/ahn3_cropped_1.laz", **opts))[:20]
+    for b in blds:
+        near = sorted({i for js in tree.query_ball_point(b.real_points[:, :2], 3.0) for i in js})
+        assert b.attributes["ground_z"] == pytest.approx(float(np.median(ground[near, 2])))
+        assert b.attributes["ground_z"] < b.real_points[:, 2].max() - 2.0

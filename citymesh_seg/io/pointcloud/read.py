@@ -11,7 +11,9 @@ Each reader yields one :class:`~citymesh_seg.points.BuildingPoints` per building
   point format has them; PLY / PCD: ``red`` / ``green`` / ``blue`` (uint8, Open3D's
   colours * 255 rounded) and ``file_normals`` (k, 3) where the file has them;
 * ``attributes``: ``source_path`` (absolute), ``format`` ("LAS", "PLY", "PCD", "XYZ"),
-  ``split``, and for a footprint split the footprint's columns;
+  ``split``, for a footprint split the footprint's columns, and ``ground_z`` (real
+  z, metres) where terrain points (``GROUND_CLASSES``) lie near the building: the
+  classifier's ground level;
 * ``footprint``: the building's footprint in local x, y (footprint split only).
 
 Options (keyword-only, the same for every reader):
@@ -71,6 +73,10 @@ CLOUD_OPTIONS = ("crs", "footprints", "split", "point_classes")
 SPLITS = ("footprints", "dbscan", "point_source_id", "none")
 #: ASPRS class of buildings
 BUILDING_CLASS = 6
+#: ASPRS classes kept as context: ground (2) and water (9) give each building its
+#: ground level, the median height of those within ``GROUND_RADIUS`` metres of it
+GROUND_CLASSES = (2, 9)
+GROUND_RADIUS = 3.0
 #: LAS dimensions kept per point (where the point format has them)
 LAS_ATTRIBUTES = (
     "intensity",
@@ -248,8 +254,40 @@ def buildings(cloud: Cloud, meta: dict, crs, footprints, split, point_classes):
     taken = sum(len(g[1]) for g in groups)
     log.info("%s: %d buildings (split %s), %d of %d kept points", path, len(groups), mode, taken, len(pos))
     base = {"source_path": os.path.abspath(path), "format": cloud.format, "split": mode}
+    ground = _ground_points(cloud, wanted)
     for bid, sel, geom, extra in groups:
-        yield _building(cloud, pos[sel], bid, crs, geom, {**extra, **base})
+        attrs = {**extra, **base}
+        z = _ground_z(ground, cloud.xyz[pos[sel]])
+        if z is not None:
+            attrs["ground_z"] = z
+        yield _building(cloud, pos[sel], bid, crs, geom, attrs)
+
+
+def _ground_points(cloud: Cloud, wanted):
+    """(g, 3) the terrain points (ASPRS ``GROUND_CLASSES``) kept as context when the
+    building points are chosen by class; None otherwise."""
+    cls = cloud.attrs.get("classification")
+    if cls is None or wanted is None:
+        return None
+    g = np.isin(cls, GROUND_CLASSES) & ~np.isin(cls, wanted) & np.isfinite(cloud.xyz).all(axis=1)
+    return cloud.xyz[g] if g.any() else None
+
+
+def _ground_z(ground, building):
+    """Median height of the terrain points within ``GROUND_RADIUS`` (x, y) of a
+    building's points (k, 3): its ground level (``attributes["ground_z"]``, real z),
+    or None without terrain points near it."""
+    if ground is None or not len(building):
+        return None
+    from scipy.spatial import cKDTree
+
+    lo, hi = building[:, :2].min(axis=0) - GROUND_RADIUS, building[:, :2].max(axis=0) + GROUND_RADIUS
+    near = ground[((ground[:, :2] >= lo) & (ground[:, :2] <= hi)).all(axis=1)]
+    if not len(near):
+        return None
+    d, _ = cKDTree(building[:, :2]).query(near[:, :2], distance_upper_bound=GROUND_RADIUS)
+    z = near[np.isfinite(d), 2]
+    return float(np.median(z)) if len(z) else None
 
 
 def _building(cloud: Cloud, p: np.ndarray, bid: str, crs, footprint, attributes: dict) -> BuildingPoints:
