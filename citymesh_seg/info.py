@@ -15,7 +15,7 @@ def file_info(path, **options) -> dict:
     """Summary of one file.
 
     Returns a dict with keys ``path, format, version, crs, metric_crs, buildings,
-    polygons, triangles, bbox, truth_classes, skipped`` (and ``skipped_polygons``,
+    polygons, triangles, points (of point clouds' buildings), bbox, truth_classes, skipped`` (and ``skipped_polygons``,
     the first 20 (id, reason) pairs). ``crs`` is ``{"epsg", "name"}`` of the file's
     CRS or None; ``bbox`` is ``[xmin, ymin, zmin, xmax, ymax, zmax]`` in the file's
     CRS (x = easting or longitude), or None for a file without buildings.
@@ -28,8 +28,14 @@ def file_info(path, **options) -> dict:
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     metric = None
+    n_pts = 0
     for mesh in stream:
         n_b += 1
+        if not hasattr(mesh, "polygons"):  # a point cloud's building
+            n_pts += mesh.n_points
+            pts = mesh.real_points
+            lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+            continue
         n_p += len(mesh.polygons)
         n_t += mesh.n_faces
         n_skip += len(mesh.skipped)
@@ -54,6 +60,7 @@ def file_info(path, **options) -> dict:
         "buildings": n_b,
         "polygons": n_p,
         "triangles": n_t,
+        "points": n_pts,
         "bbox": np.r_[lo, hi].tolist() if n_b and np.isfinite(lo).all() else None,
         "truth_classes": dict(sorted(classes.items())),
         "skipped": n_skip,
@@ -82,11 +89,11 @@ def format_info(info: dict) -> str:
     if info.get("metric_crs"):
         m = info["metric_crs"]
         lines.append(f"  metric crs EPSG:{m['epsg']} ({m['name']}) used for geometry")
-    lines += [
-        f"  buildings  {info['buildings']}",
-        f"  polygons   {info['polygons']}",
-        f"  triangles  {info['triangles']}",
-    ]
+    lines.append(f"  buildings  {info['buildings']}")
+    if info.get("points"):
+        lines.append(f"  points     {info['points']} (of the buildings)")
+    else:
+        lines += [f"  polygons   {info['polygons']}", f"  triangles  {info['triangles']}"]
     if info["bbox"]:
         b = info["bbox"]
         digits = 7 if crs and georef_is_degrees(info) else 3

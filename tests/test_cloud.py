@@ -245,3 +245,11 @@ def test_ahn3_facets_as_citygml_and_cityjson(ahn_outputs, citygml_schemas):
         for cls, area in want.items():
             got = sum(float(m.face_areas[m.truth == cls].sum()) for m in meshes)
             assert got == pytest.approx(area, rel=1e-4), (name, cls)  # coordinates written to the mm
+
+
+def test_info_counts_the_buildings_points(data_dir):
+    from citymesh_seg.info import file_info, format_info
+
+    info = file_info(data_dir / AHN, crs="EPSG:7415", footprints=data_dir / BGT)
+    assert (info["buildings"], info["points"], info["format"]) == (139, 61_046, "LAS")
+    assert info["crs"]["epsg"] == 7415 and "points     61046" in format_info(info)
