@@ -252,4 +252,4 @@ def test_info_counts_the_buildings_points(data_dir):
 
     info = file_info(data_dir / AHN, crs="EPSG:7415", footprints=data_dir / BGT)
     assert (info["buildings"], info["points"], info["format"]) == (139, 61_046, "LAS")
-    assert info["crs"]["epsg"] == 7415 and "points     61046" in format_info(info)
+    assert str(info["crs"]["epsg"]) == "7415" and "points     61046" in format_info(info)
