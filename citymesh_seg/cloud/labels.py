@@ -6,12 +6,14 @@ point in no segment uses its own oriented normal):
 * ``phi``: elevation of the plane's normal above the horizontal, degrees.
   ``phi < wall_angle`` (10 degrees, as for meshes): **WallSurface**; otherwise
   **RoofSurface**, unless the segment is the building's ground:
-* **GroundSurface**: a segment within ``ground_angle`` (10 degrees) of
-  horizontal, whose height is within ``ground_tol`` (0.5 m) of the building's
-  ground level, and under which the building stands: at least half of the
-  points of the other non-vertical segments (the roofs) lie above its outline
-  (x, y inside the convex hull of its points, and higher). The ground level is ``attributes["ground_z"]``
-  (terrain points of the same footprint, where the reader had them), else the
+* **GroundSurface**: the segments within ``ground_angle`` (10 degrees) of
+  horizontal whose lowest point is within ``ground_tol`` (1 m: terrain steps)
+  of the building's ground level, when the building stands over them: at
+  least half of the points of the other non-vertical segments (the roofs) lie
+  above their outline (x, y inside the convex hull of all their points, and
+  higher). They are decided together: a ground plate is often several segments.
+  The ground level is ``attributes["ground_z"]`` (terrain points around the
+  building, where the reader had them), else the
   building's lowest point. A low flat roof (a garage at the building's lowest
   level) is a roof: the rest of the building is beside it, not over it.
 * OuterCeilingSurface needs to know which side of a horizontal plane is
@@ -32,7 +34,7 @@ from .planes import Planes
 ROOF, WALL, GROUND = str(SurfaceClass.ROOF), str(SurfaceClass.WALL), str(SurfaceClass.GROUND)
 WALL_ANGLE = 10.0
 GROUND_ANGLE = 10.0
-GROUND_TOL = 0.5
+GROUND_TOL = 1.0
 
 
 def orient_planes(planes: Planes, center_xy: np.ndarray) -> np.ndarray:
@@ -49,29 +51,38 @@ def orient_planes(planes: Planes, center_xy: np.ndarray) -> np.ndarray:
 
 
 def _ground_segments(points, labels, planes: Planes, normals, ground_z, ground_angle, ground_tol):
-    """(s,) bool: the segments that are the building's ground (see the module rules)."""
+    """(s,) bool: the segments that are the building's ground (see the module rules).
+
+    The candidates (near-horizontal, lowest point within ``ground_tol`` of the
+    ground level) are decided together: a ground plate is often several
+    segments (steps of the terrain, parts split by a courtyard), and the
+    building stands over their union, not over each."""
     from scipy.spatial import Delaunay
 
     s = len(planes.count)
-    flat = np.abs(normals[:, 2]) >= np.cos(np.radians(ground_angle))
-    low = planes.centroid[:, 2] - ground_z <= ground_tol
     out = np.zeros(s, bool)
-    roofish = ~flat & (np.abs(normals[:, 2]) >= np.sin(np.radians(WALL_ANGLE)))
-    for g in np.flatnonzero(flat & low):  # few candidates: one or two per building
-        mine = labels == g
-        # what stands over it: the points of the other non-vertical segments (walls
-        # stand on its outline, half in and half out of it)
-        over = (flat | roofish) & (np.arange(s) != g)
-        rest = points[(labels >= 0) & over[np.maximum(labels, 0)]]
-        if len(rest) == 0 or mine.sum() < 3:
-            continue
-        xy = points[mine, :2]
-        try:
-            hull = Delaunay(xy)
-        except Exception:  # noqa: BLE001 - collinear points: no outline
-            continue
-        above = (hull.find_simplex(rest[:, :2]) >= 0) & (rest[:, 2] > planes.centroid[g, 2] + ground_tol)
-        out[g] = above.mean() >= 0.5
+    ok = labels >= 0
+    z_min = np.full(s, np.inf)
+    np.minimum.at(z_min, labels[ok], points[ok, 2])
+    flat = np.abs(normals[:, 2]) >= np.cos(np.radians(ground_angle))
+    cand = flat & (z_min - ground_z <= ground_tol)
+    if not cand.any():
+        return out
+    roofish = np.abs(normals[:, 2]) >= np.sin(np.radians(WALL_ANGLE))  # not a wall
+    on_cand = ok & cand[np.maximum(labels, 0)]
+    # what stands over the ground: the points of the other non-vertical segments (walls
+    # stand on its outline, half in and half out of it)
+    rest = points[ok & (roofish & ~cand)[np.maximum(labels, 0)]]
+    if len(rest) == 0 or on_cand.sum() < 3:
+        return out
+    try:
+        hull = Delaunay(points[on_cand, :2])
+    except Exception:  # noqa: BLE001 - collinear points: no outline
+        return out
+    top = float(points[on_cand, 2].max())
+    above = (hull.find_simplex(rest[:, :2]) >= 0) & (rest[:, 2] > top + ground_tol)
+    if above.mean() >= 0.5:
+        out[cand] = True
     return out
 
 

@@ -240,10 +240,10 @@ class MeshStream:
             elif mesh.crs is None and not warned:
                 warned = True
                 log.warning(
-                    "%s: no CRS in the file (no srsName, referenceSystem or geolocation): "
-                    "read with crs=None; give the CRS with --crs EPSG:XXXX (Python: crs=, "
-                    "QGIS: the CRS parameter) to georeference the output",
+                    "%s: no CRS in the file (%s): read with crs=None; give the CRS with --crs "
+                    "EPSG:XXXX (Python: crs=, QGIS: the CRS parameter) to georeference the output",
                     self.path,
+                    _NO_CRS_BECAUSE.get(self.reader.format, "no srsName, referenceSystem or geolocation"),
                 )
             yield mesh
 
@@ -278,10 +278,22 @@ def check_writer_options(path, options) -> Writer:
     return writer
 
 
+#: what a file without CRS lacks, by format (the no-CRS warning)
+_NO_CRS_BECAUSE = {
+    "LAS": "no WKT or GeoTIFF CRS record in the LAS header",
+    "PCD": "PCD files carry none",
+    "XYZ": "XYZ files carry none",
+    "Mesh": "OBJ, PLY, OFF and STL files carry none",
+}
+
 #: formats whose writers take a point cloud's result (PointSegmentation) as it is; the
 #: others (CityGML, CityJSON, .seg) take its facets, a Segmentation of polygons
 #: (``as_models``: ``save``, the buffering StreamWriter and the model streams call it)
 POINT_FORMATS = ("LAS", "GeoPackage", "GeoJSON", "FlatGeobuf")
+
+
+#: a point cloud's building without a plane of enough points: segmented, no polygon to write
+NO_FACET = "building %s: no planar facet in its %d points (too few, or on a line); it has no polygon in the output"
 
 
 def as_models(items) -> list:
@@ -297,7 +309,7 @@ def as_models(items) -> list:
     for it in items:
         if isinstance(it, PointSegmentation):
             if it.facets is None:
-                log.info("building %s: its points gave no facet; not written", it.id)
+                log.warning(NO_FACET, it.id, it.points.n_points)
                 continue
             it = it.facets
         out.append(it)

@@ -181,7 +181,9 @@ def as_segmentations(items, level: str = "segment") -> list:
             continue
         if isinstance(it, PointSegmentation):
             if it.facets is None:
-                log.info("building %s: its points gave no facet; not in the layer", it.id)
+                from . import NO_FACET
+
+                log.warning(NO_FACET, it.id, it.points.n_points)
                 continue
             it = it.facets
         if isinstance(it, BuildingMesh):

@@ -106,6 +106,9 @@ class Cloud:
 def las_cloud(path: str) -> Cloud:
     """The points of a LAS / LAZ file; InputError when laspy / lazrs cannot read it."""
     laspy = require("laspy", "pointcloud", "reading LAS / LAZ files")
+    quiet = logging.getLogger("laspy")  # it logs the error it then raises: the InputError says it
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)
     try:
         las = laspy.read(path)
     except Exception as exc:  # LaspyException, lazrs.LazrsError (truncated LAZ), ValueError (truncated LAS)
@@ -114,6 +117,8 @@ def las_cloud(path: str) -> Cloud:
             f"cannot be read as LAS / LAZ ({type(exc).__name__}: {exc})",
             fix="the file is truncated or not a LAS / LAZ file: compare its size with the source's",
         ) from None
+    finally:
+        quiet.setLevel(level)
     try:
         crs = las.header.parse_crs()
     except Exception as exc:  # a malformed WKT VLR or GeoTIFF keys
