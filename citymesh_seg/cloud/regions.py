@@ -12,8 +12,9 @@ points (no Python loop over points):
    high-curvature points join a region without growing it), so a ridge does not
    merge its two roof planes even where the normals turn gradually.
 2. **Planes.** Each region gets its least-squares plane (``planes.fit_planes``);
-   a region whose points lie farther than ``distance`` (rms) from it is grown
-   again with half the angle (it leaked through a gentle fold).
+   a region whose points lie farther than ``distance / 2`` (rms) from it leaked
+   through a gentle fold (a low-pitched ridge): it is cut in two by 2-means on
+   its normals and into connected parts, again while a part leaked.
 3. **Assignment.** Every point takes, among the regions of itself and of its
    neighbours, the plane it is nearest to, if within ``distance``; repeated
    ``assign_rounds`` times, so regions also reach the points between them (a
@@ -130,6 +131,49 @@ def _merge(points, neighbours, labels, planes: Planes, cos_angle, distance):
     return np.where(labels >= 0, comp[np.maximum(labels, 0)], -1)
 
 
+#: how many times a leaked region is halved at most (2 ** SPLIT_DEPTH planes)
+SPLIT_DEPTH = 3
+
+
+def _split_leaked(points, normals, neighbours, labels, leaked, distance, min_points):
+    """Labels with each ``leaked`` region (its points farther than ``distance / 2``
+    rms from its plane) cut in two by 2-means on its normals, then into connected
+    parts, each again while it leaked (``SPLIT_DEPTH`` times); parts below
+    ``min_points`` are left to the assignment (-1)."""
+    from scipy.cluster.vq import kmeans2
+
+    labels = labels.copy()
+    nxt = int(labels.max()) + 1
+    todo = [(int(r), SPLIT_DEPTH) for r in leaked]
+    while todo:
+        r, depth = todo.pop()
+        idx = np.flatnonzero(labels == r)
+        if depth == 0 or len(idx) < 2 * min_points:
+            continue
+        nrm = normals[idx] * np.where(normals[idx, 2:3] < 0, -1.0, 1.0)  # one hemisphere
+        _, half = kmeans2(nrm, 2, seed=0, minit="++")
+        # connected parts of each half over the neighbour graph (within the region)
+        pos = np.full(len(points), -1)
+        pos[idx] = np.arange(len(idx))
+        i = np.repeat(idx, neighbours.shape[1])
+        j = neighbours[idx].reshape(-1)
+        inside = pos[j] >= 0
+        pi, pj = pos[i[inside]], pos[j[inside]]
+        keep = half[pi] == half[pj]
+        part = _components(len(idx), pi, pj, keep)
+        labels[idx] = -1
+        for q in np.unique(part):
+            mine = idx[part == q]
+            if len(mine) < min_points:
+                continue
+            labels[mine] = nxt
+            pl = fit_planes(points[mine], np.zeros(len(mine), np.int64), 1)
+            if pl.rms[0] > distance / 2:
+                todo.append((nxt, depth - 1))
+            nxt += 1
+    return _renumber(labels, min_points)
+
+
 def grow_regions(
     points: np.ndarray,
     normals: np.ndarray,
@@ -158,11 +202,8 @@ def grow_regions(
     s = int(labels.max()) + 1
     planes = fit_planes(points, labels, s)
     leaked = np.flatnonzero(planes.rms > distance / 2)
-    if len(leaked):  # grow the leaked regions again, stricter
-        inside = np.isin(labels, leaked)
-        again = _core_regions(points, normals, neighbours, core & inside, np.cos(np.radians(angle / 2)), distance, 1)
-        labels = np.where(inside, np.where(again >= 0, again + s, -1), labels)
-        labels = _renumber(labels, min_points)
+    if len(leaked):  # split the regions that leaked through a gentle fold
+        labels = _split_leaked(points, normals, neighbours, labels, leaked, distance, min_points)
         planes = fit_planes(points, labels, int(labels.max()) + 1)
     if not len(planes.count):  # no region of min_points: nothing planar enough
         return np.full(n, -1, np.int64), planes
