@@ -169,12 +169,26 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
     messages number the buildings from ``first + 1`` (the buildings of the chunks
     before, when one process runs them all).
     """
+    (res,) = iter_chunk(chunk, job, progress, first)
+    return res
+
+
+#: an in-process run hands a chunk's results on in parts of about this many faces
+#: or points (``iter_chunk``): a point cloud file is one chunk of millions of points
+PART_ELEMENTS = 2_000_000
+
+
+def iter_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: int = 0, part=None):
+    """:func:`run_chunk` as parts: ChunkResults of the same chunk, each holding the
+    results of the buildings read since the last, yielded once they hold ``part``
+    faces / points (None: one ChunkResult at the end); the last holds the chunk's
+    read failures, notices, meta and time, and ``n_buildings`` counts each part's."""
     from .api import PART_FAILURE_KEYS, skip_notice
     from .io import open_stream
     from .pipeline import segment_item
 
     t0 = time.perf_counter()
-    out = ChunkResult(chunk)
+    out, held = ChunkResult(chunk), 0
     opts = dict(job.reader_options)
     if chunk.byte_range is not None:
         opts["byte_range"] = chunk.byte_range
@@ -201,6 +215,10 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
                 raise
             except (CityMeshError, ValueError) as exc:
                 out.failures.append(Failure(chunk.path, mesh.id, "segment", str(exc)))
+            held += getattr(mesh, "n_faces", 0) or getattr(mesh, "n_points", 0)
+            if part is not None and held >= part:
+                yield out
+                out, held = ChunkResult(chunk), 0
         out.meta = {k: v for k, v in stream.meta.items() if k in ("format", "version", "crs")}
         out.failures.extend(
             Failure(chunk.path, str(what), "read", str(why))
@@ -215,9 +233,9 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
             out.notices.append(notice)
         else:
             out.failures.append(Failure(chunk.path, None, "read", str(exc)))
-        out.results = []  # a file that fails as a whole gives no building
+        out.results = []  # a file that fails as a whole gives no building (of this part)
     out.seconds = time.perf_counter() - t0
-    return out
+    yield out
 
 
 #: buildings prepared together (``_prepared_groups``): up to this many, or this many faces
@@ -309,7 +327,11 @@ def run(
     parts_dir=None,
     resume=None,
 ) -> Iterator[ChunkResult]:
-    """Yield the ChunkResult of every chunk of ``paths``, in input order.
+    """Yield the ChunkResult of every chunk of ``paths``, in input order (in this
+    process without ``resume``, a chunk of more than ``PART_ELEMENTS`` faces or
+    points comes as several ChunkResults of that chunk, so that a point cloud
+    file of millions of points is not held whole; a file that fails as a whole
+    after some of its parts were yielded leaves those).
 
     jobs : worker processes (None: :func:`default_jobs`); 1 runs in this process
     progress : ``progress(fraction, message) -> bool`` over the run's input bytes
@@ -330,13 +352,14 @@ def run(
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     chunks = plan_chunks(paths, jobs, chunk_bytes)
     if resume is None:
-        yield from _dispatch(chunks, job, jobs, progress, scheduler, parts_dir)
+        yield from _dispatch(chunks, job, jobs, progress, scheduler, parts_dir, PART_ELEMENTS)
         return
     resume.remove_temporaries()
     kept = {c.index: r for c in chunks if (r := resume.load(c)) is not None}
     if kept:
         log.info("resuming: %d of %d chunks already done", len(kept), len(chunks))
-    todo = _dispatch([c for c in chunks if c.index not in kept], job, jobs, progress, scheduler, parts_dir)
+    # a chunk is saved whole for --resume: no parts
+    todo = _dispatch([c for c in chunks if c.index not in kept], job, jobs, progress, scheduler, parts_dir, None)
     for c in chunks:
         if c.index in kept:
             yield kept.pop(c.index)
@@ -346,8 +369,9 @@ def run(
         yield res
 
 
-def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[ChunkResult]:
-    """Run ``chunks`` in this process, a pool or on Dask; results in order."""
+def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir, part) -> Iterator[ChunkResult]:
+    """Run ``chunks`` in this process (a chunk's results in parts of ``part`` faces /
+    points, see ``iter_chunk``), a pool or on Dask; results in order."""
     total = float(sum(c.nbytes for c in chunks)) or 1.0
     done = 0
     if scheduler is not None:
@@ -365,10 +389,12 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir) -> Iterator[Chu
 
             report(progress, lo, f"reading {os.path.basename(c.path)}")
             with _one_blas_thread():  # as in a worker: results do not depend on --jobs
-                res = run_chunk(c, job, sub if progress is not None else None, first=n)
+                cb = sub if progress is not None else None
+                parts = iter_chunk(c, job, cb, first=n, part=part) if part else [run_chunk(c, job, cb, first=n)]
+                for res in parts:
+                    n += res.n_buildings
+                    yield res
             done += c.nbytes
-            n += res.n_buildings
-            yield res
         return
     ctx = _mp_context(job)
     pool = ctx.Pool(

@@ -132,6 +132,17 @@ class BuildingPoints:
         for name, value in state.items():
             object.__setattr__(self, name, value)
 
+    #: the cached derived arrays (``drop_caches``)
+    CACHES = ("neighbours", "normals", "planarity")
+
+    def drop_caches(self) -> BuildingPoints:
+        """Forget the cached neighbours, normals and planarity (about 160 bytes a point),
+        which a result kept for writing no longer needs; they are recomputed if asked
+        for. Returns self."""
+        for name in self.CACHES:
+            self.__dict__.pop(name, None)
+        return self
+
     def replace(self, **changes) -> BuildingPoints:
         """A new cloud with some fields changed (caches are not carried over)."""
         return replace(self, **changes)

@@ -253,3 +253,18 @@ def test_info_counts_the_buildings_points(data_dir):
     info = file_info(data_dir / AHN, crs="EPSG:7415", footprints=data_dir / BGT)
     assert (info["buildings"], info["points"], info["format"]) == (139, 61_046, "LAS")
     assert str(info["crs"]["epsg"]) == "7415" and "points     61046" in format_info(info)
+
+
+def test_a_large_cloud_is_handed_on_in_parts(data_dir, monkeypatch):
+    """In this process a chunk of many points comes in parts (bounded memory), with the
+    results of the whole chunk, in order, and the caches dropped from the results."""
+    job = batch.Job(method="planar", reader_options={"crs": "EPSG:7415", "footprints": str(data_dir / BGT)})
+    whole = [r for c in batch.run([data_dir / AHN], job, resume=None, jobs=1, chunk_bytes=1 << 40) for r in c.results]
+    monkeypatch.setattr(batch, "PART_ELEMENTS", 10_000)
+    parts = list(batch.run([data_dir / AHN], job, jobs=1))
+    assert len(parts) >= 6 and {p.chunk.index for p in parts} == {0}
+    assert sum(p.n_buildings for p in parts) == 139
+    got = [r for p in parts for r in p.results]
+    assert [r.id for r in got] == [r.id for r in whole]
+    assert all(np.array_equal(a.labels, b.labels) for a, b in zip(got, whole))
+    assert not any(name in got[0].points.__dict__ for name in BuildingPoints.CACHES)

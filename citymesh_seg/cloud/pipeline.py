@@ -118,7 +118,7 @@ def segment_points(
         cloud, regions, np.where(segments >= 0, segments, 0), planes, seg_n, classes, conf, method=method, params=record
     )
     return PointSegmentation(
-        points=cloud,
+        points=cloud.drop_caches(),  # a result waits to be written: no neighbour tables
         labels=segments,
         classes=classes,
         confidence=conf,

@@ -12,13 +12,21 @@ from ..points import BuildingPoints
 CLASS_CODES = {"": 0, "RoofSurface": 1, "WallSurface": 2, "GroundSurface": 3, "OuterCeilingSurface": 4}
 
 
+def _shared_strings(values) -> np.ndarray:
+    """(n,) object array of str in which equal names are one str object: 8 bytes a
+    point instead of 52 for numpy's <U13 (millions of points wait to be written)."""
+    names, inv = np.unique(np.asarray(values, dtype=str), return_inverse=True)
+    return np.array(names.tolist(), dtype=object)[inv.reshape(-1)]
+
+
 @dataclass(frozen=True, eq=False)
 class PointSegmentation:
     """Labels, classes and planes of one building's points, and its facets.
 
     points : BuildingPoints
     labels : (n,) int64, segment of each point (0..s-1; -1: in no segment)
-    classes : (n,) str, RoofSurface / WallSurface / GroundSurface / OuterCeilingSurface ('' none)
+    classes : (n,) object array of str, RoofSurface / WallSurface / GroundSurface /
+        OuterCeilingSurface ('' none); equal names share one str object
     confidence : (n,) float64 in [0, 1]
     normals : (n, 3) float64, the oriented unit normals used to classify
     slope : (n,) float64 degrees of the point's segment plane from horizontal (NaN: none)
@@ -46,7 +54,7 @@ class PointSegmentation:
     def __post_init__(self):
         n = self.points.n_points
         for name in self._ARRAYS:
-            a = np.array(getattr(self, name), dtype=str if name == "classes" else None, copy=True)
+            a = _shared_strings(getattr(self, name)) if name == "classes" else np.array(getattr(self, name), copy=True)
             if len(a) != n:
                 raise ValueError(f"{name} of {self.points.id} has {len(a)} entries for {n} points")
             a.setflags(write=False)
