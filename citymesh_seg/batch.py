@@ -175,7 +175,7 @@ def run_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: i
 
 #: an in-process run hands a chunk's results on in parts of about this many faces
 #: or points (``iter_chunk``): a point cloud file is one chunk of millions of points
-PART_ELEMENTS = 2_000_000
+PART_ELEMENTS = 500_000
 
 
 def iter_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: int = 0, part=None):
@@ -517,11 +517,17 @@ def _ordered(pool, chunks, ahead: int) -> Iterator[ChunkResult]:
 
 def iter_buildings(results: Iterator[ChunkResult]):
     """Flatten chunk results: yield each Segmentation or Failure in input order
-    (a chunk's failures after its buildings), and log skip notices."""
+    (a chunk's failures after its buildings), and log skip notices. The
+    ChunkResults' ``results`` lists are emptied as they are handed on."""
     for res in results:
         for n in res.notices:
             log.warning("%s", n)
-        yield from res.results
+        # each result leaves the ChunkResult as it is handed on: a part of a chunk is
+        # not held twice while the next is made (the results list is emptied)
+        items, res.results = res.results, []
+        items.reverse()
+        while items:
+            yield items.pop()
         yield from res.failures
 
 

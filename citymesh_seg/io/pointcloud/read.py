@@ -125,8 +125,11 @@ def las_cloud(path: str) -> Cloud:
         log.warning("%s: the header's CRS cannot be read (%s): give it with --crs EPSG:XXXX", path, exc)
         crs = None
     dims = set(las.point_format.dimension_names)
-    attrs = {name: np.asarray(las[name]) for name in LAS_ATTRIBUTES if name in dims}
-    xyz = np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1)
+    # copies, not views of laspy's point records: the records are freed on return
+    attrs = {name: np.array(las[name]) for name in LAS_ATTRIBUTES if name in dims}
+    xyz = np.empty((len(las.points), 3))
+    for i, axis in enumerate("xyz"):
+        xyz[:, i] = las[axis]
     return Cloud(path, "LAS", xyz, attrs, crs, str(las.header.version))
 
 
@@ -254,6 +257,7 @@ def buildings(cloud: Cloud, meta: dict, crs, footprints, split, point_classes):
         where, fix = "with a point source id", None
     else:
         groups = [(stem, np.arange(len(pos)), None, {})]
+    del x, y  # held for the whole read otherwise
     if not groups:
         raise InputError(path, f"none of the {len(pos)} building points lies {where}", fix=fix)
     taken = sum(len(g[1]) for g in groups)
