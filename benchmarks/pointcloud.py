@@ -2,7 +2,7 @@
 AHN3 tile of Delft, and bad inputs.
 
     .venv/bin/python benchmarks/pointcloud.py [--quick] [--buildings 20] [--png PATH]
-        [--parts grid,ahn3,bad]
+        [--parts grid,ahn3,bad,methods]
 
 **grid** -- labelled clouds sampled (``cloud.sample.sample_mesh``) from the
 first ``--buildings`` labelled LoD2 buildings (with truth) of the NRW tile and
@@ -51,6 +51,11 @@ facets (the GeoPackage's RoofSurface features) with their count, area,
 area-weighted slope and area per azimuth sector; a PNG of the roof facets in
 plan coloured by azimuth (cyclic colormap "twilight"; facets flatter than
 ``FLAT_DEG`` hatched).
+
+**methods** -- every point method (planar, kmeans++, spectral, sharp-vertex) on
+the cell of 10 points/m2, 2 cm, terrestrial-like: Rand Index error of all
+points' segments against their source surfaces, accuracy, segments per
+building, CPU time (see :func:`methods`).
 
 **bad** -- a LAS without CRS, an empty LAS, one point, 100 collinear points,
 an XYZ file with NaN coordinates (LAS stores integers: it cannot hold NaN) and
@@ -266,6 +271,38 @@ def grid(n_per_file, densities):
     print(f"\ngrid: {time.perf_counter() - t_all:.0f} s")
 
 
+# ----------------------------------------------------------------------- methods
+def methods(n_per_file, density=10, noise=0.02):
+    """Every point method on the cell ``density`` / ``noise`` (terrestrial-like): the
+    Rand Index error of all points' segments against their source surface (a
+    point in no segment a singleton), the accuracy (the same planar regions give
+    every method its classes), segments per building and CPU s per 100k points."""
+    from citymesh_seg.cloud import POINT_METHODS
+
+    meshes = labelled_buildings(n_per_file)
+    clouds = [sample_mesh(m, density, noise, 1.0, rng=[99, i]) for i, m in enumerate(meshes)]
+    print(f"\n## Every method on points: {len(clouds)} buildings, {density} points/m2, {noise} m noise, terrestrial\n")
+    print("| method | RI err (all points) | accuracy | segments / building | cpu s/100k |\n|---|---|---|---|---|")
+    n_points = sum(c.n_points for c in clouds)
+    for method in POINT_METHODS:
+        segment_points(clouds[0].replace(), method, random_state=0)  # imports
+        ri, ok, main, segs, secs = [], 0, 0, [], 0.0
+        for c in clouds:
+            t0 = time.process_time()
+            res = segment_points(c.replace().without_truth(), method, random_state=0)
+            secs += time.process_time() - t0
+            lab = np.where(res.labels >= 0, res.labels, -1 - np.arange(c.n_points))
+            ri.append(rand_index_error(lab, c.truth_surface))
+            known = np.isin(c.truth, MAIN)
+            ok += int((res.classes[known] == c.truth[known]).sum())
+            main += int(known.sum())
+            segs.append(len(np.unique(res.labels[res.labels >= 0])))
+        print(
+            f"| {method} | {np.mean(ri):.3f} | {ok / main:.4f} | {np.mean(segs):.1f} | {secs / n_points * 1e5:.2f} |",
+            flush=True,
+        )
+
+
 # ----------------------------------------------------------------------- AHN3
 def ahn3(tmp: Path, png: Path):
     import geopandas as gpd
@@ -406,7 +443,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="5 buildings per file, 10 points/m2 only")
     ap.add_argument("--buildings", type=int, default=20, help="labelled buildings per file")
     ap.add_argument("--png", type=Path, default=None, help="picture of the AHN3 roof facets")
-    ap.add_argument("--parts", default="grid,ahn3,bad")
+    ap.add_argument("--parts", default="grid,ahn3,bad,methods")
     a = ap.parse_args(argv)
     parts = set(a.parts.split(","))
     print("    " + " ".join(["python", "benchmarks/pointcloud.py"] + (argv if argv is not None else sys.argv[1:])))
@@ -419,6 +456,8 @@ def main(argv=None):
             ahn3(tmp, png)
         if "bad" in parts:
             bad_inputs(tmp)
+        if "methods" in parts:
+            methods(5 if a.quick else a.buildings)
 
 
 if __name__ == "__main__":
