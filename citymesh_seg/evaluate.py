@@ -217,3 +217,11 @@ def psb_human_rand_index(human_segs: Sequence, areas=None) -> float:
     for i, li in enumerate(labs):
         scores.append(psb_rand_index(li, labs[:i] + labs[i + 1 :], areas))
     return float(np.mean(scores))
+
+
+# the benchmark's other metrics and the semantic / instance scores have modules of their
+# own; their names are importable from here too
+from .partition_metrics import consistency_errors, cut_discrepancy, hamming  # noqa: E402
+from .semantic_metrics import instance_scores, semantic_scores  # noqa: E402
+
+__all__ += ["hamming", "consistency_errors", "cut_discrepancy", "semantic_scores", "instance_scores"]
