@@ -294,6 +294,76 @@ def cmd_segment(args) -> int:
     return 1 if failures else 0
 
 
+#: columns of the evaluate table, where the rows have them
+_EVAL_COLUMNS = (
+    ("faces", "d"),
+    ("segments", "d"),
+    ("rand_index_error", ".3f"),
+    ("hamming", ".3f"),
+    ("cut_discrepancy", ".3f"),
+    ("gce", ".3f"),
+    ("lce", ".3f"),
+    ("accuracy", ".4f"),
+    ("voted_accuracy", ".4f"),
+    ("instance_rand_index_error", ".3f"),
+    ("split_surfaces", "d"),
+    ("merged_segments", "d"),
+)
+
+
+def cmd_evaluate(args) -> int:
+    """Segment each input and score it against its own truth (``scoring``)."""
+    from . import batch
+    from .scoring import score, summary
+
+    if args.truth is not None and not os.path.isdir(args.truth):
+        print(f"error: --truth {args.truth}: not a folder (SEGDIR/<mesh id>/*.seg)", file=sys.stderr)
+        return 2
+    job = batch.Job(
+        method=args.method,
+        k=args.k,
+        per=args.per,
+        random_state=args.seed,
+        params=_method_params(args.param),
+        reader_options=_reader_options(args),
+    )
+    try:
+        job.check()
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows, failed, clouds = [], 0, 0
+    for item in batch.iter_buildings(batch.run(args.inputs, job, jobs=args.jobs)):
+        if isinstance(item, batch.Failure):
+            failed += 1
+            print(f"failed: {item.file}: {item.building_id or ''} {item.message}", file=sys.stderr)
+            continue
+        if not hasattr(item, "mesh"):  # a point cloud's building: no truth to score against
+            clouds += 1
+            continue
+        row = score(item, args.truth)
+        rows.append(row)
+        if args.json:
+            print(json.dumps(row, default=float), flush=True)
+    total = summary(rows)
+    if args.json:
+        print(json.dumps({"summary": total}, default=float))
+    else:
+        cols = [(c, f) for c, f in _EVAL_COLUMNS if any(c in r for r in rows)]
+        print("building".ljust(28) + "".join(f"{c[:12]:>13}" for c, _ in cols))
+        for r in rows:
+            cells = "".join(f"{format(r[c], f) if c in r else '-':>13}" for c, f in cols)
+            print(f"{r['building_id'][:27]:<28}{cells}")
+        cells = "".join(f"{format(total[c], '.3f' if f == 'd' else f) if c in total else '-':>13}" for c, f in cols)
+        print(f"{'mean (' + str(len(rows)) + ')':<28}{cells}")
+    if clouds:
+        print(f"{clouds} point cloud building(s) not scored: no truth per point", file=sys.stderr)
+    if not rows:
+        print("error: nothing was scored", file=sys.stderr)
+        return 1
+    return 1 if failed else 0
+
+
 def cmd_sample_data(args) -> int:
     from .sample_data import neighbourhood, write
 
@@ -408,6 +478,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="a parameter of the method, e.g. --param preset=building --param angle_tol=3 (repeatable)",
     )
     sg.set_defaults(func=cmd_segment)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="segment each input and score it against its own truth (semantic surfaces, or --truth SEGDIR)",
+    )
+    ev.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")
+    ev.add_argument("--method", default="kmeans++", choices=available_methods())
+    ev.add_argument("--k", type=int, help="number of segments (default: the method's)")
+    ev.add_argument("--per", default="face", choices=["face", "segment"], help="class per face or per segment")
+    ev.add_argument("--param", action="append", metavar="KEY=VALUE", help="a parameter of the method (repeatable)")
+    ev.add_argument(
+        "--truth",
+        metavar="SEGDIR",
+        help="human segmentations laid out as the Princeton benchmark: SEGDIR/<input's file stem>/*.seg",
+    )
+    ev.add_argument("--json", action="store_true", help='one JSON object per building, then {"summary": {...}}')
+    ev.add_argument("--lod", type=int, help="CityGML LoD to read")
+    ev.add_argument("--crs", help="CRS to assume instead of the file's")
+    ev.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ev.add_argument("-j", "--jobs", type=_jobs, default=None, metavar="N", help="worker processes (default: cores)")
+    ev.set_defaults(func=cmd_evaluate)
 
     sd = sub.add_parser("sample-data", help="write the sample neighbourhood (CityGML, CityJSON, Collada) into a folder")
     sd.add_argument("outdir", metavar="DIR", help="folder to write neighbourhood.gml, .city.json and .dae into")
