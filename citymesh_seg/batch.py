@@ -200,17 +200,19 @@ def iter_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: 
             frac = min(done / max(chunk.nbytes, 1), 1.0)
             report(progress, frac, f"building {first + i + 1}: {mesh.id} ({name})")
             try:
-                out.results.append(
-                    segment_item(
-                        mesh,
-                        job.method,
-                        k=job.k,
-                        per=job.per,
-                        random_state=job.random_state,
-                        progress=_sub(progress, frac, mesh.id),
-                        **job.params,
-                    )
+                t_b = time.perf_counter()
+                res = segment_item(
+                    mesh,
+                    job.method,
+                    k=job.k,
+                    per=job.per,
+                    random_state=job.random_state,
+                    progress=_sub(progress, frac, mesh.id),
+                    **job.params,
                 )
+                if hasattr(res, "derive"):  # the building's segment + classify time, for compare
+                    res.derive(("seconds",), time.perf_counter() - t_b)
+                out.results.append(res)
             except Cancelled:
                 raise
             except (CityMeshError, ValueError) as exc:

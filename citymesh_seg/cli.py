@@ -18,6 +18,7 @@ import logging
 import os
 import sys
 import time
+from pathlib import Path
 
 from . import __version__
 from .errors import CityMeshError
@@ -364,6 +365,33 @@ def cmd_evaluate(args) -> int:
     return 1 if failed else 0
 
 
+def cmd_compare(args) -> int:
+    """Every method (and preset) on the same inputs, scored, written as a report."""
+    from .compare import run_compare
+
+    if args.truth is not None and not os.path.isdir(args.truth):
+        print(f"error: --truth {args.truth}: not a folder (SEGDIR/<mesh id>/*.seg)", file=sys.stderr)
+        return 2
+    methods = None if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    try:
+        summaries = run_compare(
+            args.inputs,
+            args.output,
+            methods=methods,
+            truth_dir=args.truth,
+            k_from_truth=args.k_from_truth,
+            jobs=args.jobs,
+            seed=args.seed,
+            pictures=args.pictures,
+        )
+    except (ValueError, CityMeshError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print((Path(args.output) / "report.md").read_text(encoding="utf-8"))
+    print(f"report: {Path(args.output) / 'report.html'}")
+    return 0 if any(s.get("buildings") for s in summaries.values()) else 1
+
+
 def cmd_sample_data(args) -> int:
     from .sample_data import neighbourhood, write
 
@@ -499,6 +527,21 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     ev.add_argument("-j", "--jobs", type=_jobs, default=None, metavar="N", help="worker processes (default: cores)")
     ev.set_defaults(func=cmd_evaluate)
+
+    cp = sub.add_parser("compare", help="every method and preset on the same inputs: report.md / .csv / .html, plots")
+    cp.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")
+    cp.add_argument("-o", "--output", required=True, metavar="REPORT_DIR", help="folder of the report")
+    cp.add_argument("--methods", default="all", help="all (default) or M,M,... (each with its presets)")
+    cp.add_argument("--truth", metavar="SEGDIR", help="human segmentations: SEGDIR/<input's file stem>/*.seg")
+    cp.add_argument(
+        "--k-from-truth",
+        action="store_true",
+        help="methods that take K get the segments of each mesh's first human segmentation (the benchmark's k given)",
+    )
+    cp.add_argument("--pictures", type=int, default=3, help="buildings drawn per method (default 3)")
+    cp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    cp.add_argument("-j", "--jobs", type=_jobs, default=None, metavar="N", help="worker processes (default: cores)")
+    cp.set_defaults(func=cmd_compare)
 
     sd = sub.add_parser("sample-data", help="write the sample neighbourhood (CityGML, CityJSON, Collada) into a folder")
     sd.add_argument("outdir", metavar="DIR", help="folder to write neighbourhood.gml, .city.json and .dae into")

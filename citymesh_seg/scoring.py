@@ -57,7 +57,15 @@ def benchmark_scores(seg, humans) -> dict:
         row.update(consistency_errors(lab, h, w))
         row["cut_discrepancy"] = cut_discrepancy(mesh.vertices, mesh.faces, lab, h)
         rows.append(row)
-    return {k: float(np.nanmean([r[k] for r in rows])) for k in rows[0]} if rows else {}
+    return {k: _mean([r[k] for r in rows]) for k in rows[0]} if rows else {}
+
+
+def _mean(values) -> float:
+    """Mean of the values that are numbers (NaN: undefined for that truth, e.g. a cut
+    discrepancy without cuts); NaN when none is."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else float("nan")
 
 
 def truth_scores(seg) -> dict:
