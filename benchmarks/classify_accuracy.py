@@ -3,7 +3,7 @@ classifier on every labeled CityGML / CityJSON file in ../shared/data, truth
 stripped before classifying; plus face-level accuracy on the Collada sample
 (10 % faces flipped). Prints a Markdown table.
 
-    .venv/bin/python benchmarks/classify_accuracy.py [--method kmeans++ --per segment]
+    .venv/bin/python benchmarks/classify_accuracy.py [--method kmeans++ --per segment] [--param preset=building]
 
 ``--method`` segments first and classifies ``per="segment"`` (area-weighted vote
 inside each segment): what a segmentation is worth for semantics.
@@ -27,14 +27,17 @@ ROOT = Path(__file__).resolve().parents[1]
 MAIN = (SurfaceClass.ROOF.value, SurfaceClass.WALL.value, SurfaceClass.GROUND.value)
 
 
-def accuracy(path, method=None, per="face"):
+def accuracy(path, method=None, per="face", params=None):
     tot = ok = 0.0
     n = 0
     for m in cms.read(path):
         if m.truth is None:
             continue
         bare = m.without_truth()
-        seg = classify(bare) if method is None else segment_mesh(bare, method, per=per, random_state=0)
+        if method is None:
+            seg = classify(bare)
+        else:
+            seg = segment_mesh(bare, method, per=per, random_state=0, **(params or {}))
         pc, _ = seg.polygon_classes()
         for p, c in zip(m.polygons, pc):
             if p.truth in MAIN:
@@ -49,7 +52,9 @@ def main(argv=None):
     ap.add_argument("--shared", default=os.environ.get("CITYMESH_SHARED", str(ROOT.parent / "shared")))
     ap.add_argument("--method", default=None, help="segment first with this method (default: classify faces)")
     ap.add_argument("--per", default="segment", choices=["face", "segment"])
+    ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE", help="a method parameter")
     args = ap.parse_args(argv)
+    params = dict(p.split("=", 1) for p in args.param)
     data = Path(args.shared) / "data"
     files = sorted(p for p in (data / "citygml").rglob("*") if p.suffix in (".gml", ".citygml"))
     files += sorted(p for p in (data / "cityjson").rglob("*") if p.suffix in (".json", ".jsonl"))
@@ -57,7 +62,7 @@ def main(argv=None):
     print("| file | polygons | area-weighted accuracy |\n|---|---|---|")
     accs = []
     for f in files:
-        acc, n = accuracy(f, args.method, args.per)
+        acc, n = accuracy(f, args.method, args.per, params)
         if acc is None:
             continue
         accs.append(acc)
@@ -71,7 +76,7 @@ def main(argv=None):
         ok += m.face_areas[seg.classes == m.truth].sum()
     print(f"| sample_data/neighbourhood.dae (face level, 10 % faces flipped) | {n_faces} faces | {ok / tot:.5f} |")
     print(
-        f"\n{len(accs)} labeled files; median {np.median(accs):.5f}, min {min(accs):.5f}; "
+        f"\n{len(accs)} labeled files; median {np.median(accs):.5f}, mean {np.mean(accs):.5f}, min {min(accs):.5f}; "
         f"{time.perf_counter() - t0:.1f} s"
     )
 

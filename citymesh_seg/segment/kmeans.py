@@ -44,6 +44,14 @@ __all__ = [
 SEEDINGS = ("paper", "d2")
 #: feature sets of :class:`KMeansPP`
 FEATURES = ("centroid", "centroid+normal")
+#: presets: the paper's, and one for buildings (see :class:`KMeansPP`)
+PRESETS = ("paper", "building")
+#: weight of the outward normals beside the normalized centroids in the building preset
+BUILDING_NORMAL_WEIGHT = 3.0
+#: the building preset's K: this many clusters per planar region of the building. K-means
+#: splits a large surface before it separates two small ones; spare clusters keep the
+#: small ones apart, and the per-segment vote loses nothing to a split surface
+BUILDING_REGIONS_FACTOR = 2
 
 
 class ConvergenceWarning(UserWarning):
@@ -245,6 +253,16 @@ class KMeansPP(Segmenter):
     area_weighted : bool, False   beyond the paper: area-weighted seeding, means and inertia
     features : "centroid"    or "centroid+normal" (beyond the paper): [g, normal_weight · n]
     normal_weight : float, 1.0    weight of the unit normals with "centroid+normal"
+    preset : "paper"         the paper's method with the parameters above; "building":
+                             features [g, 3 · n] with the *outward* normals (orientation
+                             repaired: a face's side is its wall's or roof's), area-weighted,
+                             and K chosen per building from the data: twice the planar
+                             regions the ``planar`` method finds, at least ``n_segments``.
+                             Clusters then follow surfaces (roof planes, walls) instead of
+                             cutting the building into spatial chunks: with the per-segment
+                             vote, area accuracy median 1.000 / mean 0.997 on the 31 labelled
+                             files instead of 0.665 / 0.674 (``benchmarks/classify_accuracy.py
+                             --method kmeans++ --param preset=building``)
 
     Attributes after ``fit``
     ------------------------
@@ -267,6 +285,7 @@ class KMeansPP(Segmenter):
         "area_weighted": Bool(),
         "features": Choice(*FEATURES),
         "normal_weight": Real(0),
+        "preset": Choice(*PRESETS),
     }
 
     def __init__(
@@ -281,6 +300,7 @@ class KMeansPP(Segmenter):
         area_weighted=False,
         features="centroid",
         normal_weight=1.0,
+        preset="paper",
     ):
         self.n_segments = n_segments
         self.seeding = seeding
@@ -291,6 +311,7 @@ class KMeansPP(Segmenter):
         self.area_weighted = area_weighted
         self.features = features
         self.normal_weight = normal_weight
+        self.preset = preset
 
     def feature_matrix(self, mesh: BuildingMesh):
         """The features this segmenter clusters, their weights and the normalization.
@@ -302,13 +323,25 @@ class KMeansPP(Segmenter):
         """
         normed, tf = normalize(mesh)
         X = normed.face_centroids
-        if self.features == "centroid+normal":
+        if self.preset == "building":
+            X = np.hstack([X, BUILDING_NORMAL_WEIGHT * mesh.outward_normals])
+        elif self.features == "centroid+normal":
             X = np.hstack([X, self.normal_weight * normed.face_normals])
-        w = normed.face_areas if self.area_weighted else None
+        w = normed.face_areas if (self.area_weighted or self.preset == "building") else None
         return np.ascontiguousarray(X, dtype=np.float64), w, tf
+
+    def building_k(self, mesh: BuildingMesh) -> int:
+        """The building preset's K: ``BUILDING_REGIONS_FACTOR`` times the planar regions of
+        ``mesh`` (``planar``'s defaults), at least ``n_segments``, at most the faces."""
+        from .planar import PlanarRegions
+
+        regions = len(np.unique(PlanarRegions().fit(mesh).labels_))
+        return int(min(max(BUILDING_REGIONS_FACTOR * regions, self.n_segments), mesh.n_faces))
 
     def _fit(self, mesh: BuildingMesh, progress):
         k, m = self.n_segments, mesh.n_faces
+        if self.preset == "building":
+            k = self.building_k(mesh)
         if k > m:
             raise ValueError(f"n_segments={k} exceeds the {m} faces of building {mesh.id}")
         X, w, tf = self.feature_matrix(mesh)

@@ -419,6 +419,7 @@ def test_get_params_set_params_round_trip(fzk):
         "n_init": 1,
         "n_segments": 4,
         "normal_weight": 1.0,
+        "preset": "paper",
         "random_state": 7,
         "seeding": "d2",
         "tol": 0.0,
@@ -511,3 +512,29 @@ def test_contiguous_labels_keeps_order():
     assert contiguous_labels(np.array([-5, 10**12, -5])).tolist() == [0, 1, 0]
     with pytest.raises(ValueError):
         contiguous_labels(np.array([0.5, 1.0]))
+
+
+def test_building_preset_follows_surfaces(data_dir):
+    """preset="building": outward normals beside the centroids, area-weighted, K twice the
+    planar regions. With the per-segment vote, the area accuracy on the NRW and Berlin
+    files (truth stripped) is that of planar's regions, where the paper preset (K = 5 on
+    centroids) cuts buildings into spatial chunks."""
+    import citymesh_seg as cms
+    from citymesh_seg.pipeline import segment_mesh
+    from citymesh_seg.segment.kmeans import KMeansPP
+    from citymesh_seg.segment.planar import PlanarRegions
+
+    main = ("RoofSurface", "WallSurface", "GroundSurface")
+    got = {"paper": [0.0, 0.0], "building": [0.0, 0.0]}
+    for f in ("citygml/nrw/LoD2_32_280_5657_1_NW.gml", "citygml/berlin/berlin_open_data_sample_data.citygml"):
+        for m in [m for m in cms.read(data_dir / f) if m.truth is not None][:30]:
+            known = np.isin(m.truth, main)
+            for preset in got:
+                seg = segment_mesh(m.without_truth(), "kmeans++", per="segment", random_state=0, preset=preset)
+                got[preset][0] += float(m.face_areas[known & (seg.classes == m.truth)].sum())
+                got[preset][1] += float(m.face_areas[known].sum())
+            k = KMeansPP(preset="building").building_k(m)
+            regions = len(np.unique(PlanarRegions().fit(m).labels_))
+            assert k == min(max(2 * regions, 5), m.n_faces)
+    acc = {p: ok / tot for p, (ok, tot) in got.items()}
+    assert acc["building"] >= 0.98 and acc["paper"] < 0.9
