@@ -373,6 +373,7 @@ def cmd_compare(args) -> int:
         print(f"error: --truth {args.truth}: not a folder (SEGDIR/<mesh id>/*.seg)", file=sys.stderr)
         return 2
     methods = None if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    bar = ProgressBar()
     try:
         summaries = run_compare(
             args.inputs,
@@ -383,10 +384,13 @@ def cmd_compare(args) -> int:
             jobs=args.jobs,
             seed=args.seed,
             pictures=args.pictures,
+            progress=bar,
         )
     except (ValueError, CityMeshError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        bar.close()
     print((Path(args.output) / "report.md").read_text(encoding="utf-8"))
     print(f"report: {Path(args.output) / 'report.html'}")
     return 0 if any(s.get("buildings") for s in summaries.values()) else 1

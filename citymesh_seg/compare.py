@@ -79,9 +79,12 @@ def _k_of(path, truth_dir):
     return int(len(np.unique(read_seg(segs[0]))))
 
 
-def run_compare(inputs, out_dir, *, methods=None, truth_dir=None, k_from_truth=False, jobs=None, seed=0, pictures=3):
+def run_compare(
+    inputs, out_dir, *, methods=None, truth_dir=None, k_from_truth=False, jobs=None, seed=0, pictures=3, progress=None
+):
     """Run every variant on ``inputs`` (files / folders), write the report (module
-    docstring) and return ``{label: summary}``."""
+    docstring) and return ``{label: summary}``. ``progress(fraction, message)`` is
+    called over the whole comparison (False cancels)."""
     from . import batch
     from .inputs import expand_paths_found
     from .segment import SEGMENTERS
@@ -90,16 +93,24 @@ def run_compare(inputs, out_dir, *, methods=None, truth_dir=None, k_from_truth=F
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [p for p, _ in expand_paths_found(inputs)]
     rows, summaries, kept = [], {}, {}
-    for label, method, params in variants(methods):
+    todo = variants(methods)
+    for vi, (label, method, params) in enumerate(todo):
         takes_k = "n_segments" in SEGMENTERS[method]().get_params()
         groups = {}  # files that share a K run together
         for f in files:
             groups.setdefault(_k_of(f, truth_dir) if (k_from_truth and takes_k) else None, []).append(f)
         mine = []
         t0 = time.perf_counter()
+        done = 0
         for k, paths in groups.items():
             job = batch.Job(method=method, k=k, params=params, random_state=seed)
-            for item in batch.iter_buildings(batch.run(paths, job, jobs=jobs)):
+            lo, span = (vi + done / len(files)) / len(todo), len(paths) / len(files) / len(todo)
+            done += len(paths)
+
+            def sub(f, msg, lo=lo, span=span, label=label):
+                return progress is None or progress(lo + span * f, f"{label}: {msg}")
+
+            for item in batch.iter_buildings(batch.run(paths, job, jobs=jobs, progress=sub)):
                 if isinstance(item, batch.Failure) or not hasattr(item, "mesh"):
                     continue
                 row = {"variant": label, **score(item, truth_dir)}
