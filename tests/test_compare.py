@@ -37,7 +37,7 @@ def test_compare_writes_a_report_that_matches_evaluate(sample_dir, tmp_path, cap
         report = {r["variant"]: r for r in csv.DictReader(f)}
     with open(out / "buildings.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert set(report) == {"planar", "kmeans++"}
+    assert set(report) == {"planar", "kmeans++", "kmeans++ (building)"}  # each method and its presets
     for variant, rep in report.items():
         mine = [float(r["voted_accuracy"]) for r in rows if r["variant"] == variant]
         assert int(rep["buildings"]) == len(mine) == 15
