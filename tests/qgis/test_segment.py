@@ -379,3 +379,31 @@ def test_point_cloud_gives_its_facets(plugin, tmp_path):
     assert math.isclose(sum(f["area"] for f in feats), float(gdf["area"].sum()), rel_tol=1e-9)
     for f in feats:  # a roof facet's slope is that of a roof, a wall's within 10 degrees of vertical
         assert (f["slope"] > 80) == (f["class"] == "WallSurface")
+
+
+def test_lidar_tile_split_by_footprints(plugin, tmp_path):
+    """The AHN3 LAZ (no CRS in its header) with INPUT_CRS and the BGT FOOTPRINTS: one
+    building per footprint with points, in EPSG:7415, the package's features."""
+    from citymesh_seg.api import segment_files, to_layer
+
+    from .conftest import SHARED
+
+    d = SHARED / "data" / "pointcloud" / "ahn3_delft"
+    out = tmp_path / "ahn.gpkg"
+    params = {
+        "INPUT": [str(d / "ahn3_cropped_1.laz")],
+        "INPUT_CRS": "EPSG:7415",
+        "FOOTPRINTS": str(d / "bgt_pand.sqlite"),
+        "JOBS": 1,
+        "OUTPUT": str(out),
+    }
+    res = run_segment(params)
+    assert res["BUILDINGS"] == 139 and res["FAILED"] == 0
+    footprints = {"footprints": str(d / "bgt_pand.sqlite")}
+    results, _ = segment_files([d / "ahn3_cropped_1.laz"], "kmeans++", crs="EPSG:7415", reader_options=footprints)
+    gdf = to_layer(results)
+    layer = QgsVectorLayer(str(out), "ahn", "ogr")
+    assert layer.isValid() and layer.crs().authid() == "EPSG:28992"  # the horizontal part of 7415, as for every input
+    feats = list(layer.getFeatures())
+    assert len(feats) == len(gdf) and len({f["building_id"] for f in feats}) == 139
+    assert math.isclose(sum(f["area"] for f in feats), float(gdf["area"].sum()), rel_tol=1e-9)

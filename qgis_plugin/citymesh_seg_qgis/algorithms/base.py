@@ -17,6 +17,7 @@ from qgis.core import (
     QgsProcessingParameterCrs,
     QgsProcessingParameterDefinition,
     QgsProcessingParameterEnum,
+    QgsProcessingParameterFile,
     QgsProcessingParameterMultipleLayers,
     QgsProcessingParameterNumber,
     QgsProcessingParameterString,
@@ -108,6 +109,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
     PER = "PER"
     SEED = "SEED"
     JOBS = "JOBS"
+    INPUT_CRS = "INPUT_CRS"
+    FOOTPRINTS = "FOOTPRINTS"
     PER_OPTIONS = ("face", "segment")
 
     def createInstance(self):
@@ -186,7 +189,31 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 "Default: the cores less one, so QGIS stays responsive."
             )
         )
-        for p in (per, seed, jobs):
+        in_crs = QgsProcessingParameterCrs(
+            self.INPUT_CRS, self.tr("CRS of inputs without one (empty: none)"), defaultValue=None, optional=True
+        )
+        in_crs.setHelp(
+            self.tr(
+                "Files that carry no CRS (OBJ / PLY / OFF / STL, point clouds whose LAS header has "
+                "none, such as the AHN tiles: EPSG:7415) are read in this CRS; a file's own CRS is "
+                "replaced by it, with a warning in the log."
+            )
+        )
+        footprints = QgsProcessingParameterFile(
+            self.FOOTPRINTS,
+            self.tr("Building footprints for point clouds (empty: DBSCAN clusters)"),
+            behavior=QgsProcessingParameterFile.File,
+            optional=True,
+        )
+        footprints.setHelp(
+            self.tr(
+                "Point clouds of many buildings are split by these footprints (any vector file: "
+                "GeoPackage, shapefile, the BGT SpatiaLite): each footprint's points are one "
+                "building, with the footprint's id and columns. Without footprints the building "
+                "points (ASPRS class 6) are split by DBSCAN (1 m, 10 points)."
+            )
+        )
+        for p in (per, seed, jobs, in_crs, footprints):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
 
@@ -254,6 +281,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
 
         bridge = ProgressBridge(feedback, start, end)
         method = self.method(parameters, context)
+        crs = self.parameterAsCrs(parameters, self.INPUT_CRS, context)
+        footprints = self.parameterAsFile(parameters, self.FOOTPRINTS, context)
         feedback.pushInfo(f"segmenting {len(files)} file(s) with {method}")
         try:
             results, failures = segment_files(
@@ -265,6 +294,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 random_state=self.parameterAsInt(parameters, self.SEED, context),
                 progress=bridge,
                 jobs=self.jobs(parameters, context),
+                crs=(crs.authid() or crs.toWkt()) if crs.isValid() else None,
+                reader_options={"footprints": footprints} if footprints else None,
             )
         except Cancelled:
             raise QgsProcessingException(self.tr("Canceled: nothing was written")) from None
