@@ -338,7 +338,7 @@ def run(
     jobs : worker processes (None: :func:`default_jobs`); 1 runs in this process
     progress : ``progress(fraction, message) -> bool`` over the run's input bytes
     scheduler : address of a Dask distributed scheduler (``tcp://host:8786``): the
-        chunks run as tasks of that cluster instead (see :func:`_run_dask`); ``jobs``
+        chunks run as tasks of that cluster instead (see ``batch_dask.run_dask``); ``jobs``
         then only sets the chunk size
     parts_dir : folder shared by the client and the cluster's workers where each
         task leaves its part file (required with ``scheduler``)
@@ -379,7 +379,9 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir, part) -> Iterat
     if scheduler is not None:
         if parts_dir is None:
             raise ValueError("a Dask run needs parts_dir: a folder the scheduler's workers can write")
-        yield from _run_dask(chunks, job, scheduler, parts_dir, progress, total)
+        from .batch_dask import run_dask
+
+        yield from run_dask(chunks, job, scheduler, parts_dir, progress, total)
         return
     if jobs == 1 or len(chunks) <= 1:
         n = 0
@@ -563,86 +565,3 @@ def write_errors(out, failures) -> str | None:
             w.writerow(ERROR_COLUMNS)
             w.writerows((x.file, x.building_id or "", x.stage, x.message) for x in failures)
     return path
-
-
-# -- Dask distributed ---------------------------------------------------------------------
-
-
-def _part_path(parts_dir, chunk: Chunk) -> str:
-    return os.path.join(os.fspath(parts_dir), f"part-{chunk.index:06d}.pickle")
-
-
-def run_chunk_to_part(chunk: Chunk, job: Job, parts_dir) -> dict:
-    """A cluster task: run one chunk with one BLAS thread, leave its ChunkResult in a part
-    file of ``parts_dir`` (written to a temporary name, then renamed) and return only
-    a small summary: ``{"index", "part", "buildings", "failures", "seconds"}``."""
-    import pickle
-
-    with _one_blas_thread():
-        res = run_chunk(chunk, job)
-    path = _part_path(parts_dir, chunk)
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "wb") as f:
-        pickle.dump(res, f, protocol=pickle.HIGHEST_PROTOCOL)
-    os.replace(tmp, path)
-    return {
-        "index": chunk.index,
-        "part": path,
-        "buildings": len(res.results),
-        "failures": len(res.failures),
-        "seconds": res.seconds,
-    }
-
-
-def _run_dask(chunks, job: Job, scheduler: str, parts_dir, progress, total) -> Iterator[ChunkResult]:
-    """The chunks as tasks of an existing Dask cluster (``dask.distributed.Client``).
-
-    The Job goes to every worker once (``scatter(broadcast=True)``); each task
-    writes its part file and returns a summary; the client reads the parts in
-    input order (so the output equals a local run's), yields them and removes
-    them. Cancel (progress returns False) cancels the tasks not yet done.
-    """
-    import pickle
-
-    from .errors import require
-
-    distributed = require("distributed", "dask", "a Dask run (--scheduler)")
-    os.makedirs(parts_dir, exist_ok=True)
-    client = distributed.Client(scheduler, set_as_default=False)
-    futures = []
-    try:
-        job_f = client.scatter(job, broadcast=True)
-        futures = [
-            client.submit(
-                run_chunk_to_part,
-                c,
-                job_f,
-                os.fspath(parts_dir),
-                pure=False,
-                key=f"citymesh-chunk-{c.index}-{os.getpid()}-{id(chunks)}",
-            )
-            for c in chunks
-        ]
-        report(progress, 0.0, f"{len(chunks)} chunks on the Dask cluster at {scheduler}")
-        done = 0
-        for c, fut in zip(chunks, futures):
-            summary = fut.result()
-            with open(summary["part"], "rb") as f:
-                res = pickle.load(f)
-            os.remove(summary["part"])
-            done += c.nbytes
-            report(progress, done / total, f"{os.path.basename(c.path)}: {summary['buildings']} buildings")
-            yield res
-    except BaseException:
-        client.cancel(futures)
-        raise
-    finally:
-        client.close()
-        with _suppress_oserror():
-            os.rmdir(parts_dir)
-
-
-def _suppress_oserror():
-    import contextlib
-
-    return contextlib.suppress(OSError)

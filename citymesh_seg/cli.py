@@ -39,6 +39,7 @@ FORMATS = {
 
 
 def _reader_options(args) -> dict:
+    """The reader options the flags of ``args`` give (those its command has)."""
     opts = {}
     if getattr(args, "lod", None) is not None:
         opts["lod"] = args.lod
@@ -46,7 +47,26 @@ def _reader_options(args) -> dict:
         opts["crs"] = args.crs
     if getattr(args, "skip_missing", False):
         opts["missing"] = "skip"
+    for name in ("footprints", "split", "point_classes"):  # point clouds (segment)
+        if getattr(args, name, None) is not None:
+            opts[name] = getattr(args, name)
     return opts
+
+
+def _job(args, **extra):
+    """The batch Job of a segmenting command's flags (method, K, per, seed, --param,
+    reader options), with ``extra`` fields."""
+    from . import batch
+
+    return batch.Job(
+        method=args.method,
+        k=args.k,
+        per=args.per,
+        random_state=args.seed,
+        params=_method_params(args.param),
+        reader_options=_reader_options(args),
+        **extra,
+    )
 
 
 def cmd_info(args) -> int:
@@ -194,23 +214,8 @@ def cmd_segment(args) -> int:
         return 2
     t0 = time.perf_counter()
     bar = ProgressBar()
-    given = (
-        ("lod", args.lod),
-        ("crs", args.crs),
-        ("footprints", args.footprints),
-        ("split", args.split),
-        ("point_classes", args.point_classes),
-    )
-    reader_options = {k: v for k, v in given if v is not None}
-    if args.skip_missing:
-        reader_options["missing"] = "skip"
-    job = batch.Job(
-        method=args.method,
-        k=args.k,
-        per=args.per,
-        random_state=args.seed,
-        params=_method_params(args.param),
-        reader_options=reader_options,
+    job = _job(
+        args,
         # the workers make the GIS features, at the level the writer will use (its default too)
         layer_level=(args.level or "segment") if writer.format in ("GeoPackage", "GeoJSON", "FlatGeobuf") else None,
     )
@@ -320,14 +325,7 @@ def cmd_evaluate(args) -> int:
     if args.truth is not None and not os.path.isdir(args.truth):
         print(f"error: --truth {args.truth}: not a folder (SEGDIR/<mesh id>/*.seg)", file=sys.stderr)
         return 2
-    job = batch.Job(
-        method=args.method,
-        k=args.k,
-        per=args.per,
-        random_state=args.seed,
-        params=_method_params(args.param),
-        reader_options=_reader_options(args),
-    )
+    job = _job(args)
     try:
         job.check()
     except ValueError as exc:

@@ -25,6 +25,7 @@ import pyproj
 
 from . import georef
 from .errors import CRSError
+from .mesh import _frozen
 
 #: neighbours of each point for normals, planarity and the region growing graph
 K_NEIGHBOURS = 16
@@ -32,12 +33,6 @@ K_NEIGHBOURS = 16
 WALL_NORMAL_DEG = 30.0
 
 _ARRAY_FIELDS = ("points", "origin", "index", "truth", "truth_surface")
-
-
-def _frozen(a, dtype=None):
-    arr = np.array(a, dtype=dtype, copy=True)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
