@@ -147,7 +147,7 @@ def main(argv=None):
         + " | ".join(f"**{mean[key]:.3f}**" for key in keys)
         + f" | {mean['human']:.3f} |"
     )
-    print("\ntarget with k given: <= 0.25; " + ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS) + "\n")
+    print("\ntarget with k given (issue 15): preset <= 0.22, best option <= 0.20; " + ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS) + "\n")
 
     print("The paper's animal-like models (Table 3) and the benchmark meshes used for them\n")
     print(

@@ -98,8 +98,9 @@ class SharpVertexHierarchical(Segmenter):
     normal_angle_weight : float >= 0, λ: every edge of the vertex graph (eq. 1) weighs its
         length times ``1 + λ·θ/π``, θ the angle between its vertices' normals: the paper's
         §3.2 metric "composed of the geodesic distance on the surface and the angle between
-        the normal vectors of vertices", whose weight it does not give; 0 (the preset: eq. 1
-        as printed); 20 on the benchmark meshes: ``docs/methods/sharp_vertex.md``
+        the normal vectors of vertices", whose weight it does not give; 3 (the preset, since
+        issue 15; 0 is eq. 1 as printed); 20 is best on the benchmark meshes with k given
+        but breaks the automatic k: ``docs/methods/sharp_vertex.md``
     w1, w2 : float, weights of geodesic distance and curvature difference in eq. 4
     linkage : "average" (the paper), "single" or "complete": eq. 2's average, minimum or maximum
     curvature : "mean" (the preset) or "curvedness": the vertex curvature C of eq. 4
@@ -163,7 +164,7 @@ class SharpVertexHierarchical(Segmenter):
         assignment="nearest",
         n_clusters_rule="jump",
         preset="paper",
-        normal_angle_weight=0.0,
+        normal_angle_weight=3.0,
     ):
         self.n_segments = n_segments
         self.tolerance_angle = tolerance_angle

@@ -142,7 +142,7 @@ def test_registered():
         "assignment": "nearest",
         "n_clusters_rule": "jump",
         "preset": "paper",
-        "normal_angle_weight": 0.0,
+        "normal_angle_weight": 3.0,
     }
 
 
@@ -408,8 +408,13 @@ def test_dumbbell_three_parts():
     assert signed_volume(m) > 0 and len(face_adjacency(m.faces)[0]) * 2 == 3 * m.n_faces  # closed, outward
     seg = SharpVertexHierarchical().fit(m)
     assert seg.n_clusters_auto_ == 3 and seg.n_segments_ == 3
-    # the knee reading stops where G stops being flat: both cubes and four pieces of the bar
-    assert SharpVertexHierarchical(n_clusters_rule="knee").fit(m).n_clusters_auto_ == 6
+    # the knee reading stops where G stops being flat: with eq. 1 as printed (λ = 0) both
+    # cubes and four pieces of the bar; the preset's λ = 3 lengthens the paths across the
+    # bar's bends, and the knee then keeps two pieces of it
+    assert SharpVertexHierarchical(n_clusters_rule="knee", normal_angle_weight=0).fit(m).n_clusters_auto_ == 6
+    assert SharpVertexHierarchical(n_clusters_rule="knee").fit(m).n_clusters_auto_ == 4
+    # the jump finds the three parts for every λ from eq. 1 as printed up to above the preset's
+    assert [SharpVertexHierarchical(normal_angle_weight=lam).fit(m).n_clusters_auto_ for lam in (0, 1, 2, 4)] == [3] * 4
     assert len(np.unique(seg.acp_)) == 3
     x = m.vertices[:, 0]
     sharp = seg.sharp_
