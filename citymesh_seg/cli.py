@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from . import __version__
+from .cli_output import add_output_flags, output_options
 from .errors import CityMeshError
 
 FORMATS = {
@@ -167,33 +168,6 @@ def _method_params(items) -> dict:
     return out
 
 
-#: the writer option each output flag sets (a flag whose writer option the output's
-#: writer does not take is refused before anything is read)
-_OUTPUT_FLAGS = {"level": "--level", "version": "--citygml-version", "attributes": "--attributes", "to_crs": "--to-crs"}
-
-
-def _output_options(args, writer):
-    """The writer options the flags give, and the message for a flag the output's
-    format does not take (or None)."""
-    from . import io as cio
-
-    given = {
-        "level": args.level,
-        "version": args.citygml_version,
-        "attributes": True if args.attributes else None,
-        "to_crs": args.to_crs,
-    }
-    given = {k: v for k, v in given.items() if v is not None}
-    for name in given:
-        if name not in writer.options:
-            takes = sorted({w.format for w in cio.writers() if name in w.options})
-            return None, (
-                f"{_OUTPUT_FLAGS[name]} does not apply to {writer.format} output ({args.output}); "
-                f"it applies to: {', '.join(takes)}"
-            )
-    return given, None
-
-
 def cmd_segment(args) -> int:
     from . import batch
     from . import io as cio
@@ -212,7 +186,7 @@ def cmd_segment(args) -> int:
     except CityMeshError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    opts, wrong = _output_options(args, writer)
+    opts, wrong = output_options(args, writer)
     if wrong:
         print(f"error: {wrong}", file=sys.stderr)
         return 2
@@ -461,13 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="CRS of the output (default: the input's; inputs in several CRSs "
         "are written in the first file's, with a warning)",
     )
-    sg.add_argument(
-        "--attributes",
-        action="store_true",
-        help="GIS layers: add the input's attributes (CityGML / CityJSON) as columns",
-    )
     sg.add_argument("--format", choices=sorted(FORMATS), help="output format (default: from OUT's suffix)")
-    sg.add_argument("--citygml-version", choices=["2.0", "3.0"], help="CityGML version of a .gml output (default 2.0)")
+    add_output_flags(sg)
     sg.add_argument("--lod", type=int, help="CityGML LoD to read")
     sg.add_argument("--crs", help="CRS to assume instead of the file's")
     sg.add_argument(

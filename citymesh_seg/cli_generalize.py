@@ -1,13 +1,16 @@
-"""``citymesh-seg generalize INPUT... -o OUT --to lod1 [--height RULE]``: derived models;
-``citymesh-seg validate FILE... [--json]``: their geometric problems (``validate.py``).
+"""``citymesh-seg generalize INPUT... -o OUT --to lod1|lod0|facets|simplified``: derived
+models; ``citymesh-seg validate FILE... [--json]``: their geometric problems (``validate.py``).
 
-``--to lod1``: every building's LoD1 block (``lod1.lod1``: its footprint extruded
-from the ground to the roof height of ``--height``, a closed Solid with Roof /
-Wall / Ground surfaces), written by OUT's suffix: CityGML / CityJSON as the
-blocks (``lod1Solid`` / ``Solid``), GIS layers as one feature per block surface
-(the blocks segmented by ``planar``, their classes from the geometry). Streamed
-building by building; a building that fails is listed on stderr and the rest is
-written (exit 1).
+``--to`` (``generalize.derive``): ``lod1`` every building's LoD1 block (its footprint
+extruded from the ground to the roof height of ``--height``, a closed Solid with
+Roof / Wall / Ground surfaces); ``lod0`` its footprint and roof edge; ``facets`` a
+polygon per planar facet of one class; ``simplified`` the facets with near-coplanar
+neighbours merged and small ones dropped (``--angle``, ``--min-area``). Facets are
+made from the file's own classes when every face has one, else from ``--method``
+(default: the package's). Written by OUT's suffix: CityGML / CityJSON as the models
+(a Solid where the shell is closed), GIS layers as one feature per thematic surface
+and class (``generalize.as_result``). Streamed building by building; a building that
+fails is listed on stderr and the rest is written (exit 1).
 """
 
 from __future__ import annotations
@@ -15,17 +18,46 @@ from __future__ import annotations
 import sys
 import time
 
-#: what ``--to`` derives (the issue's lod0, facets and simplified are not done yet)
-TARGETS = ("lod1",)
 #: outputs written as city models (the blocks themselves); the others get Segmentations
 MODEL_SUFFIXES = (".gml", ".citygml", ".xml", ".json", ".jsonl", ".dae")
 
 
 def add_parser(sub) -> None:
-    g = sub.add_parser("generalize", help="derive LoD1 blocks from building models (--to lod1)")
+    from .generalize import ANGLE, MAX_DISTANCE, MIN_AREA, TARGETS
+
+    g = sub.add_parser("generalize", help="derive LoD1 / LoD0 / facet / simplified models of buildings")
     g.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")
     g.add_argument("-o", "--output", required=True, metavar="OUT", help="output file: .gml .city.json .gpkg ...")
-    g.add_argument("--to", default="lod1", choices=TARGETS, help="what to derive (default lod1)")
+    g.add_argument(
+        "--to",
+        default="lod1",
+        choices=TARGETS,
+        help="lod1: blocks (closed solids); lod0: footprint + roof edge; facets: a planar polygon per "
+        "facet of one class; simplified: facets with near-coplanar neighbours merged and small ones "
+        "dropped (default lod1)",
+    )
+    g.add_argument(
+        "--angle",
+        type=float,
+        default=ANGLE,
+        help=f"simplified: merge facets within this angle, degrees (default {ANGLE:g})",
+    )
+    g.add_argument(
+        "--min-area",
+        type=float,
+        default=MIN_AREA,
+        help=f"simplified: facets below this area (m²) join a neighbour (default {MIN_AREA:g})",
+    )
+    g.add_argument(
+        "--max-distance",
+        type=float,
+        default=MAX_DISTANCE,
+        help=f"simplified: no point moves farther than this (m) (default {MAX_DISTANCE:g})",
+    )
+    g.add_argument(
+        "--method",
+        help="facets / simplified of files without classes: the segmentation method (default: the package's)",
+    )
     g.add_argument(
         "--height",
         default="roof_p70",
@@ -80,18 +112,25 @@ def cmd_generalize(args) -> int:
     import citymesh_seg as cms
 
     from .errors import CityMeshError
+    from .generalize import as_result, derive
     from .inputs import expand_paths_found
-    from .lod1 import height_rule, lod1
-    from .pipeline import segment_mesh
+    from .lod1 import height_rule
 
     try:
         height_rule(args.height)
-    except ValueError as exc:
-        print(f"citymesh-seg generalize: error: --height: {exc}", file=sys.stderr)
+        if not 0 <= args.angle < 90 or args.min_area < 0 or args.max_distance < 0:
+            raise ValueError("--angle in [0, 90), --min-area and --max-distance >= 0")
+        if args.method is not None:
+            cms.get_segmenter(args.method)
+    except (ValueError, KeyError) as exc:
+        print(f"citymesh-seg generalize: error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     as_model = args.output.lower().endswith(MODEL_SUFFIXES)
     opts = {k: v for k, v in (("lod", _lod(args.lod)), ("crs", args.crs)) if v is not None}
+    kw = dict(
+        height=args.height, angle=args.angle, min_area=args.min_area, max_distance=args.max_distance, method=args.method
+    )
     failed, n = [], 0
     try:
         with cms.open_writer(args.output) as sink:
@@ -99,18 +138,19 @@ def cmd_generalize(args) -> int:
                 try:
                     for m in cms.read(path, **opts):
                         try:
-                            block = lod1(m, height=args.height)
+                            model = derive(m, args.to, **kw)
                         except ValueError as exc:
                             failed.append(f"{path}: {m.id}: {exc}")
                             continue
-                        sink.write([block if as_model else segment_mesh(block, "planar", per="segment")])
+                        sink.write([model if as_model else as_result(model, f"generalize {args.to}")])
                         n += 1
                 except CityMeshError as exc:
                     failed.append(str(exc))
     except (CityMeshError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    print(f"{n} LoD1 blocks ({args.height}), {time.perf_counter() - t0:.1f} s -> {args.output}")
+    what = {"lod1": f"LoD1 blocks ({args.height})", "lod0": "LoD0 outlines"}.get(args.to, f"{args.to} models")
+    print(f"{n} {what}, {time.perf_counter() - t0:.1f} s -> {args.output}")
     for f in failed:
         print(f"failed: {f}", file=sys.stderr)
     return 1 if failed or not n else 0

@@ -26,6 +26,8 @@ from .polygons import SourcePolygon
 
 #: gaps below this share of the building's extent between ground polygons are closed
 CLOSE = 1e-4
+#: footprint points closer than this (m) are one point (val3dity's snap tolerance)
+SNAP = 0.001
 #: height rules of :func:`lod1`: "max", "median", "min" or "roof_pNN" (NN in 0..100)
 HEIGHT_RULES = ("max", "median", "min", "roof_pNN")
 
@@ -75,6 +77,10 @@ def footprint(mesh: BuildingMesh, classes=None):
         parts += [
             q for q in getattr(shapely.make_valid(g), "geoms", [shapely.make_valid(g)]) if q.geom_type == "Polygon"
         ]
+    # points within val3dity's snap (1 mm) of the previous one are one point (no 101 / 102
+    # in the walls built on the footprint's edges); a part that collapses is left out
+    parts = [shapely.remove_repeated_points(q, SNAP) for q in parts]
+    parts = [q for q in parts if q.geom_type == "Polygon" and q.is_valid and q.area > 0]
     return shapely.MultiPolygon(parts) if len(parts) > 1 else (parts[0] if parts else shapely.Polygon())
 
 
@@ -120,7 +126,9 @@ def lod1(mesh: BuildingMesh, height: str = "roof_p70", classes=None) -> Building
     """The LoD1 block of ``mesh`` (module docstring): a closed, outward BuildingMesh whose
     polygons are one RoofSurface and one GroundSurface per footprint part and one
     WallSurface per footprint edge (holes included), ``attributes["lod"] = 1`` and
-    ``geometry_types = ["Solid"]`` (written as ``lod1Solid``), the input's attributes
+    ``geometry_types = ["Solid"]`` (written as ``lod1Solid``; ``["MultiSurface"]`` for the
+    rare footprint whose parts touch at a corner, whose blocks share an edge and are no
+    2-manifold shell), the input's attributes
     kept plus ``lod1HeightRule`` and ``measuredHeight`` (m, roof height − ground).
     Raises ValueError for a building without footprint or a block of no height."""
     from shapely.geometry.polygon import orient
@@ -133,8 +141,10 @@ def lod1(mesh: BuildingMesh, height: str = "roof_p70", classes=None) -> Building
     ground = cls == "GroundSurface"
     z0 = float(((mesh.vertices + mesh.origin)[mesh.faces[ground]][:, :, 2]).min()) if ground.any() else z_all.min()
     z1 = roof_height(mesh, height, cls)
-    if not z1 > z0:
-        raise ValueError(f"building {mesh.id}: roof height {z1:.3f} is not above the ground {z0:.3f} ({height})")
+    if not z1 > z0 + SNAP:  # a block of no height (a flat plate: streets, ground) is no block
+        raise ValueError(
+            f"building {mesh.id}: roof height {z1:.3f} is not above the ground {z0:.3f} ({height}) by {SNAP} m"
+        )
     polys, k = [], 0
     for part in getattr(fp, "geoms", [fp]):
         part = orient(part, 1.0)  # exterior counter-clockwise, holes clockwise
@@ -157,7 +167,12 @@ def lod1(mesh: BuildingMesh, height: str = "roof_p70", classes=None) -> Building
         key: v for key, v in mesh.attributes.items() if key in ("type", "parent", "parent_attributes", "source_path")
     }
     attributes.update(lod=1, geometry_types=["Solid"], attributes=own)
-    return BuildingMesh.from_polygons(mesh.id, polys, crs=mesh.crs, source_crs=mesh.source_crs, attributes=attributes)
+    block = BuildingMesh.from_polygons(mesh.id, polys, crs=mesh.crs, source_crs=mesh.source_crs, attributes=attributes)
+    from .facets import is_closed
+
+    if not is_closed(block):  # footprint parts that touch at a corner share a vertical edge: not one Solid
+        block = block.replace(attributes={**attributes, "geometry_types": ["MultiSurface"]})
+    return block
 
 
 __all__ = ["footprint", "lod1", "roof_height", "height_rule", "HEIGHT_RULES"]

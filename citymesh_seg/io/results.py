@@ -152,12 +152,12 @@ def with_roof_type(seg, mesh=None):
     return mesh.replace(attributes={**mesh.attributes, "attributes": own})
 
 
-def as_meshes(items, classes=None, surface_ids=None):
+def as_meshes(items, classes=None, surface_ids=None, facets=True):
     """(meshes, classes, surface_ids) for a model writer.
 
     The Segmentation of a triangle soup (Collada, KML, OBJ / PLY / OFF / STL) gives its
     facets (``facets.facet_mesh``: a polygon per planar facet of one class, not one per
-    triangle).
+    triangle); ``facets=False`` keeps a polygon per triangle.
 
     ``items`` is a BuildingMesh, a Segmentation or an iterable of either. When
     Segmentations are given and the caller gave no ``classes`` / ``surface_ids``,
@@ -169,7 +169,7 @@ def as_meshes(items, classes=None, surface_ids=None):
     meshes, cls, sids = [], {}, {}
     any_seg = False
     for it in items:
-        if isinstance(it, Segmentation) and is_soup(it.mesh):  # a polygon per facet, not per triangle
+        if facets and isinstance(it, Segmentation) and is_soup(it.mesh):  # a polygon per facet, not per triangle
             any_seg = True
             mesh = with_roof_type(it, facet_mesh(it))
             cls[mesh.id] = [p.truth for p in mesh.polygons]

@@ -146,12 +146,14 @@ class CityGMLStream(StreamWriter):
         decimals=3,
         version=None,
         attributes=True,
+        facets=True,
     ):
         check_options(version, lod)
         self.path = os.fspath(path)
         self._real = os.path.realpath(check_output_path(self.path))
         self._to_crs = georef.as_crs(to_crs, name="to_crs")
         self._classes, self._surface_ids = classes, surface_ids
+        self._facets = bool(facets)
         self._opts = (lod, decimals, attributes)
         self._version = None if version is None else str(version)
         self._auto = version is None
@@ -222,7 +224,7 @@ class CityGMLStream(StreamWriter):
         if not isinstance(item, (BuildingMesh, Segmentation)):
             raise TypeError(f"expected BuildingMesh or Segmentation, got {type(item).__name__}")
         item = self._ids.rename(item)
-        (mesh,), classes, surface_ids = as_meshes(item, self._classes, self._surface_ids)
+        (mesh,), classes, surface_ids = as_meshes(item, self._classes, self._surface_ids, facets=self._facets)
         src = mesh.attributes.get("source_path")
         if src and src not in self._inputs:
             if os.path.realpath(src) == self._real:

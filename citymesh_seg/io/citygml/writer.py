@@ -6,8 +6,9 @@ schemas (building, generics and the xAL address schema):
 - LoD: ``attributes["lod"]`` of each mesh (``int(float(lod))``), 2 when absent;
   an explicit ``lod=`` wins. CityGML 2.0 has no thematic surfaces below LoD 2:
   LoD 1 is written as ``lod1Solid`` / ``lod1MultiSurface`` and LoD 0 as
-  ``lod0FootPrint`` without ``boundedBy`` (the classes are not written; one
-  warning says how many buildings lost them). CityGML 3.0 carries thematic
+  ``lod0FootPrint`` (RoofSurface polygons as ``lod0RoofEdge``: ``generalize.lod0``)
+  without ``boundedBy`` (other classes are not written; one warning says how many
+  buildings lost them). CityGML 3.0 carries thematic
   surfaces at every LoD (``core:boundary`` with ``lodNMultiSurface``); since its
   buildings have no ``lod1MultiSurface``, unlabeled LoD 1 polygons go into
   ``lod1Solid``. 3.0 has no LoD 4: it is written as LoD 3 (warned).
@@ -155,6 +156,7 @@ def write_citygml(
     decimals=3,
     version=None,
     attributes=True,
+    facets=True,
 ):
     """Write buildings as CityGML 2.0 (or 3.0) with semantic boundary surfaces.
 
@@ -183,6 +185,9 @@ def write_citygml(
         every building; ``CityGMLStream`` decides from the first one)
     attributes : bool, write the name, building properties, generic attributes
         and address of ``attributes["attributes"]`` (and ``parent_attributes``)
+    facets : bool, a triangle soup's Segmentation written as a polygon per planar facet
+        of one class (default; ``facets.facet_mesh``, an ``lod2Solid`` when closed), or
+        False: a polygon per triangle (``--triangles``)
     """
     check_options(version, lod)
     path = os.fspath(path)
@@ -201,6 +206,7 @@ def write_citygml(
         decimals=decimals,
         version=version,
         attributes=attributes,
+        facets=facets,
     ) as sink:
         sink.write(items)
     return path
@@ -279,7 +285,7 @@ class _Writer:
                 self.lo, self.hi = np.minimum(self.lo, r.min(axis=0)), np.maximum(self.hi, r.max(axis=0))
         dec = 9 if lat_first else self.decimals
         thematic = v3 or lod >= 2  # CityGML 2.0 has boundary surfaces from LoD 2 on
-        if not thematic and any(c in _CLASSES_2 for c in cls):
+        if not thematic and _loses_classes(cls, lod):
             self.dropped_classes += 1
         groups: dict = {}
         for i, (c, sid) in enumerate(zip(cls, sids)):
@@ -305,9 +311,14 @@ class _Writer:
             )
         loose_xml = "".join(loose)
         geometry = ""
-        if L == 0 and not v3:
-            if loose_xml:
-                geometry = f"<bldg:lod0FootPrint><gml:MultiSurface>{loose_xml}</gml:MultiSurface></bldg:lod0FootPrint>"
+        if L == 0 and not v3:  # roof polygons are the roof edge, the others the footprint
+            edge = "".join(_polygon_xml(pids[i], rings_real[i], dec) for i, c in enumerate(cls) if c == "RoofSurface")
+            foot = "".join(_polygon_xml(pids[i], rings_real[i], dec) for i, c in enumerate(cls) if c != "RoofSurface")
+            geometry = "".join(
+                f"<bldg:{tag}><gml:MultiSurface>{xml}</gml:MultiSurface></bldg:{tag}>"
+                for tag, xml in (("lod0FootPrint", foot), ("lod0RoofEdge", edge))
+                if xml
+            )
         elif (solid and L >= 1 and (refs or loose_xml)) or (v3 and L == 1 and loose_xml):
             members = "".join(f'<gml:surfaceMember xlink:href="#{r}"/>' for r in refs) + loose_xml
             geometry = (
@@ -392,9 +403,15 @@ class _Writer:
 def needs_3(mesh, classes, lod) -> bool:
     """True when ``mesh`` is written below LoD 2 and carries classes (``classes``: the
     per-polygon spec of ``as_meshes``), which CityGML 2.0 cannot hold."""
-    if (int(lod) if lod is not None else _mesh_lod(mesh)) >= 2:
-        return False
-    return any(c in _CLASSES_2 for c in _per_polygon(classes, mesh, [p.truth for p in mesh.polygons]))
+    L = int(lod) if lod is not None else _mesh_lod(mesh)
+    return L < 2 and _loses_classes(_per_polygon(classes, mesh, [p.truth for p in mesh.polygons]), L)
+
+
+def _loses_classes(cls, lod) -> bool:
+    """CityGML 2.0 below LoD 2 has no place for these classes: LoD 1 for none, LoD 0 for
+    classes other than RoofSurface (``lod0RoofEdge``) and GroundSurface (``lod0FootPrint``)."""
+    keeps = ("RoofSurface", "GroundSurface") if lod == 0 else ()
+    return any(c in _CLASSES_2 and c not in keeps for c in cls)
 
 
 def warn_version_3(path, n, rule="") -> None:

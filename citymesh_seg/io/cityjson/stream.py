@@ -97,6 +97,7 @@ class CityJSONStream:
         attributes=True,
         metadata=None,
         indent=None,
+        facets=True,
     ):
         path = os.fspath(path)
         if geometry is not None and geometry not in WRITE_GEOMETRIES:
@@ -114,6 +115,7 @@ class CityJSONStream:
         self.seq = path.lower().endswith(SEQ_SUFFIXES)
         self._opt = Options(lod_s, geometry, parts, bool(attributes), path)
         self._classes, self._surface_ids, self._metadata, self._indent = classes, surface_ids, metadata, indent
+        self._facets = bool(facets)
         self._dst = georef.as_crs(to_crs, path, "to_crs")
         self._to_crs_given = self._dst is not None
         self._crs_known = self._to_crs_given  # the output CRS is decided
@@ -198,7 +200,7 @@ class CityJSONStream:
                 )
         n = len(items)
         for k, it in enumerate(items):
-            (m,), seg_cls, seg_sids = as_meshes(it)
+            (m,), seg_cls, seg_sids = as_meshes(it, facets=self._facets)
             cls = per_polygon(self._classes if self._classes is not None else seg_cls, m, k, n, "classes")
             sids = per_polygon(self._surface_ids if self._surface_ids is not None else seg_sids, m, k, n, "surface_ids")
             if cls is None:

@@ -63,6 +63,7 @@ def write_cityjson(
     attributes=True,
     metadata=None,
     indent=None,
+    facets=True,
 ) -> dict:
     """Write buildings as CityJSON 2.0 with semantic surfaces.
 
@@ -101,6 +102,8 @@ def write_cityjson(
         meshes were read with
     metadata : dict merged into ``metadata`` (title, identifier, ...)
     indent : None (compact) or int, JSON indentation
+    facets : bool, a triangle soup's Segmentation written as a polygon per planar facet
+        of one class (default; a ``Solid`` when closed), or False: a polygon per triangle
 
     Returns
     -------
@@ -119,6 +122,7 @@ def write_cityjson(
         attributes=attributes,
         metadata=metadata,
         indent=indent,
+        facets=facets,
     ) as out:
         out.write(meshes)
     return out.summary
