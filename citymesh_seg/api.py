@@ -52,6 +52,7 @@ __all__ = [
     "method_presets",
     "run_compare",
     "lod1_blocks",
+    "generalized",
 ]
 
 log = logging.getLogger(__name__)
@@ -67,22 +68,47 @@ def method_presets(method: str) -> tuple[str, ...]:
     return tuple(preset.choices) if isinstance(preset, Choice) else ()
 
 
-def lod1_blocks(paths, *, height: str = "roof_p70", lod=None, crs=None, progress: Progress | None = None):
-    """The LoD1 block (``lod1.lod1``) of every building of ``paths``: ``(blocks, failures)``,
+def generalized(
+    paths,
+    to: str = "lod1",
+    *,
+    height: str = "roof_p70",
+    angle: float | None = None,
+    min_area: float | None = None,
+    method: str | None = None,
+    lod=None,
+    crs=None,
+    progress: Progress | None = None,
+):
+    """The derived model ``to`` (``generalize.TARGETS``: lod1, lod0, facets, simplified;
+    ``generalize.derive``) of every building of ``paths``: ``(models, failures)``,
     failures ``(file or building id, message)`` as :func:`segment_files` gives them.
-    ValueError for a bad ``height`` rule before anything is read; Cancelled when
-    ``progress`` returns False."""
-    from .lod1 import height_rule, lod1
+    ValueError for a bad target, ``height`` rule or tolerance before anything is read;
+    Cancelled when ``progress`` returns False."""
+    from .generalize import ANGLE, MIN_AREA, TARGETS, derive
+    from .lod1 import height_rule
 
+    if to not in TARGETS:
+        raise ValueError(f"unknown target {to!r}: use one of {', '.join(TARGETS)}")
     height_rule(height)
+    angle = ANGLE if angle is None else float(angle)
+    min_area = MIN_AREA if min_area is None else float(min_area)
+    if not 0 <= angle < 90 or min_area < 0:
+        raise ValueError(f"angle in [0, 90) degrees and min_area >= 0 m², got {angle}, {min_area}")
     meshes, failures = read_files(paths, lod=lod, crs=crs, progress=progress)
-    blocks = []
+    models = []
     for m in meshes:
         try:
-            blocks.append(lod1(m, height=height))
+            models.append(derive(m, to, height=height, angle=angle, min_area=min_area, method=method))
         except ValueError as exc:
             failures.append((m.id, str(exc)))
-    return blocks, failures
+    return models, failures
+
+
+def lod1_blocks(paths, *, height: str = "roof_p70", lod=None, crs=None, progress: Progress | None = None):
+    """The LoD1 block (``lod1.lod1``) of every building of ``paths``: :func:`generalized`
+    with ``to="lod1"``."""
+    return generalized(paths, "lod1", height=height, lod=lod, crs=crs, progress=progress)
 
 
 def run_compare(inputs, out_dir, **options):

@@ -14,6 +14,8 @@ from citymesh_seg.polygons import SourcePolygon
 from citymesh_seg.result import Segmentation
 from citymesh_seg.validate import validate_mesh
 
+from .conftest import DATA
+
 T1, T2 = np.tan(np.radians(5.0)), np.tan(np.radians(6.5))
 
 
@@ -205,3 +207,39 @@ def test_generalize_to_facets_and_simplified(sample_dir, data_dir, tmp_path, to,
     n_in = sum(len(m.polygons) for m in cms.read(nrw))
     n_out = sum(len(x.polygons) for x in models)
     assert n_out < n_in
+
+
+def _model_files():
+    """Every readable file under the shared data's collada, citygml and cityjson folders."""
+    from citymesh_seg.inputs import expand_paths_found
+
+    roots = [DATA / d for d in ("collada", "citygml", "cityjson")]
+    if not all(r.is_dir() for r in roots):
+        return []
+    return [p for p, _ in expand_paths_found([str(r) for r in roots])]
+
+
+@pytest.mark.parametrize("path", _model_files() or ["(no shared data)"], ids=lambda p: p.rsplit("/data/", 1)[-1])
+def test_every_derived_model_of_a_valid_building_is_valid(path):
+    """Every building of ../shared/data (Collada / KML, CityGML, CityJSON) whose input has
+    no problem (validate) gives facets, simplified, LoD1 and LoD0 models without any either;
+    a building that gives no LoD1 / LoD0 (no footprint, no height: CityEngine's tree fans and
+    street plates) raises ValueError, which the command lists as a failure."""
+    if path == "(no shared data)":
+        pytest.skip("no shared data")
+    try:
+        meshes = list(cms.read(path))
+    except cms.CityMeshError:
+        pytest.skip("not readable (a file of the odd / invalid samples, or missing references)")
+    bad = []
+    for m in meshes:
+        if validate_mesh(m):
+            continue
+        for to in ("facets", "simplified", "lod1", "lod0"):
+            try:
+                out = derive(m, to)
+            except ValueError:
+                assert to in ("lod1", "lod0"), (m.id, to)
+                continue
+            bad += [(m.id, to, p.code, p.detail) for p in validate_mesh(out)]
+    assert bad == []

@@ -41,3 +41,24 @@ def test_bad_height_rule_is_refused(plugin, tmp_path):
     with pytest.raises(QgsProcessingException, match="height rule 'top'"):
         run({"INPUT": [str(SAMPLE_GML)], "HEIGHT": "top", "OUTPUT": str(out)})
     assert not out.exists()
+
+
+@pytest.mark.parametrize("to", ["lod0", "facets", "simplified"])
+def test_generalize_targets_are_the_package_models(plugin, tmp_path, to):
+    """TO = lod0 / facets / simplified (non-default ANGLE and MIN_AREA for simplified): the
+    models read back have the package's polygon count and area per building
+    (``api.generalized`` with the same parameters)."""
+    import citymesh_seg as cms
+    from citymesh_seg.api import generalized
+
+    from citymesh_seg_qgis.algorithms.generalize import TARGETS
+
+    out = tmp_path / f"{to}.gml"
+    res = run({"INPUT": [str(SAMPLE_GML)], "TO": TARGETS.index(to), "ANGLE": 5.0, "MIN_AREA": 2.0, "OUTPUT": str(out)})
+    want, _ = generalized([SAMPLE_GML], to, angle=5.0, min_area=2.0)
+    assert res["BUILDINGS"] == len(want) == 15 and res["FAILED"] == 0
+    back = {m.id: m for m in cms.read(out)}
+    for w in want:
+        r = back[w.id]
+        assert len(r.polygons) == len(w.polygons)
+        assert r.face_areas.sum() == pytest.approx(w.face_areas.sum(), rel=1e-5)
