@@ -53,6 +53,9 @@ __all__ = [
     "run_compare",
     "lod1_blocks",
     "generalized",
+    "load_layers",
+    "write_layers",
+    "meshes_from_features",
 ]
 
 log = logging.getLogger(__name__)
@@ -109,6 +112,30 @@ def lod1_blocks(paths, *, height: str = "roof_p70", lod=None, crs=None, progress
     """The LoD1 block (``lod1.lod1``) of every building of ``paths``: :func:`generalized`
     with ``to="lod1"``."""
     return generalized(paths, "lod1", height=height, lod=lod, crs=crs, progress=progress)
+
+
+def load_layers(paths, **options):
+    """``citymesh_seg:load``: the buildings of ``paths`` as GIS layers without segmenting
+    (:func:`citymesh_seg.layers.load_layers`: the files' own semantic surfaces, derived
+    classes where they have none, an extent and types filter while streaming)."""
+    from .layers import load_layers as load
+
+    return load(paths, **options)
+
+
+def write_layers(layers: dict, path) -> list[str]:
+    """Write ``{name: GeoDataFrame}`` as the layers of one GeoPackage (:func:`citymesh_seg.layers.write_layers`)."""
+    from .layers import write_layers as write
+
+    return write(layers, path)
+
+
+def meshes_from_features(wkbs, columns: dict, crs=None) -> list:
+    """BuildingMesh objects from a GIS layer's features (WKB MultiPolygonZ geometries and
+    ``{column: values}`` with a ``class`` column): :func:`citymesh_seg.layers.meshes_from_layer`."""
+    from .layers import frame, meshes_from_layer
+
+    return meshes_from_layer(frame(wkbs, columns, crs))
 
 
 def run_compare(inputs, out_dir, **options):

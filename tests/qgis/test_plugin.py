@@ -14,7 +14,13 @@ from qgis.core import QgsApplication, QgsProcessingException
 from .conftest import PLUGIN_DIR, ROOT, SAMPLE_GML
 from .test_isolation import BLOCKER
 
-ALGS = ["citymesh_seg:compare", "citymesh_seg:export", "citymesh_seg:generalize", "citymesh_seg:segment"]
+ALGS = [
+    "citymesh_seg:compare",
+    "citymesh_seg:export",
+    "citymesh_seg:generalize",
+    "citymesh_seg:load",
+    "citymesh_seg:segment",
+]
 
 
 def test_provider_registered_with_its_algorithms(plugin):
@@ -37,7 +43,7 @@ def test_algorithms_come_from_one_list(plugin_module):
     from citymesh_seg_qgis.algorithms import ALGORITHMS
     from citymesh_seg_qgis.provider import CityMeshSegProvider
 
-    assert [cls().name() for cls in ALGORITHMS] == ["segment", "export", "compare", "generalize"]
+    assert [cls().name() for cls in ALGORITHMS] == ["segment", "export", "compare", "generalize", "load"]
     assert len(CityMeshSegProvider.loadAlgorithms.__code__.co_names) < 10  # a loop over ALGORITHMS
 
 
@@ -91,7 +97,8 @@ def test_dialog_builds(plugin):
         dlg = AlgorithmDialog(alg.create(), parent=plugin.fake_iface.mainWindow())
         panel = dlg.mainWidget()
         assert panel is not None
-        own = {"citymesh_seg:compare": "METHODS", "citymesh_seg:generalize": "HEIGHT"}.get(alg_id, "METHOD")
+        own = {"citymesh_seg:compare": "METHODS", "citymesh_seg:generalize": "HEIGHT", "citymesh_seg:load": "EXTENT"}
+        own = own.get(alg_id, "METHOD")
         assert set(panel.wrappers) >= {"INPUT", own, "OUTPUT"}
         dlg.deleteLater()
 

@@ -7,6 +7,7 @@ add one line to ``ALGORITHMS``.
 from .compare import CompareAlgorithm
 from .export import ExportAlgorithm
 from .generalize import GeneralizeAlgorithm
+from .load import LoadAlgorithm
 from .segment import SegmentAlgorithm
 
 ALGORITHMS = [
@@ -14,4 +15,5 @@ ALGORITHMS = [
     ExportAlgorithm,  # citymesh_seg:export
     CompareAlgorithm,  # citymesh_seg:compare
     GeneralizeAlgorithm,  # citymesh_seg:generalize
+    LoadAlgorithm,  # citymesh_seg:load
 ]
