@@ -147,7 +147,8 @@ def main(argv=None):
         + " | ".join(f"**{mean[key]:.3f}**" for key in keys)
         + f" | {mean['human']:.3f} |"
     )
-    print("\ntarget with k given (issue 15): preset <= 0.22, best option <= 0.20; " + ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS) + "\n")
+    got = ", ".join(f"{name} {mean[name + '_k']:.3f}" for name in CONFIGS)
+    print(f"\ntarget with k given (issue 15): preset <= 0.22, best option <= 0.20; {got}\n")
 
     print("The paper's animal-like models (Table 3) and the benchmark meshes used for them\n")
     print(

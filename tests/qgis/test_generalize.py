@@ -50,7 +50,6 @@ def test_generalize_targets_are_the_package_models(plugin, tmp_path, to):
     (``api.generalized`` with the same parameters)."""
     import citymesh_seg as cms
     from citymesh_seg.api import generalized
-
     from citymesh_seg_qgis.algorithms.generalize import TARGETS
 
     out = tmp_path / f"{to}.gml"

@@ -34,7 +34,8 @@ def test_extent_in_another_crs_keeps_the_buildings_it_meets(plugin, tmp_path):
     lon0, lat0, lon1, lat1 = to_wgs.transform_bounds(x0, y0, x_mid, y1)
     back = Transformer.from_crs("EPSG:4326", "EPSG:25832", always_xy=True)
     bx0, by0, bx1, by1 = back.transform_bounds(lon0, lat0, lon1, lat1, densify_pts=21)
-    want = {m.id for m, bb in zip(meshes, b) if bb[0, 0] <= bx1 and bb[1, 0] >= bx0 and bb[0, 1] <= by1 and bb[1, 1] >= by0}
+    meets = (b[:, 0, 0] <= bx1) & (b[:, 1, 0] >= bx0) & (b[:, 0, 1] <= by1) & (b[:, 1, 1] >= by0)
+    want = {m.id for m, keep in zip(meshes, meets) if keep}
     assert 0 < len(want) < len(meshes)
     out = tmp_path / "nrw.gpkg"
     res = run({"INPUT": [str(NRW)], "EXTENT": f"{lon0},{lon1},{lat0},{lat1} [EPSG:4326]", "OUTPUT": str(out)})
@@ -53,10 +54,9 @@ def test_split_and_types_and_derived_classes(plugin, tmp_path):
     """The CityGML sample and a SketchUp model (no classes, no CRS: read in INPUT_CRS) in
     one run, split by type and LoD: the GML's own surfaces (file) and the model's derived
     classes, each layer loaded on completion."""
+    import processing
     import pyogrio
     from qgis.core import QgsProcessingContext, QgsProject
-
-    import processing
 
     out = tmp_path / "two.gpkg"
     ctx = QgsProcessingContext()

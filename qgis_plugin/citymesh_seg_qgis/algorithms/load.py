@@ -83,9 +83,7 @@ class LoadAlgorithm(CityMeshAlgorithm):
         in_crs = QgsProcessingParameterCrs(
             self.INPUT_CRS, self.tr("CRS of inputs without one (empty: the project's)"), optional=True
         )
-        in_crs.setHelp(
-            self.tr("Files without a CRS (OBJ, a Collada model without geolocation) are read in this CRS.")
-        )
+        in_crs.setHelp(self.tr("Files without a CRS (OBJ, a Collada model without geolocation) are read in this CRS."))
         self.addParameter(in_crs)
         self.addParameter(
             QgsProcessingParameterFileDestination(self.OUTPUT, self.tr("GeoPackage"), "GeoPackage (*.gpkg)")
