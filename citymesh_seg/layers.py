@@ -6,7 +6,8 @@
 
 ``load_layers`` reads building models without segmenting them: each building's own
 semantic surfaces (``truth``: the file's RoofSurface, WallSurface, ...), one feature
-per thematic surface and class; where the file gives a face no class, the
+per thematic surface and class, ``surface_id`` the file's id of that surface (of the
+polygon where the file has no thematic surfaces); where the file gives a face no class, the
 classification of the geometry (``classify.classify``), and the building's
 ``method`` column says so (``file`` / ``derived (classify)`` / ``file + derived
 (classify)``). Buildings are read one at a time and kept only when their bounds
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import replace
 
 import numpy as np
 
@@ -67,8 +69,12 @@ def as_loaded(mesh):
     method = FROM_FILE if given.all() else (DERIVED if not given.any() else MIXED)
     surf = np.asarray(mesh.truth_surface).astype(str) if mesh.truth_surface is not None else np.full(n, "", dtype=str)
     key = np.where(surf != "", np.char.add("s", surf), np.char.add("p", mesh.face_polygon.astype(str)))
-    _, labels = np.unique(key, return_inverse=True)
-    return Segmentation.build(mesh, labels.ravel(), cls.astype(str), np.ones(n), mesh.outward_normals, method=method)
+    names, labels = np.unique(key, return_inverse=True)
+    pids = [p.id for p in mesh.polygons]
+    # per segment the file's own id: the thematic surface's, else the polygon's
+    ids = [k[1:] if k[0] == "s" else (pids[int(k[1:])] or f"{mesh.id}/polygon{k[1:]}") for k in names.tolist()]
+    seg = Segmentation.build(mesh, labels.ravel(), cls.astype(str), np.ones(n), mesh.outward_normals, method=method)
+    return replace(seg, params={"surface_ids": ids})
 
 
 def _in_bbox(mesh, bbox, bbox_crs, cache) -> bool:
@@ -149,6 +155,10 @@ def load_layers(paths, *, split=False, to_crs=None, **options):
     if not items:
         raise ValueError(f"no building to load ({outside} outside the extent or types, {len(failures)} files not read)")
     gdf = to_layer(items, level="segment", to_crs=to_crs, attributes=True)
+    own = {(it.mesh.id, k): sid for it in items for k, sid in enumerate(it.params["surface_ids"])}
+    gdf["surface_id"] = [
+        own.get((b, int(k)), s) for b, k, s in zip(gdf["building_id"], gdf["segment"], gdf["surface_id"])
+    ]
     if split:
         key = [layer_name(t, lod) for t, lod in zip(gdf["type"], gdf["lod"])]
         layers = {name: gdf[np.asarray(key) == name].reset_index(drop=True) for name in dict.fromkeys(key)}
@@ -158,7 +168,7 @@ def load_layers(paths, *, split=False, to_crs=None, **options):
 
 
 def write_layers(layers: dict, path) -> list[str]:
-    """Write ``{name: GeoDataFrame}`` as the layers of one GeoPackage ``path`` (written to
+    """Write ``{name: GeoDataFrame}`` as the layers of one GeoPackage 1.3 ``path`` (written to
     a temporary name, then renamed: an interrupted run leaves no half-written file);
     the layer names in order."""
     import pyogrio
@@ -167,7 +177,9 @@ def write_layers(layers: dict, path) -> list[str]:
 
     with atomic_output(path) as tmp:
         for name, gdf in layers.items():
-            pyogrio.write_dataframe(gdf, tmp, layer=name, driver="GPKG", append=os.path.exists(tmp))
+            first = not os.path.exists(tmp)
+            opts = {"dataset_options": {"VERSION": "1.3"}} if first else {"append": True}  # as the segment output
+            pyogrio.write_dataframe(gdf, tmp, layer=name, driver="GPKG", **opts)
     return list(layers)
 
 

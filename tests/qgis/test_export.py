@@ -68,3 +68,48 @@ def test_export_refuses_bad_output(plugin, tmp_path):
     with pytest.raises(QgsProcessingException, match="CityGML"):
         export({"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(tmp_path / "x.gpkg")})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_export_from_an_edited_layer_keeps_the_edit(plugin, tmp_path):
+    """load the CityGML sample, change the class of three wall features and add an
+    attribute in QGIS, export the layer (LAYER, no files) to CityGML: read back, those
+    surfaces are roofs, every other polygon keeps its class, and the attribute is there."""
+    import processing
+    from qgis.core import QgsField, QgsVectorLayer
+    from qgis.PyQt.QtCore import QVariant
+
+    import citymesh_seg as cms
+
+    gpkg = tmp_path / "sample.gpkg"
+    processing.run("citymesh_seg:load", {"INPUT": [str(SAMPLE_GML)], "OUTPUT": str(gpkg)})
+    layer = QgsVectorLayer(f"{gpkg}|layername=surfaces", "surfaces", "ogr")
+    assert layer.isValid() and layer.featureCount() > 0
+    walls = [f for f in layer.getFeatures() if f["class"] == "WallSurface"][:3]
+    edited = {f["surface_id"] for f in walls}
+    ci = layer.fields().indexOf("class")
+    layer.startEditing()
+    layer.addAttribute(QgsField("checked_by", QVariant.String))
+    layer.updateFields()
+    ai = layer.fields().indexOf("checked_by")
+    for f in walls:
+        layer.changeAttributeValue(f.id(), ci, "RoofSurface")
+    for f in layer.getFeatures():
+        layer.changeAttributeValue(f.id(), ai, "QGIS")
+    assert layer.commitChanges()
+    out = tmp_path / "edited.gml"
+    res = processing.run("citymesh_seg:export", {"LAYER": layer, "OUTPUT": str(out)})
+    assert res["BUILDINGS"] == 15
+    back = {m.id: m for m in cms.read(out)}
+    orig = {m.id: m for m in cms.read(SAMPLE_GML)}
+    n_roof = 0
+    for bid, m in orig.items():
+        b = back[bid]
+        assert b.attributes["attributes"]["checked_by"] == "QGIS"
+        want = {}
+        for p in m.polygons:
+            want[p.truth_surface] = "RoofSurface" if p.truth_surface in edited else p.truth
+        got = {p.truth_surface: p.truth for p in b.polygons}
+        assert got == want
+        n_roof += sum(c == "RoofSurface" for c in got.values())
+        assert b.face_areas.sum() == pytest.approx(m.face_areas.sum(), rel=1e-6)
+    assert n_roof == sum(p.truth == "RoofSurface" for m in orig.values() for p in m.polygons) + 3

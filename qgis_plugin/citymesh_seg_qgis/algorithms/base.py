@@ -135,10 +135,13 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         return tr(text)
 
     # ----------------------------------------------------------- parameters
-    def add_files_parameter(self):
-        """INPUT: one or more building model files."""
-        inp = QgsProcessingParameterMultipleLayers(self.INPUT, self.tr("Building model files"), QgsProcessing.TypeFile)
-        inp.setMinimumNumberInputs(1)
+    def add_files_parameter(self, optional: bool = False):
+        """INPUT: one or more building model files (``optional``: none when another input is given)."""
+        inp = QgsProcessingParameterMultipleLayers(
+            self.INPUT, self.tr("Building model files"), QgsProcessing.TypeFile, optional=optional
+        )
+        if not optional:
+            inp.setMinimumNumberInputs(1)
         inp.setHelp(self.tr(f"One or more files: {INPUT_FORMATS}"))
         self.addParameter(inp)
 
@@ -160,8 +163,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         )
         return jobs
 
-    def add_input_parameters(self):
-        self.add_files_parameter()
+    def add_input_parameters(self, optional_files: bool = False):
+        self.add_files_parameter(optional_files)
         self._methods = methods()
         default = self._methods.index(DEFAULT_METHOD) if DEFAULT_METHOD in self._methods else 0
         method = QgsProcessingParameterEnum(

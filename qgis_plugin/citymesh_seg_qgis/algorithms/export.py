@@ -5,12 +5,16 @@ from __future__ import annotations
 import os
 
 from qgis.core import (
+    QgsProcessing,
     QgsProcessingException,
     QgsProcessingOutputNumber,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFileDestination,
+    QgsProcessingParameterVectorLayer,
+    QgsWkbTypes,
 )
 
+from .. import deps
 from .base import CityMeshAlgorithm
 
 #: file filter of the output; the first is the default
@@ -22,6 +26,7 @@ class ExportAlgorithm(CityMeshAlgorithm):
     """Segment and classify building models, write them with semantic surfaces."""
 
     CLASSES = "CLASSES"
+    LAYER = "LAYER"
     CLASS_OPTIONS = ("segment and classify (method above)", "keep the input's semantic surfaces")
     OUTPUT = "OUTPUT"
     BUILDINGS = "BUILDINGS"
@@ -41,11 +46,25 @@ class ExportAlgorithm(CityMeshAlgorithm):
             "By default the buildings are segmented and classified with the chosen method, which "
             "gives semantic surfaces to models that have none (Collada, OBJ, ...); or the input's "
             "own semantic surfaces are kept (a format conversion). The output is in the input's "
-            "CRS unless a target CRS is given. Nothing is written when the run is canceled."
+            "CRS unless a target CRS is given. Nothing is written when the run is canceled.\n\n"
+            "Or from a layer: any MultiPolygonZ layer with a 'class' column (a segment or load "
+            "output, edited or not, or your own): the features of one building_id are one "
+            "building (each feature its own without that column), its polygons the features' "
+            "polygons with their class and surface_id; type, parent_id and lod are kept, and "
+            "every other column (but the computed area, slope, ...) is written as an attribute. "
+            "Edit a class in QGIS, export, and the CityGML / CityJSON has the edit."
         )
 
     def initAlgorithm(self, config=None):
-        self.add_input_parameters()
+        self.add_input_parameters(optional_files=True)
+        layer = QgsProcessingParameterVectorLayer(
+            self.LAYER,
+            self.tr("Or a layer with a 'class' column (instead of files)"),
+            [QgsProcessing.TypeVectorPolygon],
+            optional=True,
+        )
+        layer.setHelp(self.tr("A MultiPolygonZ layer with class (and building_id, surface_id) columns."))
+        self.addParameter(layer)
         self.addParameter(
             QgsProcessingParameterEnum(
                 self.CLASSES, self.tr("Semantic surfaces"), options=list(self.CLASS_OPTIONS), defaultValue=0
@@ -60,9 +79,37 @@ class ExportAlgorithm(CityMeshAlgorithm):
     def processAlgorithm(self, parameters, context, feedback):
         return self.run_guarded(self._process, parameters, context, feedback)
 
+    def _layer_meshes(self, source, feedback):
+        """The buildings of a feature source (``api.meshes_from_features``)."""
+        from citymesh_seg.api import meshes_from_features
+
+        names = source.fields().names()
+        wkbs, cols = [], {n: [] for n in names}
+        for f in source.getFeatures():
+            g = f.geometry()
+            if g.isEmpty():
+                continue
+            if not QgsWkbTypes.hasZ(g.wkbType()):
+                raise QgsProcessingException(f"feature {f.id()}: no Z; a city model needs 3D polygons (MultiPolygonZ)")
+            wkbs.append(bytes(g.asWkb()))
+            for n, v in zip(names, f.attributes()):
+                cols[n].append(None if v is None or (hasattr(v, "isNull") and v.isNull()) else v)
+        crs = source.crs()
+        try:
+            meshes = meshes_from_features(wkbs, cols, (crs.authid() or crs.toWkt()) if crs.isValid() else None)
+        except ValueError as exc:
+            raise QgsProcessingException(str(exc)) from None
+        feedback.pushInfo(f"{len(meshes)} buildings from {len(wkbs)} features of the layer")
+        return meshes
+
     def _process(self, parameters, context, feedback):
-        files = self.input_files(parameters, context)
-        self.check_dependencies(files)
+        # the layer itself, not a feature source: Processing's validity check would refuse
+        # every wall (vertical polygons are invalid in plan)
+        source = self.parameterAsVectorLayer(parameters, self.LAYER, context) if parameters.get(self.LAYER) else None
+        files = [] if source is not None else self.input_files(parameters, context)
+        msg = deps.check(files, layers=source is not None)  # a layer needs geopandas
+        if msg:
+            raise QgsProcessingException(msg)
         from citymesh_seg.api import Cancelled, CityMeshError, read_files, save
 
         out = self.parameterAsFileOutput(parameters, self.OUTPUT, context)
@@ -73,7 +120,11 @@ class ExportAlgorithm(CityMeshAlgorithm):
         if os.path.abspath(out) in {os.path.abspath(f) for f in files}:
             raise QgsProcessingException(f"{out}: is also an input; refusing to overwrite it")
         keep = self.parameterAsEnum(parameters, self.CLASSES, context) == 1
-        if keep:
+        if source is not None:
+            items, failures = self._layer_meshes(source, feedback), []
+            if not items:
+                raise QgsProcessingException(self.tr("The layer has no feature to export"))
+        elif keep:
             from .base import ProgressBridge
 
             try:
