@@ -50,6 +50,7 @@ __all__ = [
     "LEVELS",
     "COLUMNS",
     "method_presets",
+    "method_parameters",
     "run_compare",
     "lod1_blocks",
     "generalized",
@@ -59,6 +60,44 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+
+#: parameters every method shares, set by their own options (K, the seed, the preset)
+SHARED_PARAMS = ("n_segments", "random_state", "preset")
+
+
+def method_parameters(method: str) -> list[dict]:
+    """The declared parameters of ``method`` (``Segmenter.parameters``) but
+    :data:`SHARED_PARAMS`, for a GUI that generates its fields from the registry: per
+    parameter ``{"name", "kind"`` ("int", "real", "choice", "bool"), ``"low", "high"``,
+    ``"choices", "default"`` (the ``__init__`` default), ``"help"`` (the allowed values in
+    words)``}``, in declaration order."""
+    import inspect
+
+    from .segment import SEGMENTERS
+    from .segment.base import Bool, Choice, Int, Real
+
+    cls = SEGMENTERS[method]
+    defaults = {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items() if k != "self"}
+    out = []
+    for name, decl in cls.parameters.items():
+        if name in SHARED_PARAMS:
+            continue
+        kind = {Int: "int", Real: "real", Choice: "choice", Bool: "bool"}.get(type(decl))
+        if kind is None:
+            continue
+        out.append(
+            {
+                "name": name,
+                "kind": kind,
+                "low": getattr(decl, "low", None),
+                "high": getattr(decl, "high", None),
+                "choices": tuple(getattr(decl, "choices", ())),
+                "default": defaults.get(name),
+                "help": decl.allowed(),
+            }
+        )
+    return out
 
 
 def method_presets(method: str) -> tuple[str, ...]:

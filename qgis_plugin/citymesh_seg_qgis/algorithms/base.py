@@ -41,14 +41,40 @@ INPUT_FORMATS = (
 )
 
 
+#: the METHOD enum's order: saved models and scripts store the index, so these keep their
+#: places and a method the registry adds later is appended after them (a test pins it)
+METHOD_ORDER = ("kmeans++", "planar", "sharp-vertex", "spectral")
+
+
 def methods() -> tuple[str, ...]:
-    """Method names from the package's registry (fallback when it cannot be imported)."""
+    """Method names: :data:`METHOD_ORDER` first, then the registry's others in its order
+    (fallback when the package cannot be imported)."""
     try:
         from citymesh_seg.api import available_methods
 
-        return tuple(available_methods()) or FALLBACK_METHODS
+        have = tuple(available_methods())
     except ImportError:
         return FALLBACK_METHODS
+    return tuple(m for m in METHOD_ORDER if m in have) + tuple(m for m in have if m not in METHOD_ORDER) or (
+        FALLBACK_METHODS
+    )
+
+
+def param_name(method: str, name: str) -> str:
+    """The Processing parameter of ``method``'s own parameter ``name``: ``SPECTRAL__MU``."""
+    import re
+
+    return f"{re.sub(r'[^A-Za-z0-9]+', '_', method).strip('_').upper()}__{name.upper()}"
+
+
+def declared_parameters(method: str) -> list[dict]:
+    """The package's declared parameters of ``method`` (``api.method_parameters``), [] when
+    the package cannot be imported."""
+    try:
+        from citymesh_seg.api import method_parameters
+    except ImportError:
+        return []
+    return method_parameters(method)
 
 
 def default_jobs() -> int:
@@ -183,37 +209,56 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
             )
         )
         self.addParameter(method)
-        self.addParameter(
-            QgsProcessingParameterNumber(
-                self.K,
-                self.tr("Number of segments (empty: the method's default)"),
-                QgsProcessingParameterNumber.Integer,
-                defaultValue=None,
-                optional=True,
-                minValue=1,
+        k = QgsProcessingParameterNumber(
+            self.K,
+            self.tr("Number of segments (empty: the method's default)"),
+            QgsProcessingParameterNumber.Integer,
+            defaultValue=None,
+            optional=True,
+            minValue=1,
+        )
+        k.setHelp(
+            self.tr(
+                "K per building, used as given. Empty: kmeans++ building preset twice the planar regions "
+                "(paper preset 5); spectral and sharp-vertex choose it from the data (the Cheeger cut's "
+                "stopping rule, the largest jump of G(h)); planar has no K (its regions are what they are)."
             )
         )
-        self.addParameter(
-            QgsProcessingParameterString(
-                self.LOD,
-                self.tr("LoD to read (e.g. 2, or 2.2 for CityJSON; empty: the highest)"),
-                defaultValue=None,
-                optional=True,
-            )
+        self.addParameter(k)
+        lod = QgsProcessingParameterString(
+            self.LOD,
+            self.tr("LoD to read (e.g. 2, or 2.2 for CityJSON; empty: the highest)"),
+            defaultValue=None,
+            optional=True,
         )
+        lod.setHelp(self.tr("The LoD whose geometry is read (CityGML 0-4, CityJSON '2.2' ...); empty: the highest."))
+        self.addParameter(lod)
 
     def add_crs_parameter(self):
-        self.addParameter(
-            QgsProcessingParameterCrs(
-                self.TARGET_CRS, self.tr("Target CRS (empty: the input's)"), defaultValue=None, optional=True
+        crs = QgsProcessingParameterCrs(
+            self.TARGET_CRS, self.tr("Target CRS (empty: the input's)"), defaultValue=None, optional=True
+        )
+        crs.setHelp(
+            self.tr(
+                "The output's CRS; empty: the first input's (others are reprojected to it, with a warning). "
+                "Heights stay as read (a compound CRS's horizontal part names the layer)."
             )
         )
+        self.addParameter(crs)
 
     def add_advanced_parameters(self):
         per = QgsProcessingParameterEnum(self.PER, self.tr("Class per"), options=list(self.PER_OPTIONS), defaultValue=0)
+        per.setHelp(
+            self.tr(
+                "face (default): every face its own class from its normal and height; segment: the class "
+                "of most of the segment's area for all its faces (with the building presets every segment "
+                "is one surface, so both agree)."
+            )
+        )
         seed = QgsProcessingParameterNumber(
             self.SEED, self.tr("Random seed"), QgsProcessingParameterNumber.Integer, defaultValue=0
         )
+        seed.setHelp(self.tr("Seed of the randomized methods (kmeans++, spectral): the same seed, the same result."))
         jobs = self.jobs_parameter()
         in_crs = QgsProcessingParameterCrs(
             self.INPUT_CRS, self.tr("CRS of inputs without one (empty: none)"), defaultValue=None, optional=True
@@ -251,9 +296,41 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 "--param preset=building (kmeans++: K = 5 on centroids). planar has no preset."
             )
         )
-        for p in (per, seed, jobs, in_crs, footprints, preset):
+        for p in (per, seed, jobs, in_crs, footprints, preset, *self.method_parameter_definitions()):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
+
+    def method_parameter_definitions(self) -> list:
+        """One optional parameter per declared parameter of every method (the CLI's
+        ``--param``), generated from the registry: a new method's options appear without
+        editing the plugin. Empty: the method's own default (or its preset's)."""
+        out = []
+        for method in getattr(self, "_methods", None) or methods():
+            for d in declared_parameters(method):
+                label = self.tr(f"{method}: {d['name']} (empty: {d['default']!r})")
+                key = param_name(method, d["name"])
+                if d["kind"] in ("choice", "bool"):
+                    opts = list(d["choices"]) if d["kind"] == "choice" else ["False", "True"]
+                    p = QgsProcessingParameterEnum(key, label, options=opts, optional=True, defaultValue=None)
+                else:
+                    typ = (
+                        QgsProcessingParameterNumber.Integer
+                        if d["kind"] == "int"
+                        else QgsProcessingParameterNumber.Double
+                    )
+                    p = QgsProcessingParameterNumber(key, label, typ, defaultValue=None, optional=True)
+                    if d["low"] is not None:
+                        p.setMinimum(d["low"])
+                    if d["high"] is not None:
+                        p.setMaximum(d["high"])
+                p.setHelp(
+                    self.tr(
+                        f"{method}'s {d['name']} (citymesh-seg --method {method} --param {d['name']}=...): "
+                        f"{d['help']}; default {d['default']!r}. Used only when METHOD is {method}."
+                    )
+                )
+                out.append(p)
+        return out
 
     # --------------------------------------------------------------- values
     def input_files(self, parameters, context) -> list[str]:
@@ -270,13 +347,27 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         return methods_[i]
 
     def method_params(self, method: str, parameters, context) -> dict:
-        """The method's own parameters: ``preset`` for a method that declares one."""
+        """The method's own parameters: ``preset`` for a method that declares one, and the
+        generated ones (:meth:`method_parameter_definitions`) that were given."""
         from citymesh_seg.api import method_presets
 
+        out = {}
         i = self.parameterAsEnum(parameters, self.PRESET, context) if parameters.get(self.PRESET) is not None else 0
-        if not 0 <= i < len(PRESETS) or PRESETS[i] not in method_presets(method):
-            return {}
-        return {"preset": PRESETS[i]}
+        if 0 <= i < len(PRESETS) and PRESETS[i] in method_presets(method):
+            out["preset"] = PRESETS[i]
+        for d in declared_parameters(method):
+            key = param_name(method, d["name"])
+            if parameters.get(key) in (None, ""):
+                continue
+            if d["kind"] == "choice":
+                out[d["name"]] = d["choices"][self.parameterAsEnum(parameters, key, context)]
+            elif d["kind"] == "bool":
+                out[d["name"]] = self.parameterAsEnum(parameters, key, context) == 1
+            elif d["kind"] == "int":
+                out[d["name"]] = self.parameterAsInt(parameters, key, context)
+            else:
+                out[d["name"]] = self.parameterAsDouble(parameters, key, context)
+        return out
 
     def jobs(self, parameters, context) -> int:
         if parameters.get(self.JOBS) is None:
@@ -332,7 +423,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         footprints = self.parameterAsFile(parameters, self.FOOTPRINTS, context)
         params = self.method_params(method, parameters, context)
         feedback.pushInfo(
-            f"segmenting {len(files)} file(s) with {method}" + (f" (preset={params['preset']})" if params else "")
+            f"segmenting {len(files)} file(s) with {method}"
+            + (f" ({', '.join(f'{k}={v}' for k, v in params.items())})" if params else "")
         )
         try:
             results, failures = segment_files(

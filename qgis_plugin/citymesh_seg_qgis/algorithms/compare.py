@@ -78,12 +78,22 @@ class CompareAlgorithm(CityMeshAlgorithm):
             behavior=QgsProcessingParameterFile.Folder,
             optional=True,
         )
-        self.addParameter(truth)
-        self.addParameter(
-            QgsProcessingParameterBoolean(
-                self.K_FROM_TRUTH, self.tr("K from the first human segmentation (the benchmark's k given)"), False
+        truth.setHelp(
+            self.tr(
+                "Meshes (OFF, OBJ, ...) are scored against human segmentations laid out as the Princeton "
+                "benchmark's: FOLDER/<file stem>/*.seg (Rand Index, Hamming, cut discrepancy, GCE, LCE). "
+                "CityGML / CityJSON files with semantic surfaces are scored against those (accuracy, IoU, "
+                "F1 per class, instance metrics) without this folder."
             )
         )
+        self.addParameter(truth)
+        k_truth = QgsProcessingParameterBoolean(
+            self.K_FROM_TRUTH, self.tr("K from the first human segmentation (the benchmark's k given)"), False
+        )
+        k_truth.setHelp(
+            self.tr("Methods that take K get the number of segments of each mesh's first human segmentation.")
+        )
+        self.addParameter(k_truth)
         pictures = QgsProcessingParameterNumber(
             self.PICTURES,
             self.tr("Buildings drawn per method"),
@@ -91,10 +101,14 @@ class CompareAlgorithm(CityMeshAlgorithm):
             defaultValue=3,
             minValue=0,
         )
+        pictures.setHelp(
+            self.tr("Buildings drawn side by side per method in report.html (faces by segment and class).")
+        )
         jobs = self.jobs_parameter()
         seed = QgsProcessingParameterNumber(
             self.SEED, self.tr("Random seed"), QgsProcessingParameterNumber.Integer, defaultValue=0
         )
+        seed.setHelp(self.tr("The same seed for every method (kmeans++ and spectral are randomized): reproducible."))
         for p in (pictures, jobs, seed):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)

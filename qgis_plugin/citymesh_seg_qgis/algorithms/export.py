@@ -65,11 +65,16 @@ class ExportAlgorithm(CityMeshAlgorithm):
         )
         layer.setHelp(self.tr("A MultiPolygonZ layer with class (and building_id, surface_id) columns."))
         self.addParameter(layer)
-        self.addParameter(
-            QgsProcessingParameterEnum(
-                self.CLASSES, self.tr("Semantic surfaces"), options=list(self.CLASS_OPTIONS), defaultValue=0
+        classes = QgsProcessingParameterEnum(
+            self.CLASSES, self.tr("Semantic surfaces"), options=list(self.CLASS_OPTIONS), defaultValue=0
+        )
+        classes.setHelp(
+            self.tr(
+                "segment and classify: RoofSurface / WallSurface / ... from the geometry, with the method "
+                "above (models without semantics get them); keep: the input's own surfaces, a conversion."
             )
         )
+        self.addParameter(classes)
         self.add_crs_parameter()
         self.add_advanced_parameters()
         self.addParameter(QgsProcessingParameterFileDestination(self.OUTPUT, self.tr("City model file"), OUTPUT_FILTER))

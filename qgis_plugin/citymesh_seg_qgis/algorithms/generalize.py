@@ -66,7 +66,14 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
 
     def initAlgorithm(self, config=None):
         self.add_files_parameter()
-        self.addParameter(QgsProcessingParameterEnum(self.TO, self.tr("Derive"), options=list(TARGETS), defaultValue=0))
+        to = QgsProcessingParameterEnum(self.TO, self.tr("Derive"), options=list(TARGETS), defaultValue=0)
+        to.setHelp(
+            self.tr(
+                "lod1: closed blocks; lod0: footprint and roof edge; facets: a planar polygon per facet of "
+                "one class; simplified: facets with near-coplanar neighbours merged and small ones dropped."
+            )
+        )
+        self.addParameter(to)
         height = QgsProcessingParameterString(self.HEIGHT, self.tr("Roof height rule"), defaultValue="roof_p70")
         height.setHelp(self.tr("max, median, min or roof_pNN (the area-weighted NNth percentile of the roof heights)"))
         self.addParameter(height)
@@ -85,6 +92,8 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
             defaultValue=1.0,
             minValue=0.0,
         )
+        angle.setHelp(self.tr("simplified: adjacent facets of one class whose normals are this close are merged."))
+        area.setHelp(self.tr("simplified: facets smaller than this join the neighbour they share most edge with."))
         for p in (angle, area):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)

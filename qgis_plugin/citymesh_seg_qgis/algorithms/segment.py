@@ -106,9 +106,16 @@ class SegmentAlgorithm(CityMeshAlgorithm):
 
     def initAlgorithm(self, config=None):
         self.add_input_parameters()
-        self.addParameter(
-            QgsProcessingParameterEnum(self.LEVEL, self.tr("One feature per"), options=list(LEVELS), defaultValue=0)
+        level = QgsProcessingParameterEnum(self.LEVEL, self.tr("One feature per"), options=list(LEVELS), defaultValue=0)
+        level.setHelp(
+            self.tr(
+                "segment (default): one feature per segment and class; polygon: per source polygon piece "
+                "and class (the input's polygons, cut where segments meet); face: per triangle. The class "
+                "of each face comes from Class per (advanced): per face, or voted per segment; the layer's "
+                "area per class is the classification's at every level."
+            )
         )
+        self.addParameter(level)
         self.add_crs_parameter()
         self.add_advanced_parameters()
         self.addParameter(
