@@ -72,6 +72,36 @@ def test_help(qp_env):
         assert name in r.stdout
 
 
+@pytest.mark.parametrize("alg", ["segment", "export", "compare", "generalize", "load"])
+def test_help_of_every_algorithm_has_every_parameter_help(qp_env, plugin, alg):
+    """qgis_process help shows the description and, under each parameter, its help text."""
+    from qgis.core import QgsApplication
+
+    r = qgis_process(qp_env, "help", f"citymesh_seg:{alg}")
+    assert r.returncode == 0, r.stderr
+    a = QgsApplication.processingRegistry().algorithmById(f"citymesh_seg:{alg}")
+    assert a.shortHelpString().split("\n")[0] in r.stdout
+    for p in a.parameterDefinitions():
+        assert f"{p.name()}: " in r.stdout
+        if p.help():
+            assert p.help().split("\n")[0] in r.stdout, p.name()
+
+
+def test_run_prints_whole_lines(qp_env, tmp_path, plugin):
+    """Progress ticks (0...10...) and messages never share a line: every message of the
+    run is a line of its own (before: '..80...90building 12: ...')."""
+    import re
+
+    out = tmp_path / "lines.gpkg"
+    r = qgis_process(qp_env, "run", "citymesh_seg:segment", "--", f"INPUT={SAMPLE_GML}", f"OUTPUT={out}")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    lines = r.stdout.splitlines()
+    ticks = [line for line in lines if re.match(r"^[0-9.]+", line) and ".." in line]
+    assert ticks and all(re.fullmatch(r"[0-9.]+( - done\.)?", t) for t in ticks), ticks
+    assert "15 buildings segmented, 0 failed" in lines
+    assert sum(line.startswith("building ") and "(neighbourhood.gml)" in line for line in lines) == 15
+
+
 def test_run_segment(qp_env, tmp_path, plugin):
     from citymesh_seg.api import segment_files, to_layer
 

@@ -126,6 +126,67 @@ class ProgressBridge:
         return not fb.isCanceled()
 
 
+def console_ticks() -> bool:
+    """True in ``qgis_process run`` with text output, whose feedback prints progress as
+    ticks (``0...10...20``) on a line of their own without ending it."""
+    from qgis.core import QgsApplication
+
+    args = QgsApplication.arguments()
+    json_in = len(args) >= 4 and args[1:2] == ["run"] and args[3] == "-"
+    return QgsApplication.platform() == "qgis_process" and "--json" not in args and not json_in
+
+
+class LineFeedback:
+    """The feedback of ``qgis_process`` with every message on a line of its own: its
+    progress ticks (one per 2.5 %, "done" at 100 %) leave the line open, so a message
+    printed after a tick starts with a line break. Everything else is the feedback's."""
+
+    def __init__(self, feedback):
+        self._fb = feedback
+        self._last = -1  # qgis_process's last tick printed
+        self._progress = 0.0  # QgsFeedback signals a change only (it starts at 0)
+        self._open = False
+
+    def setProgress(self, progress):
+        progress = float(progress)
+        if progress != self._progress:
+            self._progress = progress
+            tick = min(40, max(0, int(progress * 0.4)))
+            if tick > self._last:
+                self._last, self._open = tick, tick < 40
+        self._fb.setProgress(progress)
+
+    def _line(self, text):
+        if self._open:
+            self._open = False
+            return "\n" + text
+        return text
+
+    def pushInfo(self, text):
+        self._fb.pushInfo(self._line(text))
+
+    def pushDebugInfo(self, text):
+        self._fb.pushDebugInfo(self._line(text))
+
+    def pushWarning(self, text):
+        self._fb.pushWarning(self._line(text))
+
+    def pushCommandInfo(self, text):
+        self._fb.pushCommandInfo(self._line(text))
+
+    def pushConsoleInfo(self, text):
+        self._fb.pushConsoleInfo(self._line(text))
+
+    def setProgressText(self, text):
+        self._fb.setProgressText(self._line(text))
+
+    def reportError(self, text, fatal=False):
+        self._fb.reportError(text, fatal)  # stderr: its own stream
+
+    def __getattr__(self, name):
+        return getattr(self._fb, name)
+
+
 class CityMeshAlgorithm(QgsProcessingAlgorithm):
     """Base class: parameter helpers, dependency check, error conversion."""
 
@@ -457,7 +518,10 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         return results, failures
 
     def run_guarded(self, func, *args):
-        """Run ``func(*args)``; missing packages and package errors become QgsProcessingException."""
+        """Run ``func(*args)``; missing packages and package errors become QgsProcessingException.
+        The last argument, the feedback, is given as a :class:`LineFeedback` in qgis_process."""
+        if args and console_ticks():
+            args = (*args[:-1], LineFeedback(args[-1]))
         try:
             return func(*args)
         except QgsProcessingException:
