@@ -57,6 +57,7 @@ __all__ = [
     "load_layers",
     "write_layers",
     "meshes_from_features",
+    "set_gpkg_crs",
 ]
 
 log = logging.getLogger(__name__)
@@ -175,6 +176,15 @@ def meshes_from_features(wkbs, columns: dict, crs=None) -> list:
     from .layers import frame, meshes_from_layer
 
     return meshes_from_layer(frame(wkbs, columns, crs))
+
+
+def set_gpkg_crs(path, crs, layer: str | None = None) -> bool:
+    """Give a GeoPackage layer written by another program the CRS the package writes
+    (:func:`citymesh_seg.io.gpkg_crs.set_layer_crs`; QGIS 3.22 keeps only the horizontal
+    part of a compound CRS)."""
+    from .io.gpkg_crs import set_layer_crs
+
+    return set_layer_crs(path, crs, layer)
 
 
 def run_compare(inputs, out_dir, **options):

@@ -437,3 +437,25 @@ def test_lidar_tile_split_by_footprints(plugin, tmp_path):
     feats = list(layer.getFeatures())
     assert len(feats) == len(gdf) and len({f["building_id"] for f in feats}) == 139
     assert math.isclose(sum(f["area"] for f in feats), float(gdf["area"].sum()), rel_tol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["plateau/52397519_bldg_6697_op.gml", "nrw/LoD2_32_280_5657_1_NW.gml"])
+def test_output_crs_is_the_cli_one(plugin, tmp_path, name):
+    """The segment layer's CRS equals what `citymesh-seg segment` writes for the same
+    input: PLATEAU's compound EPSG:6697 (QGIS 3.22's writer alone gave EPSG:6668), NRW's
+    EPSG:25832 + DHHN2016 as the CLI names it."""
+    import pyogrio
+
+    from citymesh_seg.cli import main
+
+    from .conftest import SHARED
+
+    src = SHARED / "data" / "citygml" / name
+    cli_out, qgis_out = tmp_path / "cli.gpkg", tmp_path / "qgis.gpkg"
+    assert main(["segment", str(src), "-o", str(cli_out), "--method", "planar"]) == 0
+    run_segment({"INPUT": [str(src)], "METHOD": 1, "OUTPUT": str(qgis_out)})
+    want = pyogrio.read_info(cli_out)["crs"]
+    assert pyogrio.read_info(qgis_out)["crs"] == want
+    cli_layer = QgsVectorLayer(str(cli_out), "c", "ogr")
+    layer = QgsVectorLayer(str(qgis_out), "q", "ogr")
+    assert layer.crs() == cli_layer.crs() and layer.crs().isValid()

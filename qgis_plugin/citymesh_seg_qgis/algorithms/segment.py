@@ -144,7 +144,8 @@ class SegmentAlgorithm(CityMeshAlgorithm):
             raise QgsProcessingException(self.tr("Canceled: nothing was written"))
         feedback.setProgressText(f"building the {level} layer")
         try:
-            crs_text = crs_string(output_crs(results, to_crs))
+            out_crs = output_crs(results, to_crs)
+            crs_text = crs_string(out_crs)
             gdf = to_layer(results, level=level, to_crs=to_crs)
         except (CityMeshError, ValueError) as exc:
             raise QgsProcessingException(str(exc)) from None
@@ -180,6 +181,8 @@ class SegmentAlgorithm(CityMeshAlgorithm):
             f.setAttributes([_value(c[i]) for c in cols])
             if not sink.addFeature(f, QgsFeatureSink.FastInsert):
                 raise QgsProcessingException(self.writeFeatureError(sink, parameters, self.OUTPUT))
+        del sink  # the file is complete
+        self._same_crs_as_the_package(dest_id, out_crs, feedback)
         feedback.setProgress(100.0)
         feedback.pushInfo(f"{len(results)} buildings, {n} features ({level}) -> {dest_id}")
 
@@ -187,6 +190,22 @@ class SegmentAlgorithm(CityMeshAlgorithm):
             details = context.layerToLoadOnCompletionDetails(dest_id)
             details.setPostProcessor(ClassStylePostProcessor.create())
         return {self.OUTPUT: dest_id, self.BUILDINGS: len(results), self.FEATURES: n, self.FAILED: len(failures)}
+
+    def _same_crs_as_the_package(self, dest_id, crs, feedback):
+        """A GeoPackage output gets the CRS the package's writer gives it: QGIS 3.22's
+        writer keeps only the horizontal part of a compound CRS (PLATEAU's EPSG:6697
+        became EPSG:6668, where ``citymesh-seg segment`` writes EPSG:6697)."""
+        path, _, opts = str(dest_id).partition("|")
+        if crs is None or not (path.lower().endswith(".gpkg") and os.path.isfile(path)):
+            return
+        from citymesh_seg.api import set_gpkg_crs
+
+        layer = opts.split("layername=", 1)[1].split("|")[0] if "layername=" in opts else None
+        try:
+            if set_gpkg_crs(path, crs, layer):
+                feedback.pushDebugInfo(f"{path}: layer CRS set to {crs.name}, as citymesh-seg writes it")
+        except Exception as exc:  # sqlite / pyproj: the layer stays as QGIS wrote it
+            feedback.pushWarning(f"{path}: could not set the layer CRS to {crs.name}: {exc}")
 
     def _remove_output(self, parameters, context):
         """Delete a file output written so far (cancel while writing)."""
