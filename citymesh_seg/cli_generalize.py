@@ -23,7 +23,7 @@ MODEL_SUFFIXES = (".gml", ".citygml", ".xml", ".json", ".jsonl", ".dae")
 
 
 def add_parser(sub) -> None:
-    from .generalize import ANGLE, MAX_DISTANCE, MIN_AREA, TARGETS
+    from .generalize_params import ANGLE, MAX_DISTANCE, MIN_AREA, TARGETS
 
     g = sub.add_parser("generalize", help="derive LoD1 / LoD0 / facet / simplified models of buildings")
     g.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")

@@ -37,15 +37,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .generalize_params import ANGLE, MAX_DISTANCE, MIN_AREA, SNAP, TARGETS  # noqa: F401 (public names)
 from .mesh import BuildingMesh
 from .polygons import SourcePolygon
-
-#: default tolerances of :func:`simplify`: degrees, m², m
-ANGLE, MIN_AREA, MAX_DISTANCE = 10.0, 1.0, 0.05
-#: points closer than this (m) are one point (val3dity's snap tolerance, ``validate.SNAP``)
-SNAP = 0.001
-#: what :func:`derive` makes (``citymesh-seg generalize --to``)
-TARGETS = ("lod1", "lod0", "facets", "simplified")
 
 
 def facets(seg) -> BuildingMesh:
