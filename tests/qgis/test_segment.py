@@ -459,3 +459,38 @@ def test_output_crs_is_the_cli_one(plugin, tmp_path, name):
     cli_layer = QgsVectorLayer(str(cli_out), "c", "ogr")
     layer = QgsVectorLayer(str(qgis_out), "q", "ogr")
     assert layer.crs() == cli_layer.crs() and layer.crs().isValid()
+
+
+def test_attributes_skip_missing_and_citygml_version(plugin, tmp_path):
+    """ATTRIBUTES adds the input's attributes after the package's columns, with the
+    package's values and types; SKIP_MISSING reads a KML whose linked model is missing;
+    export's VERSION=1 writes CityGML 3.0."""
+    from qgis.PyQt.QtCore import QVariant
+
+    from citymesh_seg.api import segment_files, to_layer
+
+    from .conftest import SHARED
+
+    nrw = SHARED / "data" / "citygml" / "nrw" / "LoD2_32_280_5657_1_NW.gml"
+    out = tmp_path / "attrs.gpkg"
+    run_segment({"INPUT": [str(nrw)], "METHOD": 1, "ATTRIBUTES": True, "OUTPUT": str(out)})
+    layer = QgsVectorLayer(str(out), "a", "ogr")
+    names = [f.name() for f in layer.fields() if f.name() != "fid"]
+    results, _ = segment_files([nrw], "planar")
+    gdf = to_layer(results, attributes=True)
+    assert names == [c for c in gdf.columns if c != "geometry"] and "measuredHeight" in names
+    got = sorted((f["building_id"], f["segment"], f["class"], f["measuredHeight"]) for f in layer.getFeatures())
+    assert got == sorted(zip(gdf["building_id"], gdf["segment"], gdf["class"], gdf["measuredHeight"]))
+    assert layer.fields().field("measuredHeight").type() == QVariant.Double
+
+    kml = SHARED / "data" / "collada" / "kml-samples" / "shared-textures" / "shared-textures.kml"
+    with pytest.raises(QgsProcessingException, match="wall"):
+        run_segment({"INPUT": [str(kml)], "OUTPUT": str(tmp_path / "k0.gpkg")})
+    res = run_segment({"INPUT": [str(kml)], "SKIP_MISSING": True, "OUTPUT": str(tmp_path / "k1.gpkg")})
+    assert res["BUILDINGS"] >= 1
+
+    import processing
+
+    gml3 = tmp_path / "v3.gml"
+    processing.run("citymesh_seg:export", {"INPUT": [str(SAMPLE_GML)], "VERSION": 1, "OUTPUT": str(gml3)})
+    assert "http://www.opengis.net/citygml/3.0" in gml3.read_text()[:3000]

@@ -14,6 +14,7 @@ from qgis.core import (
     QgsProcessing,
     QgsProcessingAlgorithm,
     QgsProcessingException,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
     QgsProcessingParameterDefinition,
     QgsProcessingParameterEnum,
@@ -201,6 +202,7 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
     INPUT_CRS = "INPUT_CRS"
     FOOTPRINTS = "FOOTPRINTS"
     PRESET = "PRESET"
+    SKIP_MISSING = "SKIP_MISSING"
     PER_OPTIONS = ("face", "segment")
 
     def createInstance(self):
@@ -357,7 +359,16 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 "--param preset=building (kmeans++: K = 5 on centroids). planar has no preset."
             )
         )
-        for p in (per, seed, jobs, in_crs, footprints, preset, *self.method_parameter_definitions()):
+        skip = QgsProcessingParameterBoolean(
+            self.SKIP_MISSING, self.tr("KML / KMZ: skip linked models that are missing"), False
+        )
+        skip.setHelp(
+            self.tr(
+                "A KML whose <Model> links a .dae that is not there fails by default (naming the "
+                "Placemark); with this the models that exist are read (citymesh-seg --skip-missing)."
+            )
+        )
+        for p in (per, seed, jobs, in_crs, footprints, preset, skip, *self.method_parameter_definitions()):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
 
@@ -430,6 +441,18 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 out[d["name"]] = self.parameterAsDouble(parameters, key, context)
         return out
 
+    def reader_options(self, parameters, context) -> dict:
+        """Reader options of the advanced parameters: point-cloud footprints, KML's missing models."""
+        out = {}
+        footprints = self.parameterAsFile(parameters, self.FOOTPRINTS, context)
+        if footprints:
+            out["footprints"] = footprints
+        if parameters.get(self.SKIP_MISSING) is not None and self.parameterAsBoolean(
+            parameters, self.SKIP_MISSING, context
+        ):
+            out["missing"] = "skip"
+        return out
+
     def jobs(self, parameters, context) -> int:
         if parameters.get(self.JOBS) is None:
             return default_jobs()
@@ -481,7 +504,6 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         bridge = ProgressBridge(feedback, start, end)
         method = self.method(parameters, context)
         crs = self.parameterAsCrs(parameters, self.INPUT_CRS, context)
-        footprints = self.parameterAsFile(parameters, self.FOOTPRINTS, context)
         params = self.method_params(method, parameters, context)
         feedback.pushInfo(
             f"segmenting {len(files)} file(s) with {method}"
@@ -498,7 +520,7 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 progress=bridge,
                 jobs=self.jobs(parameters, context),
                 crs=(crs.authid() or crs.toWkt()) if crs.isValid() else None,
-                reader_options={"footprints": footprints} if footprints else None,
+                reader_options=self.reader_options(parameters, context) or None,
                 **params,
             )
         except Cancelled:

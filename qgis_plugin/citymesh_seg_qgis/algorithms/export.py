@@ -27,6 +27,8 @@ class ExportAlgorithm(CityMeshAlgorithm):
 
     CLASSES = "CLASSES"
     LAYER = "LAYER"
+    VERSION = "VERSION"
+    VERSIONS = ("2.0", "3.0")
     CLASS_OPTIONS = ("segment and classify (method above)", "keep the input's semantic surfaces")
     OUTPUT = "OUTPUT"
     BUILDINGS = "BUILDINGS"
@@ -76,6 +78,16 @@ class ExportAlgorithm(CityMeshAlgorithm):
         )
         self.addParameter(classes)
         self.add_crs_parameter()
+        version = QgsProcessingParameterEnum(
+            self.VERSION, self.tr("CityGML version"), options=list(self.VERSIONS), defaultValue=0
+        )
+        version.setHelp(
+            self.tr(
+                "CityGML output only: 2.0 (default) or 3.0 (citymesh-seg --citygml-version). 2.0 has no "
+                "thematic surfaces below LoD 2: LoD 0/1 buildings lose their classes there (warned)."
+            )
+        )
+        self.addParameter(version)
         self.add_advanced_parameters()
         self.addParameter(QgsProcessingParameterFileDestination(self.OUTPUT, self.tr("City model file"), OUTPUT_FILTER))
         self.addOutput(QgsProcessingOutputNumber(self.BUILDINGS, self.tr("Buildings written")))
@@ -150,6 +162,8 @@ class ExportAlgorithm(CityMeshAlgorithm):
             raise QgsProcessingException(self.tr("Canceled: nothing was written"))
         feedback.setProgressText(f"writing {out}")
         opts = {}
+        if out.lower().endswith((".gml", ".citygml")) and parameters.get(self.VERSION) is not None:
+            opts["version"] = self.VERSIONS[self.parameterAsEnum(parameters, self.VERSION, context)]
         to_crs = self.target_crs(parameters, context)
         if to_crs:
             opts["to_crs"] = to_crs

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 
@@ -15,6 +16,7 @@ from qgis.core import (
     QgsProcessing,
     QgsProcessingException,
     QgsProcessingOutputNumber,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFeatureSink,
     QgsWkbTypes,
@@ -63,14 +65,25 @@ def qgis_crs(crs_text) -> QgsCoordinateReferenceSystem:
     return QgsCoordinateReferenceSystem.fromWkt(crs_text)
 
 
+def _qvariant_type(column) -> QVariant.Type:
+    """The QGIS field type of a frame column: integers, reals, booleans, else text."""
+    kind = getattr(column.dtype, "kind", "O")
+    return {"i": QVariant.LongLong, "u": QVariant.LongLong, "f": QVariant.Double, "b": QVariant.Bool}.get(
+        kind, QVariant.String
+    )
+
+
 def _value(v):
-    """A frame value as a QGIS attribute: NaN -> NULL, numpy scalars -> Python."""
-    if v is None:
+    """A frame value as a QGIS attribute: NaN and pandas' NA -> NULL, numpy scalars ->
+    Python, dicts and lists -> JSON text."""
+    if v is None or type(v).__name__ in ("NAType", "NaTType"):
         return None
     if hasattr(v, "item"):
         v = v.item()
     if isinstance(v, float) and math.isnan(v):
         return None
+    if isinstance(v, (dict, list, tuple)):
+        return json.dumps(v, ensure_ascii=False, default=str)
     return v
 
 
@@ -78,6 +91,7 @@ class SegmentAlgorithm(CityMeshAlgorithm):
     """Segment building models and write one MultiPolygonZ feature per segment / polygon / face."""
 
     LEVEL = "LEVEL"
+    ATTRIBUTES = "ATTRIBUTES"
     OUTPUT = "OUTPUT"
     BUILDINGS = "BUILDINGS"
     FEATURES = "FEATURES"
@@ -117,6 +131,15 @@ class SegmentAlgorithm(CityMeshAlgorithm):
         )
         self.addParameter(level)
         self.add_crs_parameter()
+        attrs = QgsProcessingParameterBoolean(self.ATTRIBUTES, self.tr("Add the input's attributes as columns"), False)
+        attrs.setHelp(
+            self.tr(
+                "CityGML / CityJSON attributes (function, roofType, measuredHeight, generic attributes, "
+                "address, ...) as typed columns after the package's, a BuildingPart inheriting its "
+                "Building's (citymesh-seg --attributes)."
+            )
+        )
+        self.addParameter(attrs)
         self.add_advanced_parameters()
         self.addParameter(
             QgsProcessingParameterFeatureSink(self.OUTPUT, self.tr("Segments"), QgsProcessing.TypeVectorPolygon)
@@ -146,7 +169,7 @@ class SegmentAlgorithm(CityMeshAlgorithm):
         try:
             out_crs = output_crs(results, to_crs)
             crs_text = crs_string(out_crs)
-            gdf = to_layer(results, level=level, to_crs=to_crs)
+            gdf = to_layer(results, level=level, to_crs=to_crs, attributes=self._attributes(parameters, context))
         except (CityMeshError, ValueError) as exc:
             raise QgsProcessingException(str(exc)) from None
         if feedback.isCanceled():
@@ -154,13 +177,16 @@ class SegmentAlgorithm(CityMeshAlgorithm):
 
         # only now, with everything computed, is the output created
         fields = output_fields()
+        extra = [c for c in gdf.columns if c not in dict(FIELDS) and c != "geometry"]
+        for c in extra:  # the input's own attributes (ATTRIBUTES), typed as the package typed them
+            fields.append(QgsField(c, _qvariant_type(gdf[c])))
         sink, dest_id = self.parameterAsSink(
             parameters, self.OUTPUT, context, fields, QgsWkbTypes.MultiPolygonZ, qgis_crs(crs_text)
         )
         if sink is None:
             raise QgsProcessingException(self.invalidSinkError(parameters, self.OUTPUT))
         wkbs = gdf.geometry.to_wkb(output_dimension=3)
-        names = [n for n, _ in FIELDS]
+        names = [n for n, _ in FIELDS] + extra
         cols = [gdf[n].tolist() for n in names]
         n = len(gdf)
         for i in range(n + 1):
@@ -206,6 +232,11 @@ class SegmentAlgorithm(CityMeshAlgorithm):
                 feedback.pushDebugInfo(f"{path}: layer CRS set to {crs.name}, as citymesh-seg writes it")
         except Exception as exc:  # sqlite / pyproj: the layer stays as QGIS wrote it
             feedback.pushWarning(f"{path}: could not set the layer CRS to {crs.name}: {exc}")
+
+    def _attributes(self, parameters, context) -> bool:
+        return parameters.get(self.ATTRIBUTES) is not None and self.parameterAsBoolean(
+            parameters, self.ATTRIBUTES, context
+        )
 
     def _remove_output(self, parameters, context):
         """Delete a file output written so far (cancel while writing)."""
