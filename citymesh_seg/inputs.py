@@ -24,7 +24,7 @@ def expand_paths_found(paths: Iterable) -> list[tuple[str, bool]]:
     of metadata, codelists or schema catalogues in a delivery) is skipped with a
     notice instead of being reported as a failure (:func:`skip_notice`).
     """
-    suffixes = readable_suffixes()
+    suffixes = readable_suffixes(in_folders=True)
     out = []
     for p in paths:
         p = os.fspath(p)

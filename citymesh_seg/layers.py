@@ -223,7 +223,10 @@ def meshes_from_layer(gdf, crs=None) -> list:
             f"the layer has no 'class' column (columns: {', '.join(map(str, gdf.columns))}); "
             "add one with RoofSurface / WallSurface / GroundSurface / ... per feature"
         )
-    crs = crs if crs is not None else gdf.crs
+    from .georef import MetricChoice, as_crs
+
+    crs = as_crs(crs if crs is not None else gdf.crs)
+    metric = MetricChoice()  # a geographic layer (EPSG:6697, WGS 84): its buildings in metres
     ids = (
         gdf["building_id"].astype(str).tolist() if "building_id" in gdf.columns else [f"b{i}" for i in range(len(gdf))]
     )
@@ -248,13 +251,16 @@ def meshes_from_layer(gdf, crs=None) -> list:
                 else None
             )
             for k, rings in enumerate(_rings(geoms[i])):
+                if crs is not None:
+                    rings = tuple(metric.convert(r, crs)[0] for r in rings)
                 polys.append(SourcePolygon(f"{bid}_f{i}_{k}", rings, cls or None, sid or f"{bid}_{cls}_{i}"))
         first = gdf.iloc[idx[0]]
         attrs = {"attributes": {c: _plain(first[c]) for c in own if _plain(first[c]) is not None}}
         for col, key in (("type", "type"), ("parent_id", "parent"), ("lod", "lod")):
             if col in gdf.columns and _plain(first[col]) not in (None, ""):
                 attrs[key] = _plain(first[col])
-        out.append(BuildingMesh.from_polygons(bid, polys, crs=crs, source_crs=crs, attributes=attrs))
+        mesh_crs = metric.chosen if metric.chosen is not None else crs
+        out.append(BuildingMesh.from_polygons(bid, polys, crs=mesh_crs, source_crs=crs, attributes=attrs))
     return out
 
 

@@ -27,7 +27,7 @@ _READERS: dict[str, Reader] = {}
 _WRITERS: dict[str, Writer] = {}
 #: the modules that register readers (and writers), and those that register writers only: finding a
 #: reader imports the first (``citymesh-seg info`` imports no GIS library), a writer all
-_READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "pointcloud")
+_READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "pointcloud", "gislayer")
 _MODULES = _READER_MODULES + ("vector", "vector_stream", "segfile")
 _loaded: set = set()
 
@@ -194,9 +194,16 @@ def writers() -> tuple[Writer, ...]:
     return tuple({w.format: w for w in _WRITERS.values()}.values())
 
 
-def readable_suffixes() -> tuple[str, ...]:
+#: suffixes read only when a file is named, never found in a folder (a folder's
+#: GeoPackages are outputs or footprints far more often than city models)
+NAMED_ONLY = (".gpkg",)
+
+
+def readable_suffixes(in_folders: bool = False) -> tuple[str, ...]:
+    """Every suffix a reader takes; ``in_folders``: those a folder's files are read by
+    (without :data:`NAMED_ONLY`)."""
     _load_modules(_READER_MODULES)
-    return tuple(sorted(_READERS))
+    return tuple(sorted(s for s in _READERS if not (in_folders and s in NAMED_ONLY)))
 
 
 class MeshStream:
