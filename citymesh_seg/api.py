@@ -121,6 +121,7 @@ def generalized(
     method: str | None = None,
     lod=None,
     crs=None,
+    default_crs=None,
     progress: Progress | None = None,
 ):
     """The derived model ``to`` (``generalize.TARGETS``: lod1, lod0, facets, simplified;
@@ -138,7 +139,8 @@ def generalized(
     min_area = MIN_AREA if min_area is None else float(min_area)
     if not 0 <= angle < 90 or min_area < 0:
         raise ValueError(f"angle in [0, 90) degrees and min_area >= 0 m², got {angle}, {min_area}")
-    meshes, failures = read_files(paths, lod=lod, crs=crs, progress=progress)
+    extra = {} if default_crs is None else {"default_crs": default_crs}  # for buildings without a CRS
+    meshes, failures = read_files(paths, lod=lod, crs=crs, progress=progress, **extra)
     models = []
     for m in meshes:
         try:

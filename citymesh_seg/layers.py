@@ -112,19 +112,11 @@ def load_items(paths, *, lod=None, types=None, bbox=None, bbox_crs=None, crs=Non
     items, failures, outside, cache = [], [], 0, {}
     wanted = None if not types else set(types)
     if fallback_crs is not None:
-        from .georef import as_crs
-
-        fallback_crs = as_crs(fallback_crs)
+        opts["default_crs"] = fallback_crs  # the stream gives it to buildings without a CRS, warned
     for i, (path, _) in enumerate(found):
         report(progress, i / max(len(found), 1), f"reading {os.path.basename(path)}")
-        warned = False
         try:
             for mesh in open_stream(path, **opts):
-                if mesh.crs is None and fallback_crs is not None:
-                    if not warned:
-                        log.warning("%s: no CRS in the file: read in %s", path, fallback_crs.name)
-                        warned = True
-                    mesh = mesh.replace(crs=fallback_crs, source_crs=fallback_crs)
                 kind = mesh.attributes.get("type") or "Building"
                 if (wanted is not None and kind not in wanted) or not _in_bbox(mesh, bbox, bbox_crs, cache):
                     outside += 1

@@ -103,3 +103,20 @@ def test_set_gpkg_crs_as_gdal_writes_it(tmp_path):
     gpd.GeoDataFrame({"a": [1]}, geometry=[shapely.Point(280000.0, 5657000.0, 1.0)], crs="EPSG:25832").to_file(q)
     assert set_gpkg_crs(q, compound)
     assert pyproj.CRS.from_user_input(pyogrio.read_info(q)["crs"]).equals(compound, ignore_axis_order=True)
+
+
+def test_default_crs_only_for_files_without_one(data_dir, sample_dir, caplog):
+    """``default_crs`` (QGIS's project CRS) goes to buildings without a CRS, with one warning
+    per file; a file's own CRS stays; a geographic default is refused."""
+    import logging
+
+    from citymesh_seg.errors import CRSError
+
+    dae = data_dir / "collada/sketchup/threejs_building.dae"
+    with caplog.at_level(logging.WARNING, logger="citymesh_seg"):
+        m = next(iter(cms.read(dae, default_crs="EPSG:25832")))
+    assert m.crs.to_epsg() == 25832 and sum("the default CRS" in r.getMessage() for r in caplog.records) == 1
+    own = next(iter(cms.read(sample_dir / "neighbourhood.gml", default_crs="EPSG:32633")))
+    assert own.crs.to_epsg() == 25832
+    with pytest.raises(CRSError, match="geographic"):
+        next(iter(cms.read(dae, default_crs="EPSG:4326")))

@@ -178,9 +178,13 @@ def reader_options() -> frozenset:
     return frozenset(o for r in _READERS.values() for o in r.options)
 
 
+#: options every stream takes whatever the format (``MeshStream``)
+STREAM_OPTIONS = frozenset({"default_crs"})
+
+
 def check_reader_options(options: dict, path=None) -> None:
     """ValueError naming an option no reader takes, and the ones that exist."""
-    unknown = sorted(set(options) - reader_options())
+    unknown = sorted(set(options) - reader_options() - STREAM_OPTIONS)
     if unknown:
         raise ValueError(
             f"unknown reader option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
@@ -226,15 +230,32 @@ class MeshStream:
         self.meta: dict = {"format": self.reader.format, "version": None, "crs": None}
         # one run passes the same options to every file: each reader gets the ones it takes
         own = {k: v for k, v in options.items() if k in self.reader.options}
-        self._it = self._checked(self.reader.func(self.path, self.meta, **own), options.get("crs"))
+        self._it = self._checked(
+            self.reader.func(self.path, self.meta, **own), options.get("crs"), options.get("default_crs")
+        )
 
-    def _checked(self, it, crs):
+    def _checked(self, it, crs, default_crs=None):
         """The reader's meshes; ``crs=`` given to a format that has no CRS of its own
-        (OBJ / PLY / a Collada model without geolocation) is applied here."""
+        (OBJ / PLY / a Collada model without geolocation) is applied here, and
+        ``default_crs=`` to buildings that have none whatever the format (one warning
+        per file: QGIS's project CRS for files without one)."""
         crs = georef.as_crs(crs, self.path)
+        default = georef.as_crs(default_crs, self.path, "default_crs")
         warned = False
         for mesh in it:
-            if mesh.crs is None and crs is not None:
+            if mesh.crs is None and crs is None and default is not None:
+                if georef.is_geographic(default):
+                    raise CRSError(
+                        self.path,
+                        f"default_crs={default.name} is geographic, but the file's coordinates are not read as degrees",
+                        fix="give the metric CRS the coordinates are in, e.g. EPSG:25832",
+                    )
+                if not warned:
+                    warned = True
+                    log.warning("%s: no CRS in the file: read in %s (the default CRS)", self.path, default.name)
+                mesh = mesh.replace(crs=default, source_crs=default)
+                self.meta["crs"] = self.meta.get("crs") or default
+            elif mesh.crs is None and crs is not None:
                 if georef.is_geographic(crs):
                     raise CRSError(
                         self.path,

@@ -77,3 +77,32 @@ def test_a_method_parameter_reaches_the_method(plugin, tmp_path):
     gdf = to_layer(results)
     assert got["tuned"] == sorted(zip(gdf["building_id"], gdf["segment"], gdf["class"]))
     assert got["tuned"] != got["default"]
+
+
+@pytest.mark.parametrize("alg", ["segment", "load"])
+def test_files_without_crs_take_the_project_crs(plugin, tmp_path, alg):
+    """A SketchUp model without CRS and an empty INPUT_CRS: read in the project's CRS (the
+    log says so); INPUT_CRS given wins over it."""
+    import processing
+    from qgis.core import QgsCoordinateReferenceSystem, QgsProcessingContext, QgsProcessingFeedback, QgsProject
+
+    from .conftest import SHARED
+
+    dae = SHARED / "data" / "collada" / "sketchup" / "threejs_building.dae"
+    project = QgsProject.instance()
+    before = project.crs()
+    project.setCrs(QgsCoordinateReferenceSystem("EPSG:25832"))
+    try:
+        for given, want in ((None, "EPSG:25832"), ("EPSG:32633", "EPSG:32633")):
+            out = tmp_path / f"{alg}_{want[5:]}.gpkg"
+            ctx = QgsProcessingContext()
+            ctx.setProject(project)
+            params = {"INPUT": [str(dae)], "OUTPUT": str(out)}
+            if given:
+                params["INPUT_CRS"] = given
+            processing.run(f"citymesh_seg:{alg}", params, context=ctx, feedback=QgsProcessingFeedback())
+            uri = str(out) if alg == "segment" else f"{out}|layername=surfaces"
+            layer = QgsVectorLayer(uri, "x", "ogr")
+            assert layer.isValid() and layer.crs().authid() == want
+    finally:
+        project.setCrs(before)

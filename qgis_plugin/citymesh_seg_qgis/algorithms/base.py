@@ -309,6 +309,24 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         )
         self.addParameter(crs)
 
+    def input_crs_parameter(self) -> QgsProcessingParameterCrs:
+        """INPUT_CRS (``citymesh-seg --crs``; empty: the project's CRS for files without one), not yet added."""
+        p = QgsProcessingParameterCrs(
+            self.INPUT_CRS,
+            self.tr("CRS of the inputs (empty: their own; the project's for those without one)"),
+            defaultValue=None,
+            optional=True,
+        )
+        p.setHelp(
+            self.tr(
+                "Every file is read in this CRS (citymesh-seg --crs): files that carry none (OBJ / PLY / OFF / "
+                "STL, point clouds whose LAS header has none, such as the AHN tiles: EPSG:7415), and a file's "
+                "own CRS is replaced by it, with a warning in the log. Empty: each file's own CRS, and the "
+                "project's CRS (when projected) for files without one, with a warning in the log."
+            )
+        )
+        return p
+
     def add_advanced_parameters(self):
         per = QgsProcessingParameterEnum(self.PER, self.tr("Class per"), options=list(self.PER_OPTIONS), defaultValue=0)
         per.setHelp(
@@ -323,16 +341,7 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
         )
         seed.setHelp(self.tr("Seed of the randomized methods (kmeans++, spectral): the same seed, the same result."))
         jobs = self.jobs_parameter()
-        in_crs = QgsProcessingParameterCrs(
-            self.INPUT_CRS, self.tr("CRS of inputs without one (empty: none)"), defaultValue=None, optional=True
-        )
-        in_crs.setHelp(
-            self.tr(
-                "Files that carry no CRS (OBJ / PLY / OFF / STL, point clouds whose LAS header has "
-                "none, such as the AHN tiles: EPSG:7415) are read in this CRS; a file's own CRS is "
-                "replaced by it, with a warning in the log."
-            )
-        )
+        in_crs = self.input_crs_parameter()
         footprints = QgsProcessingParameterFile(
             self.FOOTPRINTS,
             self.tr("Building footprints for point clouds (empty: DBSCAN clusters)"),
@@ -441,6 +450,21 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 out[d["name"]] = self.parameterAsDouble(parameters, key, context)
         return out
 
+    def crs_options(self, parameters, context, feedback) -> dict:
+        """``{"crs": INPUT_CRS}`` (every file read in it, as ``--crs``), or, when INPUT_CRS is
+        empty, ``{"default_crs": the project's CRS}`` for the buildings of files without one
+        (the package warns per file); {} without a valid project CRS."""
+        from qgis.core import QgsProject
+
+        crs = self.parameterAsCrs(parameters, self.INPUT_CRS, context)
+        if crs.isValid():
+            return {"crs": crs.authid() or crs.toWkt()}
+        project = context.project() or QgsProject.instance()
+        pc = project.crs() if project is not None else None
+        if pc is None or not pc.isValid() or pc.isGeographic():
+            return {}
+        return {"default_crs": pc.authid() or pc.toWkt()}
+
     def reader_options(self, parameters, context) -> dict:
         """Reader options of the advanced parameters: point-cloud footprints, KML's missing models."""
         out = {}
@@ -503,7 +527,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
 
         bridge = ProgressBridge(feedback, start, end)
         method = self.method(parameters, context)
-        crs = self.parameterAsCrs(parameters, self.INPUT_CRS, context)
+        crs = self.crs_options(parameters, context, feedback)
+        ropts = {**self.reader_options(parameters, context), **{k: v for k, v in crs.items() if k != "crs"}}
         params = self.method_params(method, parameters, context)
         feedback.pushInfo(
             f"segmenting {len(files)} file(s) with {method}"
@@ -519,8 +544,8 @@ class CityMeshAlgorithm(QgsProcessingAlgorithm):
                 random_state=self.parameterAsInt(parameters, self.SEED, context),
                 progress=bridge,
                 jobs=self.jobs(parameters, context),
-                crs=(crs.authid() or crs.toWkt()) if crs.isValid() else None,
-                reader_options=self.reader_options(parameters, context) or None,
+                crs=crs.get("crs"),
+                reader_options=ropts or None,
                 **params,
             )
         except Cancelled:

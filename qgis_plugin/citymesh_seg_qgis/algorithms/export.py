@@ -146,7 +146,11 @@ class ExportAlgorithm(CityMeshAlgorithm):
 
             try:
                 items, failures = read_files(
-                    files, lod=self.lod(parameters, context), progress=ProgressBridge(feedback, 0.0, 90.0)
+                    files,
+                    lod=self.lod(parameters, context),
+                    progress=ProgressBridge(feedback, 0.0, 90.0),
+                    **self.reader_options(parameters, context),
+                    **self.crs_options(parameters, context, feedback),
                 )
             except Cancelled:
                 raise QgsProcessingException(self.tr("Canceled: nothing was written")) from None

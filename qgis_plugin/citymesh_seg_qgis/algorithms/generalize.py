@@ -94,7 +94,7 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
         )
         angle.setHelp(self.tr("simplified: adjacent facets of one class whose normals are this close are merged."))
         area.setHelp(self.tr("simplified: facets smaller than this join the neighbour they share most edge with."))
-        for p in (angle, area):
+        for p in (angle, area, self.input_crs_parameter()):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
         self.addParameter(QgsProcessingParameterFileDestination(self.OUTPUT, self.tr("City model file"), OUTPUT_FILTER))
@@ -126,6 +126,7 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
                 angle=angle,
                 min_area=min_area,
                 progress=ProgressBridge(feedback, 0.0, 90.0),
+                **self.crs_options(parameters, context, feedback),
             )
         except Cancelled:
             raise QgsProcessingException(self.tr("Canceled: nothing was written")) from None

@@ -5,18 +5,15 @@ from __future__ import annotations
 import os
 
 from qgis.core import (
-    QgsCoordinateReferenceSystem,
     QgsProcessingContext,
     QgsProcessingException,
     QgsProcessingOutputMultipleLayers,
     QgsProcessingOutputNumber,
     QgsProcessingParameterBoolean,
-    QgsProcessingParameterCrs,
     QgsProcessingParameterEnum,
     QgsProcessingParameterExtent,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterString,
-    QgsProject,
 )
 
 from ..style import ClassStylePostProcessor
@@ -58,8 +55,9 @@ class LoadAlgorithm(CityMeshAlgorithm):
             "LoD: the one to read (empty: the highest). Object types: which ones to keep. One "
             "layer per type and LoD: Building_lod2, BuildingPart_lod2, ... instead of one "
             "'surfaces' layer. Extent (any CRS): only buildings whose bounds meet it are kept, "
-            "while reading, so that a file larger than memory can be browsed by area. CRS of "
-            "inputs without one: empty uses the project's CRS, with a warning in the log."
+            "while reading, so that a file larger than memory can be browsed by area. CRS of the "
+            "inputs: every file read in it; empty: each file's own, and the project's CRS for "
+            "files without one, with a warning in the log."
         )
 
     def initAlgorithm(self, config=None):
@@ -80,10 +78,7 @@ class LoadAlgorithm(CityMeshAlgorithm):
         extent = QgsProcessingParameterExtent(self.EXTENT, self.tr("Only buildings within"), optional=True)
         extent.setHelp(self.tr("Buildings whose bounds meet this extent (in its own CRS) are kept; empty: all."))
         self.addParameter(extent)
-        in_crs = QgsProcessingParameterCrs(
-            self.INPUT_CRS, self.tr("CRS of inputs without one (empty: the project's)"), optional=True
-        )
-        in_crs.setHelp(self.tr("Files without a CRS (OBJ, a Collada model without geolocation) are read in this CRS."))
+        in_crs = self.input_crs_parameter()
         self.addParameter(in_crs)
         self.addParameter(
             QgsProcessingParameterFileDestination(self.OUTPUT, self.tr("GeoPackage"), "GeoPackage (*.gpkg)")
@@ -107,14 +102,13 @@ class LoadAlgorithm(CityMeshAlgorithm):
         crs_text = (crs.authid() or crs.toWkt()) if crs.isValid() else None
         return (rect.xMinimum(), rect.yMinimum(), rect.xMaximum(), rect.yMaximum()), crs_text
 
-    def _fallback_crs(self, parameters, context, feedback):
-        crs = self.parameterAsCrs(parameters, self.INPUT_CRS, context)
-        if not crs.isValid():
-            project = context.project() or QgsProject.instance()
-            crs = project.crs() if project is not None else QgsCoordinateReferenceSystem()
-            if crs.isValid():
-                feedback.pushInfo(f"files without a CRS are read in the project's CRS, {crs.authid()}")
-        return (crs.authid() or crs.toWkt()) if crs.isValid() else None
+    def _crs(self, parameters, context, feedback) -> dict:
+        """INPUT_CRS for every file (as ``--crs``), else the project's for files without one."""
+        opts = self.crs_options(parameters, context, feedback)
+        if opts.get("default_crs"):
+            feedback.pushInfo(f"files without a CRS are read in the project's CRS, {opts['default_crs']}")
+            return {"fallback_crs": opts["default_crs"]}
+        return opts
 
     def _process(self, parameters, context, feedback):
         files = self.input_files(parameters, context)
@@ -137,7 +131,7 @@ class LoadAlgorithm(CityMeshAlgorithm):
                 types=types,
                 bbox=bbox,
                 bbox_crs=bbox_crs,
-                fallback_crs=self._fallback_crs(parameters, context, feedback),
+                **self._crs(parameters, context, feedback),
                 progress=ProgressBridge(feedback, 0.0, 90.0),
             )
         except Cancelled:
