@@ -10,7 +10,9 @@ per thematic surface and class, ``surface_id`` the file's id of that surface (of
 polygon where the file has no thematic surfaces); where the file gives a face no class, the
 classification of the geometry (``classify.classify``), and the building's
 ``method`` column says so (``file`` / ``derived (classify)`` / ``file + derived
-(classify)``). Buildings are read one at a time and kept only when their bounds
+(classify)``). A point cloud has no surfaces to read: its points go to a PointZ
+layer ``points`` with the class of each derived from the geometry (``planar`` on the
+points). Buildings are read one at a time and kept only when their bounds
 intersect ``bbox`` (in ``bbox_crs``, default the building's own CRS) and their type
 is among ``types``, so that a file larger than memory can be browsed by area.
 
@@ -77,6 +79,18 @@ def as_loaded(mesh):
     return replace(seg, params={"surface_ids": ids})
 
 
+def _cloud_loaded(points):
+    """A building's point cloud as loaded: no surfaces to read, so its points with the
+    class of each derived from the geometry (``planar``'s planes on the points, the
+    roof / wall / ground labels), ``method`` :data:`DERIVED`."""
+    from dataclasses import replace as dc_replace
+
+    from .pipeline import segment_item
+
+    seg = segment_item(points, "planar")
+    return dc_replace(seg, method=DERIVED)
+
+
 def _in_bbox(mesh, bbox, bbox_crs, cache) -> bool:
     """The real bounds of ``mesh`` intersect ``bbox`` (x0, y0, x1, y1) given in ``bbox_crs``
     (None: the mesh's own CRS); ``cache`` holds the bbox transformed per mesh CRS."""
@@ -92,7 +106,11 @@ def _in_bbox(mesh, bbox, bbox_crs, cache) -> bool:
             box = t.transform_bounds(*box, densify_pts=21)
         cache[key] = box
     x0, y0, x1, y1 = cache[key]
-    lo, hi = mesh.bounds  # real coordinates
+    if isinstance(getattr(type(mesh), "bounds", None), property):
+        lo, hi = mesh.bounds  # real coordinates
+    else:  # a building's points
+        real = np.asarray(mesh.points) + mesh.origin
+        lo, hi = real.min(axis=0), real.max(axis=0)
     return bool(lo[0] <= x1 and hi[0] >= x0 and lo[1] <= y1 and hi[1] >= y0)
 
 
@@ -105,6 +123,7 @@ def load_items(paths, *, lod=None, types=None, bbox=None, bbox_crs=None, crs=Non
     (one warning per file). Streams: only kept buildings stay."""
     from .api import expand_paths_found, open_stream
     from .errors import CityMeshError
+    from .mesh import BuildingMesh
     from .segment import report
 
     found = expand_paths_found(paths)
@@ -121,7 +140,7 @@ def load_items(paths, *, lod=None, types=None, bbox=None, bbox_crs=None, crs=Non
                 if (wanted is not None and kind not in wanted) or not _in_bbox(mesh, bbox, bbox_crs, cache):
                     outside += 1
                     continue
-                items.append(as_loaded(mesh))
+                items.append(as_loaded(mesh) if isinstance(mesh, BuildingMesh) else _cloud_loaded(mesh))
                 report(progress, i / max(len(found), 1), f"reading {os.path.basename(path)}: {len(items)} buildings")
         except CityMeshError as exc:
             failures.append((path, str(exc)))
@@ -146,16 +165,24 @@ def load_layers(paths, *, split=False, to_crs=None, **options):
     items, failures, outside = load_items(paths, **options)
     if not items:
         raise ValueError(f"no building to load ({outside} outside the extent or types, {len(failures)} files not read)")
-    gdf = to_layer(items, level="segment", to_crs=to_crs, attributes=True)
-    own = {(it.mesh.id, k): sid for it in items for k, sid in enumerate(it.params["surface_ids"])}
-    gdf["surface_id"] = [
-        own.get((b, int(k)), s) for b, k, s in zip(gdf["building_id"], gdf["segment"], gdf["surface_id"])
-    ]
-    if split:
-        key = [layer_name(t, lod) for t, lod in zip(gdf["type"], gdf["lod"])]
-        layers = {name: gdf[np.asarray(key) == name].reset_index(drop=True) for name in dict.fromkeys(key)}
-    else:
-        layers = {"surfaces": gdf}
+    models = [it for it in items if hasattr(it, "mesh")]
+    clouds = [it for it in items if not hasattr(it, "mesh")]
+    layers = {}
+    if models:
+        gdf = to_layer(models, level="segment", to_crs=to_crs, attributes=True)
+        own = {(it.mesh.id, k): sid for it in models for k, sid in enumerate(it.params["surface_ids"])}
+        gdf["surface_id"] = [
+            own.get((b, int(k)), s) for b, k, s in zip(gdf["building_id"], gdf["segment"], gdf["surface_id"])
+        ]
+        if split:
+            key = [layer_name(t, lod) for t, lod in zip(gdf["type"], gdf["lod"])]
+            layers = {name: gdf[np.asarray(key) == name].reset_index(drop=True) for name in dict.fromkeys(key)}
+        else:
+            layers = {"surfaces": gdf}
+    if clouds:  # a PointZ layer: one feature per point
+        pts = to_layer(clouds, level="point", to_crs=to_crs)
+        pts.insert(len(pts.columns) - 1, "method", DERIVED)
+        layers["points"] = pts
     return layers, {"buildings": len(items), "outside": outside, "failures": failures}
 
 

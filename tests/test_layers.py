@@ -120,3 +120,15 @@ def test_default_crs_only_for_files_without_one(data_dir, sample_dir, caplog):
     assert own.crs.to_epsg() == 25832
     with pytest.raises(CRSError, match="geographic"):
         next(iter(cms.read(dae, default_crs="EPSG:4326")))
+
+
+def test_point_cloud_is_loaded_as_points_with_derived_classes(data_dir, sample_dir):
+    """A City3D cloud beside the CityGML sample: the surfaces layer of the model and a
+    PointZ layer of every point with its derived class (roofs, walls, ground)."""
+    ply = data_dir / "pointcloud/city3d/001.ply"
+    layers, rep = load_layers([ply, sample_dir / "neighbourhood.gml"], fallback_crs="EPSG:25832")
+    pts = layers["points"]
+    n = next(iter(cms.read(ply))).points.shape[0]
+    assert len(pts) == n and set(pts.geometry.geom_type) == {"Point"} and set(pts["method"]) == {DERIVED}
+    assert {"RoofSurface", "WallSurface"} <= set(pts["class"]) and rep["buildings"] == 16
+    assert set(layers["surfaces"]["method"]) == {FROM_FILE}

@@ -24,6 +24,7 @@ from qgis.core import (
     QgsProcessingLayerPostProcessorInterface,
     QgsRendererCategory,
     QgsVectorLayer,
+    QgsWkbTypes,
 )
 from qgis.PyQt.QtGui import QColor
 
@@ -115,7 +116,11 @@ class ClassStylePostProcessor(QgsProcessingLayerPostProcessorInterface):
     _instances: list = []
 
     def postProcessLayer(self, layer, context, feedback):
-        if isinstance(layer, QgsVectorLayer) and layer.fields().indexOf(CLASS_FIELD) >= 0:
+        if (
+            isinstance(layer, QgsVectorLayer)
+            and layer.fields().indexOf(CLASS_FIELD) >= 0
+            and layer.geometryType() == QgsWkbTypes.PolygonGeometry  # a load's point layer keeps its style
+        ):
             apply_class_style(layer)
 
     @classmethod

@@ -77,3 +77,19 @@ def test_split_and_types_and_derived_classes(plugin, tmp_path):
     with pytest.raises(Exception, match="no building to load"):
         run({"INPUT": [str(SAMPLE_GML)], "TYPES": [1], "OUTPUT": str(tmp_path / "none.gpkg")})
     assert not (tmp_path / "none.gpkg").exists()
+
+
+def test_point_cloud_gives_a_point_layer(plugin, tmp_path):
+    """A City3D cloud (no CRS: INPUT_CRS) loads as a PointZ layer of every point, its
+    derived class per point; the class style (fills) is left to polygon layers."""
+    from qgis.core import QgsVectorLayer, QgsWkbTypes
+
+    import citymesh_seg as cms
+
+    ply = SHARED / "data" / "pointcloud" / "city3d" / "001.ply"
+    out = tmp_path / "cloud.gpkg"
+    res = run({"INPUT": [str(ply)], "INPUT_CRS": "EPSG:25832", "OUTPUT": str(out)})
+    layer = QgsVectorLayer(f"{out}|layername=points", "p", "ogr")
+    assert layer.isValid() and QgsWkbTypes.geometryType(layer.wkbType()) == QgsWkbTypes.PointGeometry
+    assert layer.featureCount() == next(iter(cms.read(ply))).points.shape[0] and res["BUILDINGS"] == 1
+    assert layer.crs().authid() == "EPSG:25832"

@@ -44,14 +44,16 @@ class LoadAlgorithm(CityMeshAlgorithm):
 
     def shortHelpString(self):
         return self.tr(
-            "Reads CityGML 1-3, CityJSON / CityJSONSeq, Collada / KML / KMZ and OBJ / PLY / OFF / STL "
-            "into MultiPolygonZ layers as they are, without segmenting: one feature per thematic "
-            "surface with its class (RoofSurface, WallSurface, GroundSurface, ...), surface and "
+            "Reads CityGML 1-3, CityJSON / CityJSONSeq, Collada / KML / KMZ, OBJ / PLY / OFF / STL and "
+            "GeoPackages of surfaces into MultiPolygonZ layers as they are, without segmenting: "
+            "one feature per thematic surface with its class (RoofSurface, WallSurface, "
+            "GroundSurface, ...), surface and "
             "building ids, type, parent_id, lod and the building's own attributes as columns. Where "
             "the file gives a face no class (Collada, a MultiSurface without semantics), the class "
             "is derived from the geometry and the method column says 'derived (classify)' (file: "
             "the file's own). The layers are styled by class in 2D and 3D, like the segment "
-            "output.\n\n"
+            "output. A point cloud (LAS / LAZ, PLY, PCD, XYZ) has no surfaces to read: its points "
+            "go to a PointZ layer 'points' with the class of each derived from the geometry.\n\n"
             "LoD: the one to read (empty: the highest). Object types: which ones to keep. One "
             "layer per type and LoD: Building_lod2, BuildingPart_lod2, ... instead of one "
             "'surfaces' layer. Extent (any CRS): only buildings whose bounds meet it are kept, "
