@@ -16,10 +16,11 @@ NEEDS = "a MultiPolygonZ (or PolygonZ) layer with a 'class' column"
 
 def _surface_layers(path, layer):
     import pyogrio
+    from pyogrio.errors import DataSourceError
 
     try:
         listed = pyogrio.list_layers(path)
-    except Exception as exc:  # GDAL: not a GeoPackage, a broken file
+    except (DataSourceError, OSError) as exc:  # not a GeoPackage, a broken file
         raise InputError(path, f"cannot be opened as a GeoPackage: {exc}") from None
     names = [str(n) for n, g in listed if g and "Polygon" in str(g)]
     if layer is not None:

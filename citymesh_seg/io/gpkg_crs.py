@@ -9,6 +9,8 @@ from __future__ import annotations
 import contextlib
 import sqlite3
 
+from ..errors import InputError
+
 
 def set_layer_crs(path, crs, layer: str | None = None) -> bool:
     """Give ``layer`` (default: every feature table) of the GeoPackage ``path`` the layer
@@ -29,6 +31,14 @@ def set_layer_crs(path, crs, layer: str | None = None) -> bool:
         wkt = c.to_wkt("WKT1_GDAL") or "undefined"
     except pyproj.exceptions.CRSError:
         wkt = "undefined"
+    try:
+        return _set(path, layer, c, code, wkt)
+    except sqlite3.Error as exc:
+        raise InputError(str(path), f"cannot set the layer CRS to {c.name}: {exc}") from None
+
+
+def _set(path, layer, c, code, wkt) -> bool:
+    """The rows of :func:`set_layer_crs` for CRS ``c`` (EPSG ``code`` or None, its WKT 1)."""
     with contextlib.closing(sqlite3.connect(str(path))) as db, db:
         where, args = ("", ()) if layer is None else (" WHERE table_name = ?", (layer,))
         rows = db.execute(f"SELECT table_name, srs_id FROM gpkg_geometry_columns{where}", args).fetchall()

@@ -224,13 +224,13 @@ class SegmentAlgorithm(CityMeshAlgorithm):
         path, _, opts = str(dest_id).partition("|")
         if crs is None or not (path.lower().endswith(".gpkg") and os.path.isfile(path)):
             return
-        from citymesh_seg.api import set_gpkg_crs
+        from citymesh_seg.api import CityMeshError, set_gpkg_crs
 
         layer = opts.split("layername=", 1)[1].split("|")[0] if "layername=" in opts else None
         try:
             if set_gpkg_crs(path, crs, layer):
                 feedback.pushDebugInfo(f"{path}: layer CRS set to {crs.name}, as citymesh-seg writes it")
-        except Exception as exc:  # sqlite / pyproj: the layer stays as QGIS wrote it
+        except CityMeshError as exc:  # the layer stays as QGIS wrote it
             feedback.pushWarning(f"{path}: could not set the layer CRS to {crs.name}: {exc}")
 
     def _attributes(self, parameters, context) -> bool:
