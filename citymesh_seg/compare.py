@@ -81,13 +81,24 @@ def _k_of(path, truth_dir):
 
 
 def run_compare(
-    inputs, out_dir, *, methods=None, truth_dir=None, k_from_truth=False, jobs=None, seed=0, pictures=3, progress=None
+    inputs,
+    out_dir,
+    *,
+    methods=None,
+    truth_dir=None,
+    k_from_truth=False,
+    jobs=None,
+    seed=0,
+    pictures=3,
+    progress=None,
+    reader_options=None,
 ):
     """Run every variant on ``inputs`` (files / folders), write the report (module
     docstring) and return ``{label: summary}``. Each building is read once and every
     variant segments it in the same task (one pool for the whole comparison, the
     ``variants`` of ``batch.Job``). ``progress(fraction, message)`` is called over the
-    whole comparison (False cancels)."""
+    whole comparison (False cancels). ``reader_options``: the readers' options (``crs``,
+    ``default_crs``, ``lod``, ...)."""
     from . import batch
     from .inputs import expand_paths_found
     from .segment import SEGMENTERS
@@ -101,7 +112,7 @@ def run_compare(
     k_by_file = {}
     if k_from_truth:
         k_by_file = {f: k for f in files if (k := _k_of(f, truth_dir)) is not None}
-    job = batch.Job(variants=runs, k_by_file=k_by_file, random_state=seed)
+    job = batch.Job(variants=runs, k_by_file=k_by_file, random_state=seed, reader_options=dict(reader_options or {}))
     rows = {label: [] for label, _, _ in todo}
     failed = dict.fromkeys(rows, 0)
     kept = {}

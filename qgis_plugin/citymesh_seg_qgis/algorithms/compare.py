@@ -109,7 +109,7 @@ class CompareAlgorithm(CityMeshAlgorithm):
             self.SEED, self.tr("Random seed"), QgsProcessingParameterNumber.Integer, defaultValue=0
         )
         seed.setHelp(self.tr("The same seed for every method (kmeans++ and spectral are randomized): reproducible."))
-        for p in (pictures, jobs, seed):
+        for p in (pictures, jobs, seed, self.input_crs_parameter()):
             p.setFlags(p.flags() | QgsProcessingParameterDefinition.FlagAdvanced)
             self.addParameter(p)
         self.addParameter(QgsProcessingParameterFolderDestination(self.OUTPUT, self.tr("Report folder")))
@@ -151,6 +151,10 @@ class CompareAlgorithm(CityMeshAlgorithm):
                 seed=self.parameterAsInt(parameters, self.SEED, context),
                 pictures=self.parameterAsInt(parameters, self.PICTURES, context),
                 progress=ProgressBridge(feedback, 0.0, 100.0),
+                reader_options={
+                    **self.reader_options(parameters, context),
+                    **self.crs_options(parameters, context, feedback),
+                },
             )
         except Cancelled:
             raise QgsProcessingException(self.tr("Canceled")) from None
