@@ -30,23 +30,42 @@ merged facet is flat and the shell stays closed: the vertices are shared, only
 their positions change, and no vertex moves more than about ``max_distance``
 (a facet that would need more keeps its triangles; ``facets`` falls back per
 facet). The result is then made into facets like ``facets`` (a Solid when the
-shell is closed).
+shell is closed); when merged planes leave more polygons than ``facets`` gives (a vertex
+that cannot meet all its planes makes a facet that is not flat, written as triangles),
+``facets`` is returned.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .generalize_params import ANGLE, MAX_DISTANCE, MIN_AREA, SNAP, TARGETS  # noqa: F401 (public names)
+from .generalize_params import ANGLE, MAX_DISTANCE, MIN_AREA, PLANARITY, SNAP, TARGETS  # noqa: F401 (public names)
 from .mesh import BuildingMesh
 from .polygons import SourcePolygon
 
 
-def facets(seg) -> BuildingMesh:
-    """``seg``'s building as planar facets (``facets.facet_mesh``)."""
+def facets(seg, planarity=PLANARITY) -> BuildingMesh:
+    """``seg``'s building as planar facets: the planar regions of one class (each
+    connected part apart) with every vertex moved onto the planes of its facets
+    (:func:`snap_to_planes`; a region whose points lie farther than ``planarity`` m from
+    its plane keeps them, and ``facets.facet_mesh`` writes it by its source polygons or
+    triangles), vertices within 1 mm welded, then made into polygons by
+    ``facets.facet_mesh``: flat within ``planarity``, neighbours sharing their vertices,
+    a Solid when the shell is closed. The writers' own export of soups is
+    ``facet_mesh`` alone (no point moves)."""
     from .facets import facet_mesh
+    from .result import Segmentation
 
-    return facet_mesh(seg)
+    if not planarity >= 0:
+        raise ValueError(f"facets: planarity must be >= 0 m, got {planarity}")
+    mesh = seg.mesh
+    regions = np.asarray(seg.labels) if seg.method == "planar" else mesh.planar_regions
+    fid = _facet_ids(seg, regions)
+    moved, keep = _welded(mesh, snap_to_planes(mesh, fid, planarity))
+    s2 = Segmentation.build(
+        moved, seg.labels[keep], np.asarray(seg.classes)[keep], seg.confidence[keep], seg.normals[keep], seg.method
+    )
+    return facet_mesh(s2, regions=fid[keep])
 
 
 def _facet_ids(seg, regions) -> np.ndarray:
@@ -203,7 +222,11 @@ def simplify(seg, angle=ANGLE, min_area=MIN_AREA, max_distance=MAX_DISTANCE) -> 
     s2 = Segmentation.build(
         moved, seg.labels[keep], cls[keep], seg.confidence[keep], seg.normals[keep], seg.method, seg.params
     )
-    return facet_mesh(s2, regions=fid[keep])
+    out = facet_mesh(s2, regions=fid[keep])
+    # merged planes that a vertex cannot meet all at once leave facets that are not flat,
+    # written as triangles: never more polygons than the facets themselves
+    plain = facets(seg)
+    return out if len(out.polygons) <= len(plain.polygons) else plain
 
 
 def _welded(mesh: BuildingMesh, x, snap=SNAP):

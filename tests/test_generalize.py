@@ -76,6 +76,24 @@ def test_fixture_is_a_closed_house_with_a_bent_roof():
     assert len(roof_polys) > 2  # not flat within 1 cm: the roof stays triangles
 
 
+def test_facets_project_a_region_within_the_planarity_onto_its_plane():
+    """generalize.facets: the bent roof is 2.6 cm off its plane; with planarity 3 cm it is
+    projected and written as one flat polygon (valid closed Solid), with the default 1 cm
+    it stays triangles, as facet_mesh alone (no point moved) writes it."""
+    from citymesh_seg.generalize import facets
+
+    m = bent_roof_house()
+    seg = _roof_seg(m)
+    loose = facets(seg, planarity=0.03)
+    assert [p.truth for p in loose.polygons].count("RoofSurface") == 1
+    assert validate_mesh(loose) == [] and "Solid" in loose.attributes["geometry_types"]
+    strict = facets(seg)
+    assert [p.truth for p in strict.polygons].count("RoofSurface") > 1 and validate_mesh(strict) == []
+    assert len(strict.polygons) == len(facet_mesh(seg).polygons)
+    with pytest.raises(ValueError, match="planarity"):
+        facets(seg, planarity=-1)
+
+
 def test_simplify_merges_the_bent_roof_into_one_flat_facet():
     m = bent_roof_house()
     seg = _roof_seg(m)
