@@ -117,6 +117,7 @@ def _load_style(monkeypatch):
         "QgsProcessingLayerPostProcessorInterface",
         "QgsRendererCategory",
         "QgsVectorLayer",
+        "QgsWkbTypes",
     ):
         setattr(core, name, type(name, (), {}))
     gui.QColor = type("QColor", (), {})

@@ -414,7 +414,9 @@ def test_point_cloud_gives_its_facets(plugin, tmp_path):
 def test_lidar_tile_split_by_footprints(plugin, tmp_path):
     """The AHN3 LAZ (no CRS in its header) with INPUT_CRS and the BGT FOOTPRINTS: one
     building per footprint with points, in EPSG:7415, the package's features."""
-    from citymesh_seg.api import segment_files, to_layer
+    import pyogrio
+
+    from citymesh_seg.api import save, segment_files, to_layer
 
     from .conftest import SHARED
 
@@ -433,7 +435,10 @@ def test_lidar_tile_split_by_footprints(plugin, tmp_path):
     results, _ = segment_files([d / "ahn3_cropped_1.laz"], crs="EPSG:7415", reader_options=footprints)
     gdf = to_layer(results)
     layer = QgsVectorLayer(str(out), "ahn", "ogr")
-    assert layer.isValid() and layer.crs().authid() == "EPSG:28992"  # the horizontal part of 7415, as for every input
+    # the CRS the CLI writes for the same input (EPSG:7415 itself, not QGIS's horizontal EPSG:28992)
+    cli = tmp_path / "cli.gpkg"
+    save(results, cli)
+    assert layer.isValid() and layer.crs().authid() == pyogrio.read_info(cli)["crs"] == "EPSG:7415"
     feats = list(layer.getFeatures())
     assert len(feats) == len(gdf) and len({f["building_id"] for f in feats}) == 139
     assert math.isclose(sum(f["area"] for f in feats), float(gdf["area"].sum()), rel_tol=1e-9)
