@@ -34,24 +34,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from .io.vector_columns import COLUMNS
+
 log = logging.getLogger(__name__)
 
 #: the ``method`` column of loaded features: the file's classes, derived ones, or both
 FROM_FILE, DERIVED, MIXED = "file", "derived (classify)", "file + derived (classify)"
-#: columns computed by the package: not carried back as attributes
-COMPUTED = (
-    "segment",
-    "confidence",
-    "area",
-    "slope",
-    "azimuth",
-    "z_min",
-    "z_max",
-    "method",
-    "polygon_id",
-    "roof_type",
-    "roof_type_code",
-)
+#: the package's columns that a layer carries back to its buildings (identity, class,
+#: hierarchy); the others (``io.vector_columns.COLUMNS``: area, slope, ...) are computed
+#: by the package and never become attributes
+CARRIED = ("building_id", "surface_id", "class", "type", "parent_id", "lod")
+COMPUTED = tuple(c for c in COLUMNS if c not in CARRIED)
 
 
 def as_loaded(mesh):
@@ -249,12 +242,9 @@ def meshes_from_layer(gdf, crs=None) -> list:
     ids = (
         gdf["building_id"].astype(str).tolist() if "building_id" in gdf.columns else [f"b{i}" for i in range(len(gdf))]
     )
-    own = [
-        c
-        for c in gdf.columns
-        if c not in ("geometry", "building_id", "class", "surface_id", "type", "parent_id", "lod")
-    ]
-    own = [c for c in own if c not in COMPUTED]
+    own = [c for c in gdf.columns if c not in ("geometry", *CARRIED, *COMPUTED)]
+    classes = gdf["class"].tolist()
+    sids = gdf["surface_id"].tolist() if "surface_id" in gdf.columns else [None] * len(gdf)
     rows: dict = {}
     for i, bid in enumerate(ids):
         rows.setdefault(bid, []).append(i)
@@ -263,12 +253,8 @@ def meshes_from_layer(gdf, crs=None) -> list:
     for bid, idx in rows.items():
         polys = []
         for i in idx:
-            cls = str(gdf["class"].iloc[i] or "")
-            sid = (
-                str(gdf["surface_id"].iloc[i])
-                if "surface_id" in gdf.columns and _plain(gdf["surface_id"].iloc[i])
-                else None
-            )
+            cls = str(classes[i] or "")
+            sid = str(sids[i]) if _plain(sids[i]) else None
             for k, rings in enumerate(_rings(geoms[i])):
                 if crs is not None:
                     rings = tuple(metric.convert(r, crs)[0] for r in rings)
