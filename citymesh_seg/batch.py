@@ -270,19 +270,22 @@ GROUP_MESHES, GROUP_FACES = 32, 50_000
 
 def _prepared_groups(stream):
     """``(mesh, bytes read when it was read)`` for the meshes of a reader stream, in
-    order, with ``face_flip``, the adjacency and the face classes cached by one
-    ``orient_meshes`` and one ``cache_face_classes`` call per group of buildings
+    order, with ``face_flip``, the adjacency, the face classes and the planar regions
+    cached by one ``orient_meshes``, ``cache_face_classes`` and ``cache_planar_regions``
+    call per group of buildings
     (most buildings have a few hundred faces, where a call per building is nearly
     all overhead). The bytes (``meta["bytes_read"]``, 0 when the reader does not
     tell) are the building's own, not the read-ahead's."""
     from .classify import cache_face_classes
     from .mesh import BuildingMesh
     from .orient import orient_meshes
+    from .segment.planar import cache_planar_regions
 
     def prepared(group):
         meshes = [m for m, _ in group if isinstance(m, BuildingMesh)]  # a cloud has its own caches
         orient_meshes(meshes)
         cache_face_classes(meshes)
+        cache_planar_regions(meshes)  # the default method, planar and the layers' roof types use them
         return group
 
     group, faces = [], 0

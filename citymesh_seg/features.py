@@ -45,9 +45,9 @@ def ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     lengths = np.asarray(lengths, np.int64)
     if not len(lengths):
         return np.zeros(0, np.int64)
-    return np.repeat(np.asarray(starts, np.int64) - np.r_[0, np.cumsum(lengths)[:-1]], lengths) + np.arange(
-        int(lengths.sum())
-    )
+    return np.repeat(
+        np.asarray(starts, np.int64) - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths
+    ) + np.arange(int(lengths.sum()))
 
 
 def face_centroids(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -97,7 +97,7 @@ def face_adjacency_many(faces: list) -> list:
         return []
     nf = np.array([len(f) for f in faces], np.int64)
     nv = np.array([int(np.max(f)) + 1 if len(f) else 0 for f in faces], np.int64)
-    v0, f0 = np.r_[0, np.cumsum(nv)[:-1]], np.r_[0, np.cumsum(nf)]
+    v0, f0 = np.concatenate([[0], np.cumsum(nv)[:-1]]), np.concatenate([[0], np.cumsum(nf)])
     allf = np.concatenate([np.asarray(f, np.int64).reshape(-1, 3) + v for f, v in zip(faces, v0)])
     pairs, shared = face_adjacency(allf)
     cut = np.searchsorted(pairs[:, 0], f0)
@@ -117,8 +117,8 @@ def adjacent_pairs(edges: np.ndarray, edge_of_corner: np.ndarray) -> tuple[np.nd
     face_id = np.repeat(np.arange(m, dtype=np.int64), 3)
     order = np.argsort(edge_id, kind="stable")
     e_sorted, f_sorted = edge_id[order], face_id[order]
-    starts = np.flatnonzero(np.r_[True, e_sorted[1:] != e_sorted[:-1]]) if m else np.zeros(0, np.int64)
-    counts = np.diff(np.r_[starts, len(e_sorted)])
+    starts = np.flatnonzero(np.concatenate([[True], e_sorted[1:] != e_sorted[:-1]])) if m else np.zeros(0, np.int64)
+    counts = np.diff(np.concatenate([starts, [len(e_sorted)]]))
     if len(counts) == 0 or counts.max() < 2:
         return np.empty((0, 2), np.int64), np.empty((0, 2), np.int64)
     pa, pb, pe = [], [], []

@@ -19,7 +19,7 @@ import pyproj
 from . import features, georef
 from .classes import NAMES
 from .errors import CRSError
-from .polygons import SourcePolygon, triangulate
+from .polygons import SourcePolygon, triangulate_many
 
 #: Classes a thematic surface of CityGML / CityJSON can give a face (names, table order of ``classes.py``).
 SURFACE_CLASSES = NAMES
@@ -150,37 +150,90 @@ class BuildingMesh:
         points merge into one vertex (default 1e-9 of the extent, at least 1e-9).
         Degenerate polygons are added to ``skipped`` with their reason.
         """
-        allpts = [r for p in polygons for r in p.rings if len(r)]
-        if origin is None:
-            origin = np.floor(np.concatenate(allpts).min(axis=0)) if allpts else np.zeros(3)
-        origin = np.asarray(origin, dtype=np.float64)
-        local = [
-            replace(p, rings=tuple(_frozen(np.asarray(r, np.float64) - origin) for r in p.rings)) for p in polygons
-        ]
-        extent = float(np.ptp(np.concatenate(allpts), axis=0).max()) if allpts else 1.0
-        tol = max(extent * 1e-9, 1e-9) if tol is None else tol
-        vertices, faces, face_polygon, kept, bad = triangulate(local, tol)
-        kept_polys = tuple(local[i] for i in kept)
-        skipped = tuple(skipped) + tuple((local[i].id or f"{id}/polygon{i}", reason) for i, reason in bad)
-        truth = truth_surface = None
-        if any(p.truth for p in kept_polys):
-            pt = np.array([p.truth or "" for p in kept_polys], dtype=object)
-            ps = np.array([p.truth_surface or "" for p in kept_polys], dtype=object)
-            truth, truth_surface = pt[face_polygon].astype(str), ps[face_polygon].astype(str)
-        return cls(
-            id=id,
-            vertices=vertices,
-            faces=faces,
-            origin=origin,
-            crs=crs,
-            face_polygon=face_polygon,
-            polygons=kept_polys,
-            truth=truth,
-            truth_surface=truth_surface,
-            source_crs=source_crs,
-            skipped=skipped,
-            attributes=attributes or {},
+        (mesh,) = cls.from_polygons_many(
+            [
+                dict(
+                    id=id,
+                    polygons=polygons,
+                    origin=origin,
+                    crs=crs,
+                    source_crs=source_crs,
+                    attributes=attributes,
+                    skipped=skipped,
+                    tol=tol,
+                )
+            ]
         )
+        return mesh
+
+    @classmethod
+    def from_polygons_many(cls, specs: Sequence[dict]) -> list[BuildingMesh]:
+        """:meth:`from_polygons` of several meshes at once: ``specs`` are its keyword
+        arguments, one dict per mesh; the meshes are those it makes of each, with
+        the triangulation of all of them done in one pass (``polygons.triangulate_many``).
+        """
+        specs = [dict(s) for s in specs]
+        polys_of = [list(s.get("polygons") or ()) for s in specs]
+        rings = [np.asarray(r, np.float64) for ps in polys_of for p in ps for r in p.rings]
+        ring_mesh = np.repeat(np.arange(len(specs)), [sum(len(p.rings) for p in ps) for ps in polys_of])
+        sizes = np.array([len(r) for r in rings], dtype=np.int64)
+        pts = np.concatenate(rings).reshape(-1, 3) if rings else np.zeros((0, 3))
+        pt_mesh = np.repeat(ring_mesh, sizes)
+        cut = np.searchsorted(pt_mesh, np.arange(len(specs) + 1))
+        has = cut[1:] > cut[:-1]
+        lo = np.zeros((len(specs), 3))
+        hi = np.zeros((len(specs), 3))
+        if has.any():
+            lo[has] = np.minimum.reduceat(pts, cut[:-1][has], axis=0)
+            hi[has] = np.maximum.reduceat(pts, cut[:-1][has], axis=0)
+        origins, tols = [], []
+        for i, s in enumerate(specs):
+            o = s.get("origin")
+            o = (np.floor(lo[i]) if has[i] else np.zeros(3)) if o is None else o
+            origins.append(np.asarray(o, dtype=np.float64).reshape(3))
+            extent = float((hi[i] - lo[i]).max()) if has[i] else 1.0
+            tols.append(max(extent * 1e-9, 1e-9) if s.get("tol") is None else s["tol"])
+        # local rings: one subtraction for all, each ring a read-only view of it
+        local_pts = pts - np.asarray(origins).reshape(-1, 3)[pt_mesh] if len(pts) else pts
+        local_pts.setflags(write=False)
+        views = np.split(local_pts, np.cumsum(sizes)[:-1]) if len(rings) else []
+        local, group, k = [], [], 0
+        for i, ps in enumerate(polys_of):
+            for p in ps:
+                n = len(p.rings)
+                local.append(SourcePolygon(p.id, tuple(views[k : k + n]), p.truth, p.truth_surface, p.attributes))
+                k += n
+            group += [i] * len(ps)
+        tris = triangulate_many(local, np.array(group, dtype=np.int64), tols)
+        out, first = [], 0
+        for s, ps, origin, (vertices, faces, face_polygon, kept, bad) in zip(specs, polys_of, origins, tris):
+            mine = local[first : first + len(ps)]
+            first += len(ps)
+            kept_polys = tuple(mine[i] for i in kept)
+            mid = s["id"]
+            skipped = tuple(s.get("skipped") or ()) + tuple((mine[i].id or f"{mid}/polygon{i}", why) for i, why in bad)
+            truth = truth_surface = None
+            if any(p.truth for p in kept_polys):
+                pt = np.array([p.truth or "" for p in kept_polys], dtype=object)
+                pss = np.array([p.truth_surface or "" for p in kept_polys], dtype=object)
+                truth, truth_surface = pt[face_polygon].astype(str), pss[face_polygon].astype(str)
+            out.append(
+                cls(
+                    id=mid,
+                    vertices=vertices,
+                    faces=faces,
+                    origin=origin,
+                    crs=s.get("crs"),
+                    face_polygon=face_polygon,
+                    polygons=kept_polys,
+                    truth=truth,
+                    truth_surface=truth_surface,
+                    source_crs=s.get("source_crs"),
+                    skipped=skipped,
+                    attributes=s.get("attributes") or {},
+                )
+            )
+        return out
 
     def replace(self, **changes) -> BuildingMesh:
         """A new mesh with some fields changed (caches are not carried over)."""

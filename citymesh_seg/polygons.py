@@ -80,7 +80,7 @@ def _ring_newell_vectors(points: np.ndarray, ring_start: np.ndarray) -> np.ndarr
     Points are taken relative to their ring's first point, which keeps precision.
     """
     n = len(points)
-    ring_end = np.r_[ring_start[1:], n]
+    ring_end = np.concatenate([ring_start[1:], [n]])
     ring_of = np.repeat(np.arange(len(ring_start)), ring_end - ring_start)
     nxt = np.arange(1, n + 1)
     nxt[ring_end - 1] = ring_start
@@ -103,7 +103,7 @@ def _triangulate_2d(uv: np.ndarray, ends: np.ndarray) -> np.ndarray:
         return np.asarray(mapbox_earcut.triangulate_float64(uv, ends), dtype=np.int64)
     import shapely
 
-    starts = np.r_[0, ends[:-1]].astype(np.int64)
+    starts = np.concatenate([[0], ends[:-1]]).astype(np.int64)
     rings = [uv[a:b] for a, b in zip(starts, ends.astype(np.int64))]
     poly = shapely.Polygon(rings[0], rings[1:])
     if not poly.is_valid:  # GEOS needs a valid polygon; earcut copes with more
@@ -124,13 +124,15 @@ def _triangulate_2d(uv: np.ndarray, ends: np.ndarray) -> np.ndarray:
 _MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64)
 
 
-def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndarray:
+def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys, group=None) -> np.ndarray:
     """For each of ``n`` polygons the index of the polygon with the same points that is kept, or -1.
 
     q : (N, 3) int64 points quantized to the merge tolerance, all rings of all polygons
     point_poly : (N,) int64 polygon of each point (non-decreasing)
     polys : the n SourcePolygons (of equal polygons the first with a ``truth``
         class is kept, else the first)
+    group : (n,) int64 mesh of each polygon (``triangulate_many``): only polygons of
+        one group are duplicates; None = one group
 
     "The same points" is the same multiset of quantized points over all rings, so a
     face listed twice (double-sided, or front and back of a SketchUp export) or
@@ -147,7 +149,7 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndar
         h *= np.uint64(0xBF58476D1CE4E5B9)
         h ^= h >> np.uint64(32)
     count = np.bincount(point_poly, minlength=n)
-    starts = np.r_[0, np.cumsum(count)[:-1]]
+    starts = np.concatenate([[0], np.cumsum(count)[:-1]])
     # sum and xor per polygon over its run of points (point_poly is non-decreasing):
     # reduceat, wrapping like add.at / bitwise_xor.at, without their per-element cost
     hsum, hxor = np.zeros(n, dtype=np.uint64), np.zeros(n, dtype=np.uint64)
@@ -156,7 +158,10 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys) -> np.ndar
         with np.errstate(over="ignore"):
             hsum[ne] = np.add.reduceat(h, starts[ne])
         hxor[ne] = np.bitwise_xor.reduceat(h, starts[ne])
-    keys = np.stack([hsum, hxor, count.astype(np.uint64)], axis=1)
+    keys = [hsum, hxor, count.astype(np.uint64)]
+    if group is not None:
+        keys.append(np.asarray(group).astype(np.uint64))
+    keys = np.stack(keys, axis=1)
     _, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     if (cnt == 1).all():
@@ -208,7 +213,40 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     the *kept* polygons, kept (list[int]) indices of the polygons that produced
     triangles, skipped (list[(int, str)]) index and reason of the others.
     """
-    skipped: list[tuple[int, str]] = []
+    (out,) = triangulate_many(polygons, np.zeros(len(polygons), np.int64), [tol])
+    return out
+
+
+def _empty(skipped):
+    return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), [], sorted(skipped)
+
+
+def triangulate_many(polygons: list[SourcePolygon], group: np.ndarray, tols) -> list[tuple]:
+    """:func:`triangulate` of several meshes' polygons in one pass, each group on its own.
+
+    Parameters
+    ----------
+    polygons : list of SourcePolygon, each in its group's local coordinates
+    group : (p,) int64 non-decreasing group (mesh) of each polygon, 0 .. len(tols) - 1
+    tols : (g,) float, the merge tolerance of each group
+
+    Returns
+    -------
+    One :func:`triangulate` result per group, with indices local to the group (its
+    polygons numbered from 0), equal to ``triangulate`` of that group's polygons
+    alone: points merge, and polygons are duplicates, only within a group. Most
+    buildings have a few dozen polygons, where a call per building is nearly all
+    overhead; the CityGML reader builds its meshes in groups.
+    """
+    group = np.asarray(group, dtype=np.int64)
+    n_groups = len(tols)
+    tols = np.asarray(tols, dtype=np.float64)
+    g_start = np.searchsorted(group, np.arange(n_groups))  # first polygon of each group
+    per: list[list] = [[] for _ in range(n_groups)]  # skipped (local index, reason) per group
+
+    def skip(i, reason):
+        per[group[i]].append((i - g_start[group[i]], reason))
+
     # distinct points of each exterior ring, counted for all polygons at once
     ext_sizes = np.array([len(p.rings[0]) if p.rings else 0 for p in polygons], dtype=np.int64)
     if ext_sizes.sum():
@@ -216,23 +254,22 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
         owner = np.repeat(np.arange(len(polygons)), ext_sizes)
         order = np.lexsort((ext_pts[:, 2], ext_pts[:, 1], ext_pts[:, 0], owner))
         sp_, so = ext_pts[order], owner[order]
-        new = np.r_[True, (so[1:] != so[:-1]) | np.any(sp_[1:] != sp_[:-1], axis=1)]
+        new = np.concatenate([[True], (so[1:] != so[:-1]) | np.any(sp_[1:] != sp_[:-1], axis=1)])
         distinct = np.bincount(so[new], minlength=len(polygons))
     else:
         distinct = np.zeros(len(polygons), np.int64)
-    cand = [i for i in range(len(polygons)) if distinct[i] >= 3]
-    skipped += [
-        (i, f"exterior ring has {distinct[i]} distinct points") for i in range(len(polygons)) if distinct[i] < 3
-    ]
+    cand = np.flatnonzero(distinct >= 3)
+    for i in np.flatnonzero(distinct < 3):
+        skip(i, f"exterior ring has {distinct[i]} distinct points")
     rings = [r for i in cand for r in polygons[i].rings if len(r) >= 3]
     ring_poly = np.array([j for j, i in enumerate(cand) for r in polygons[i].rings if len(r) >= 3], dtype=np.int64)
     if not rings:
-        return (np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), [], sorted(skipped))
+        return [_empty(per[g]) for g in range(n_groups)]
     sizes = np.array([len(r) for r in rings])
-    ring_start = np.r_[0, np.cumsum(sizes)[:-1]]
+    ring_start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     pts = np.concatenate(rings)
     nv = _ring_newell_vectors(pts, ring_start)
-    first_ring = np.r_[True, ring_poly[1:] != ring_poly[:-1]]
+    first_ring = np.concatenate([[True], ring_poly[1:] != ring_poly[:-1]])
     ext_idx = np.flatnonzero(first_ring)  # exterior ring of each candidate polygon
     normal = nv[ext_idx]
     ext_area = 0.5 * np.linalg.norm(normal, axis=1)
@@ -254,20 +291,21 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
     uv = np.stack([np.einsum("ij,ij->i", rel, u[rp]), np.einsum("ij,ij->i", rel, w[rp])], axis=1)
 
     poly_first_ring = ext_idx
-    poly_ring_end = np.r_[ext_idx[1:], len(rings)]
-    q = np.round(pts / tol).astype(np.int64)
-    dup_of = _duplicates(q, rp, len(cand), [polygons[i] for i in cand])
+    poly_ring_end = np.concatenate([ext_idx[1:], [len(rings)]])
+    cand_group = group[cand]
+    pt_group = cand_group[rp]
+    q = np.round(pts / tols[pt_group][:, None]).astype(np.int64)
+    dup_of = _duplicates(q, rp, len(cand), [polygons[i] for i in cand], cand_group)
     first_size = sizes[poly_first_ring]
     one_ring = (poly_ring_end - poly_first_ring) == 1
     p0 = ring_start[poly_first_ring]
     ok = area > area_tol  # (NaN areas fail too)
     for j in np.flatnonzero(~ok):
-        skipped.append((cand[j], f"zero area ({area[j]:.3g})"))
+        skip(cand[j], f"zero area ({area[j]:.3g})")
     for j in np.flatnonzero(ok & (dup_of >= 0)):
         o = cand[dup_of[j]]
-        skipped.append(
-            (cand[j], f"duplicate of polygon {polygons[o].id or o} (the same points: a double-sided or repeated face)")
-        )
+        name = polygons[o].id or o - g_start[group[o]]
+        skip(cand[j], f"duplicate of polygon {name} (the same points: a double-sided or repeated face)")
     ok &= dup_of < 0
     # triangles and strictly convex quads (most walls) without a call each: earcut gives a
     # convex quad (0 1 2 3) the triangles (2 3 0)(2 0 1) counter-clockwise, (1 0 3)(1 3 2)
@@ -290,30 +328,49 @@ def triangulate(polygons: list[SourcePolygon], tol: float):
         ends = (ring_start[r0:r1] - p0[j] + sizes[r0:r1]).astype(np.uint32)
         t = _triangulate_2d(uv[p0[j] : p1], ends)
         if len(t) == 0:
-            skipped.append((cand[j], "triangulation failed (self-intersecting or collinear ring)"))
+            skip(cand[j], "triangulation failed (self-intersecting or collinear ring)")
             continue
         t_idx.append(t.reshape(-1, 3) + p0[j])
         t_poly.append(np.full(len(t) // 3, j, dtype=np.int64))
     t_poly = np.concatenate(t_poly).astype(np.int64)
     order = np.argsort(t_poly, kind="stable")  # polygon order, each polygon's triangles in their order
     t_poly = t_poly[order]
-    made = np.unique(t_poly)
-    kept = [cand[j] for j in made]
-    if not kept:
-        return (np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), [], sorted(skipped))
+    made = np.unique(t_poly)  # candidates that gave triangles, in polygon (so group) order
+    if not len(made):
+        return [_empty(per[g]) for g in range(n_groups)]
     tri = np.concatenate(t_idx).astype(np.int64)[order]
-    tri_poly = [np.searchsorted(made, t_poly)]
-    # merge coincident points: quantize to the tolerance grid (q above)
-    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    # merge coincident points of a group: quantize to its tolerance grid (q above); the
+    # group leads the sort, so each group's vertices come out as they would alone
+    _, first, inverse = np.unique(np.column_stack([pt_group, q]), axis=0, return_index=True, return_inverse=True)
     vertices = pts[first]
     faces = inverse.ravel()[tri]
-    face_polygon = np.concatenate(tri_poly)
+    face_polygon = np.searchsorted(made, t_poly)  # index into the kept candidates (made)
     # triangles whose corners merged into one another carry no area
     good = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     faces, face_polygon = faces[good], face_polygon[good]
     # orient triangles like their polygon (earcut output order is not guaranteed)
     fn = cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
-    kept_normal = nn[np.searchsorted(cand, kept)]
-    flip = np.einsum("ij,ij->i", fn, kept_normal[face_polygon]) < 0
+    flip = np.einsum("ij,ij->i", fn, nn[made][face_polygon]) < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
-    return vertices, faces, face_polygon, kept, sorted(skipped)
+    # back to one result per group, indices local to it
+    v_cut = np.searchsorted(pt_group[first], np.arange(n_groups + 1))
+    k_group = cand_group[made]
+    k_cut = np.searchsorted(k_group, np.arange(n_groups + 1))
+    f_cut = np.searchsorted(k_group[face_polygon], np.arange(n_groups + 1))
+    kept_all = cand[made]
+    out = []
+    for g in range(n_groups):
+        if k_cut[g] == k_cut[g + 1]:
+            out.append(_empty(per[g]))
+            continue
+        fs = slice(f_cut[g], f_cut[g + 1])
+        out.append(
+            (
+                vertices[v_cut[g] : v_cut[g + 1]],
+                faces[fs] - v_cut[g],
+                face_polygon[fs] - k_cut[g],
+                (kept_all[k_cut[g] : k_cut[g + 1]] - g_start[g]).tolist(),
+                sorted(per[g]),
+            )
+        )
+    return out

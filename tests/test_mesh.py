@@ -112,3 +112,60 @@ def test_orientation_is_computed_once_and_cached(sample_dir):
     assert m.face_flip.any() and m.outward_normals is m.outward_normals
     seg = classify(m)
     assert (seg.normals == m.outward_normals).all()
+
+
+def _spec(mesh, **extra):
+    """from_polygons arguments that rebuild ``mesh`` from its polygons in real coordinates."""
+    polys = [dataclasses.replace(p, rings=tuple(r + mesh.origin for r in p.rings)) for p in mesh.polygons]
+    return dict(id=mesh.id, polygons=polys, crs=mesh.crs, source_crs=mesh.source_crs, **extra)
+
+
+def _same_mesh(a, b):
+    assert a.id == b.id
+    for name in ("vertices", "faces", "origin", "face_polygon", "truth", "truth_surface"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None and y is None) or np.array_equal(x, y), f"{a.id}: {name}"
+    assert [p.id for p in a.polygons] == [p.id for p in b.polygons]
+    assert all(np.array_equal(r, s) for p, q in zip(a.polygons, b.polygons) for r, s in zip(p.rings, q.rings))
+    assert a.skipped == b.skipped
+
+
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "citygml/nrw/LoD2_32_280_5657_1_NW.gml",
+        "citygml/berlin/berlin_open_data_sample_data.citygml",
+        "citygml/plateau/52397519_bldg_6697_op.gml",
+        "citygml/fzk/FZK-Haus-LoD3-KIT-IAI-KHH-B36-V1__v3.gml",
+        "collada/sketchup/house_js_house.dae",
+        "cityjson/zurich/zurich_subset_lod2.json",
+    ],
+)
+def test_meshes_built_together_equal_meshes_built_alone(data_dir, rel):
+    """``from_polygons_many`` (the CityGML reader builds its meshes in groups) gives
+    every mesh exactly as ``from_polygons`` of its polygons alone: points merge and
+    polygons are duplicates only within a mesh, even when two meshes of the group
+    have the very same polygons, and degenerate polygons are skipped with the
+    same reasons."""
+    path = data_dir / rel
+    meshes = list(cms.read(path))[:40]
+    specs = [_spec(m) for m in meshes]
+    specs.append(_spec(meshes[0], attributes={"copy": True}))  # the same polygons twice in one group
+    ring = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]) + meshes[0].origin
+    bad = [SourcePolygon("line", (ring,)), SourcePolygon("two", (ring[:2],)), *specs[0]["polygons"][:3]]
+    bad.append(specs[0]["polygons"][0])  # a repeated face: a duplicate within its mesh
+    specs.append(dict(id="degenerate", polygons=bad))
+    specs.append(dict(id="empty", polygons=[]))
+    together = BuildingMesh.from_polygons_many(specs)
+    assert len(together) == len(specs)
+    for spec, mesh in zip(specs, together):
+        _same_mesh(mesh, BuildingMesh.from_polygons(**spec))
+    assert together[-3].n_faces == meshes[0].n_faces > 0  # the copy is whole, not a duplicate
+    reasons = dict(together[-2].skipped)
+    assert "distinct points" in reasons["two"] and "zero area" in reasons["line"]
+    assert any("duplicate of polygon" in why for why in reasons.values())
+    # the reader's meshes are those of their polygons alone
+    for m in meshes[:10]:
+        alone = BuildingMesh.from_polygons(**_spec(m))
+        assert np.allclose(alone.vertices + alone.origin, m.vertices + m.origin, atol=1e-9)
+        assert np.array_equal(alone.faces, m.faces)

@@ -252,9 +252,13 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         pts = pts + mesh.origin
         if dst is not None and mesh.crs is not None and dst != mesh.crs:
             pts = georef.transform(pts, mesh.crs, dst)
-        feat_pts = np.add.reduceat(ring_sizes, np.r_[0, np.cumsum(part_rings)[:-1]]) if len(part_rings) else ring_sizes
-        feat_pts = np.add.reduceat(feat_pts, np.r_[0, np.cumsum(feat_parts)[:-1]])
-        f_start = np.r_[0, np.cumsum(feat_pts)[:-1]]
+        feat_pts = (
+            np.add.reduceat(ring_sizes, np.concatenate([[0], np.cumsum(part_rings)[:-1]]))
+            if len(part_rings)
+            else ring_sizes
+        )
+        feat_pts = np.add.reduceat(feat_pts, np.concatenate([[0], np.cumsum(feat_parts)[:-1]]))
+        f_start = np.concatenate([[0], np.cumsum(feat_pts)[:-1]])
         cols["z_min"] = np.minimum.reduceat(pts[:, 2], f_start)
         cols["z_max"] = np.maximum.reduceat(pts[:, 2], f_start)
         parts.append(cols)

@@ -137,7 +137,7 @@ def _layer_parts(seg, level):
         pc, order, starts = group_faces(fp, lab, ci)
         pfirst = order[starts]
         p_of = fp[pfirst]
-        n_in = np.diff(np.r_[starts, m])
+        n_in = np.diff(np.concatenate([starts, [m]]))
         whole = n_in == np.bincount(fp, minlength=len(pids))[p_of]
         if level == "polygon":
             fid = pc

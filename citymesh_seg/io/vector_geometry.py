@@ -14,6 +14,11 @@ import shapely
 from ..features import ranges as _ranges
 
 
+def _cum0(a) -> np.ndarray:
+    """(len(a) + 1,) running sum of ``a`` from 0."""
+    return np.concatenate([[0], np.cumsum(a)])
+
+
 def _ring_table(mesh, have_polys: bool):
     """The source polygons' rings back to back (holes of fewer than 3 points left out).
 
@@ -31,7 +36,13 @@ def _ring_table(mesh, have_polys: bool):
         pts = mesh.vertices[mesh.faces].reshape(-1, 3)
         sizes = np.full(mesh.n_faces, 3, np.int64)
         n_rings = np.ones(mesh.n_faces, np.int64)
-    return pts, np.r_[0, np.cumsum(sizes)[:-1]], sizes, np.r_[0, np.cumsum(n_rings)[:-1]], n_rings
+    return (
+        pts,
+        np.concatenate([[0], np.cumsum(sizes)[:-1]]),
+        sizes,
+        np.concatenate([[0], np.cumsum(n_rings)[:-1]]),
+        n_rings,
+    )
 
 
 def _planes(pts, ring_start, sizes, ext):
@@ -73,7 +84,7 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     p = poly[piece]
     rel = tri - origin[p][:, None, :]
     uv = np.stack([(rel @ u[p][:, :, None])[..., 0], (rel @ w[p][:, :, None])[..., 0]], axis=-1)
-    bounds = np.r_[0, np.cumsum(np.bincount(piece, minlength=n_pieces))]
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(piece, minlength=n_pieces))])
     tris = shapely.polygons(uv)
     merged = shapely.buffer(
         np.array([shapely.union_all(tris[a:b], grid_size=None) for a, b in zip(bounds[:-1], bounds[1:])], object), 0
@@ -86,7 +97,7 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     part_no = np.arange(len(pi)) - np.searchsorted(pi, pi)  # get_parts keeps the pieces' order
     rings, ri = shapely.get_rings(parts, return_index=True)
     xy, ci = shapely.get_coordinates(rings, return_index=True)
-    open_ = np.r_[ci[1:] == ci[:-1], False]  # drop each ring's closing point
+    open_ = np.concatenate([ci[1:] == ci[:-1], [False]])  # drop each ring's closing point
     xy, ci = xy[open_], ci[open_]
     r_piece, r_part = pi[ri], part_no[ri]
     # exact match of the union's vertices with the triangles' of the same piece (GEOS keeps input coordinates)
@@ -108,12 +119,12 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     done[pi] = True
     t_of = np.flatnonzero(~done[piece])
     t_part = t_of - bounds[piece[t_of]]  # a piece's faces are contiguous: one part per triangle
-    sizes = np.r_[np.bincount(ci, minlength=len(rings)), np.full(len(t_of), 3)].astype(np.int64)
+    sizes = np.concatenate([np.bincount(ci, minlength=len(rings)), np.full(len(t_of), 3)]).astype(np.int64)
     return (
         np.concatenate([pts, tri[t_of].reshape(-1, 3)]),
         sizes,
-        np.r_[r_piece, piece[t_of]].astype(np.int64),
-        np.r_[r_part, t_part].astype(np.int64),
+        np.concatenate([r_piece, piece[t_of]]).astype(np.int64),
+        np.concatenate([r_part, t_part]).astype(np.int64),
     )
 
 
@@ -149,15 +160,21 @@ def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piec
     o = np.lexsort((np.arange(len(r_id)), r_part, rank[r_piece]))
     r_piece, r_part, r_id = r_piece[o], r_part[o], r_id[o]
     all_pts = np.concatenate([t_pts, e_pts])
-    all_start = np.r_[t_start, len(t_pts) + np.r_[0, np.cumsum(e_sizes)[:-1]]] if len(e_sizes) else t_start
-    all_size = np.r_[t_size, e_sizes]
+    all_start = (
+        np.concatenate([t_start, len(t_pts) + np.concatenate([[0], np.cumsum(e_sizes)[:-1]])])
+        if len(e_sizes)
+        else t_start
+    )
+    all_size = np.concatenate([t_size, e_sizes])
     ring_sizes = all_size[r_id]
     pts = all_pts[_ranges(all_start[r_id], ring_sizes)]
     new_part = (
-        np.r_[True, (r_piece[1:] != r_piece[:-1]) | (r_part[1:] != r_part[:-1])] if len(r_id) else np.zeros(0, bool)
+        np.concatenate([[True], (r_piece[1:] != r_piece[:-1]) | (r_part[1:] != r_part[:-1])])
+        if len(r_id)
+        else np.zeros(0, bool)
     )
     part_at = np.flatnonzero(new_part)
-    part_rings = np.diff(np.r_[part_at, len(r_id)])
+    part_rings = np.diff(np.concatenate([part_at, [len(r_id)]]))
     feat_parts = np.bincount(piece_feat[r_piece[part_at]], minlength=n_feat)
     return pts, ring_sizes, part_rings.astype(np.int64), feat_parts.astype(np.int64)
 
@@ -166,5 +183,5 @@ def _multipolygons(pts, ring_sizes, part_rings, feat_parts):
     """MultiPolygon Z array (F,) from open rings back to back (see ``_building``)."""
     ends = np.cumsum(ring_sizes)
     closed = np.insert(pts, ends, pts[ends - ring_sizes], axis=0)
-    offsets = (np.r_[0, np.cumsum(ring_sizes + 1)], np.r_[0, np.cumsum(part_rings)], np.r_[0, np.cumsum(feat_parts)])
+    offsets = (_cum0(ring_sizes + 1), _cum0(part_rings), _cum0(feat_parts))
     return shapely.from_ragged_array(shapely.GeometryType.MULTIPOLYGON, closed, offsets)

@@ -81,30 +81,50 @@ class PlanarRegions(Segmenter):
         self.relative = relative
 
     def _fit(self, mesh, progress):
-        v, f = mesh.vertices, mesh.faces
-        m = len(f)
-        areas = mesh.face_areas
-        cent = mesh.face_centroids
-        normals = mesh.outward_normals  # the orientation repair, cached on the mesh
-        scale = 1.0
+        if self._is_default():
+            cached = vars(mesh).get("planar_regions")  # cache_planar_regions, for a group of buildings
+            if cached is not None:
+                report(progress, 1.0, "planar regions of the group")
+                return cached
+        return self._fit_many([mesh], progress)[0]
+
+    def _is_default(self) -> bool:
+        """The parameters of ``BuildingMesh.planar_regions`` (the defaults)."""
+        return self.get_params() == PlanarRegions().get_params()
+
+    def _fit_many(self, meshes, progress=None) -> list[np.ndarray]:
+        """Labels (m_i,) of each of ``meshes`` (none empty), all grown in one pass: faces
+        back to back, each mesh's adjacency its own, so that regions never cross
+        meshes and each mesh's labels are those of a run on it alone (up to an offset)."""
+        nf = np.array([m.n_faces for m in meshes], np.int64)
+        f0 = np.concatenate([[0], np.cumsum(nf)])
+        m = int(f0[-1])
+        face_mesh = np.repeat(np.arange(len(meshes)), nf)
+        areas = np.concatenate([mesh.face_areas for mesh in meshes])
+        cent = np.concatenate([mesh.face_centroids for mesh in meshes])
+        normals = np.concatenate([mesh.outward_normals for mesh in meshes])  # the orientation repair, cached
+        scale = np.ones(len(meshes))
         if self.relative:
-            g = (cent * areas[:, None]).sum(axis=0) / max(areas.sum(), 1e-300)
-            scale = float(np.linalg.norm(v - g, axis=1).max())
-        dtol = float(self.distance_tol) * scale
-        amin = float(self.min_area) * scale**2
+            for b, mesh in enumerate(meshes):
+                ca, aa = mesh.face_centroids, mesh.face_areas
+                g = (ca * aa[:, None]).sum(axis=0) / max(aa.sum(), 1e-300)
+                scale[b] = float(np.linalg.norm(mesh.vertices - g, axis=1).max())
+        dtol = (float(self.distance_tol) * scale)[face_mesh]  # per face
+        amin = (float(self.min_area) * scale**2)[face_mesh]
         cos_tol = np.cos(np.radians(float(self.angle_tol)))
-        pairs = mesh.face_adjacency
+        pairs = np.concatenate([mesh.face_adjacency + o for mesh, o in zip(meshes, f0)]).reshape(-1, 2)
         i, j = pairs[:, 0], pairs[:, 1]
         ni, nj = normals[i], normals[j]
         dc = cent[j] - cent[i]
+        dt = dtol[i]
         keep = (
             (np.einsum("ij,ij->i", ni, nj) >= cos_tol)
-            & (np.abs(np.einsum("ij,ij->i", ni, dc)) <= dtol)
-            & (np.abs(np.einsum("ij,ij->i", nj, dc)) <= dtol)
+            & (np.abs(np.einsum("ij,ij->i", ni, dc)) <= dt)
+            & (np.abs(np.einsum("ij,ij->i", nj, dc)) <= dt)
         )
         labels = _components(pairs, keep, m)
         report(progress, 0.3, "regions grown")
-        corners = v[f]  # (m, 3, 3)
+        corners = np.concatenate([mesh.vertices[mesh.faces] for mesh in meshes])  # (m, 3, 3)
         for _ in range(int(self.max_refine)):
             rn, d, _ = _region_planes(labels, normals, cent, areas)
             dist = np.abs(np.einsum("ijk,ik->ij", corners, rn[labels]) - d[labels][:, None]).max(axis=1)
@@ -117,19 +137,22 @@ class PlanarRegions(Segmenter):
         report(progress, 0.6, "planes fitted")
         labels = self._merge_small(labels, pairs, normals, cent, areas, amin)
         report(progress, 1.0, "small regions merged")
-        return labels
+        return [labels[f0[b] : f0[b + 1]] for b in range(len(meshes))]
 
     @staticmethod
     def _merge_small(labels, pairs, normals, cent, areas, amin):
-        """Merge regions below ``amin`` into their most similar neighbour, round by round."""
+        """Merge regions below ``amin`` ((m,) per face: its mesh's) into their most
+        similar neighbour, round by round."""
         for _ in range(64):
             rn, _, tot = _region_planes(labels, normals, cent, areas)
-            small = tot < amin
+            region_min = np.zeros(len(tot))
+            region_min[labels] = amin
+            small = tot < region_min
             a, b = labels[pairs[:, 0]], labels[pairs[:, 1]]
             cross = a != b
             a, b = a[cross], b[cross]
-            src = np.r_[a, b]
-            dst = np.r_[b, a]
+            src = np.concatenate([a, b])
+            dst = np.concatenate([b, a])
             sel = small[src]
             if not sel.any():
                 break
@@ -138,7 +161,7 @@ class PlanarRegions(Segmenter):
             # best neighbour per small region: highest normal similarity, ties by larger area
             order = np.lexsort((-tot[dst], -sim, src))
             src, dst = src[order], dst[order]
-            first = np.r_[True, src[1:] != src[:-1]]
+            first = np.concatenate([[True], src[1:] != src[:-1]])
             target = np.arange(len(tot))
             target[src[first]] = dst[first]
             # two small regions pointing at each other: the smaller one moves
@@ -157,3 +180,16 @@ class PlanarRegions(Segmenter):
                 break
             labels = np.unique(new, return_inverse=True)[1]
         return labels
+
+
+def cache_planar_regions(meshes) -> None:
+    """``BuildingMesh.planar_regions`` of many small meshes in one pass (``batch`` does
+    this for a chunk's buildings, after ``orient_meshes``): the labels of one run
+    each, cached on each mesh, without the per-call overhead."""
+    from ..mesh import _frozen
+    from .base import contiguous_labels
+
+    todo = [mesh for mesh in meshes if mesh.n_faces and "planar_regions" not in vars(mesh)]
+    if todo:
+        for mesh, labels in zip(todo, PlanarRegions()._fit_many(todo)):
+            vars(mesh)["planar_regions"] = _frozen(contiguous_labels(labels))

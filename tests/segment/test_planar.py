@@ -70,3 +70,37 @@ def test_small_regions_merge_into_most_similar_neighbour(data_dir):
     assert (area >= 5.0).all()
     with pytest.raises(ValueError, match="angle_tol"):
         get_segmenter("planar", angle_tol=0).fit(m)
+
+
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "citygml/nrw/LoD2_32_280_5657_1_NW.gml",
+        "citygml/berlin/berlin_open_data_sample_data.citygml",
+        "citygml/plateau/52397519_bldg_6697_op.gml",
+        "collada/cityengine/virtualCity.dae",
+        "collada/gazebo",
+    ],
+)
+def test_planar_regions_grown_together_equal_regions_grown_alone(data_dir, rel):
+    """``cache_planar_regions`` (a chunk's buildings in one pass) gives every mesh the
+    labels of ``planar`` run on it alone, for the defaults and for relative
+    tolerances; the cached labels are what the default ``planar`` run returns."""
+    from citymesh_seg.segment.planar import PlanarRegions, cache_planar_regions
+
+    path = data_dir / rel
+    files = sorted(path.rglob("*.dae")) if path.is_dir() else [path]  # the Gazebo models: soups
+    meshes = [m for f in files for m in cms.read(f) if m.n_faces][:60]
+    fresh = [m.replace() for m in meshes]  # no caches
+    cache_planar_regions(meshes)
+    assert len(meshes) > 1 and all("planar_regions" in vars(m) for m in meshes)
+    n_regions = 0
+    for m, f in zip(meshes, fresh):
+        alone = PlanarRegions().fit(f).labels_
+        assert np.array_equal(m.planar_regions, alone), m.id
+        assert np.array_equal(get_segmenter("planar").fit(m).labels_, alone)
+        n_regions += alone.max() + 1
+    assert n_regions > 2 * len(meshes)  # real buildings: several facets each
+    relative = PlanarRegions(relative=True, distance_tol=0.01, min_area=0.001, angle_tol=3)
+    for f, lab in zip(fresh, relative._fit_many(fresh)):
+        assert np.array_equal(cms.segment.base.contiguous_labels(lab), relative.fit(f.replace()).labels_), f.id

@@ -35,7 +35,6 @@ import pyproj
 
 from ... import georef
 from ...errors import CRSError, GeometryError
-from ...mesh import BuildingMesh
 from ...polygons import SourcePolygon, open_ring
 from .elements import OWNERS, THEMATIC, _File, _gml_id, _local, _srs, _where
 
@@ -194,8 +193,9 @@ def _polygon_rings(st: _File, poly, dim: int):
     return rings
 
 
-def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
-    """Build the BuildingMesh of one owner from its ranked geometries at one LoD."""
+def _mesh_spec(st: _File, owner, cands, lod, available, order, attributes, parent) -> dict:
+    """The ``BuildingMesh.from_polygons`` arguments of one owner's mesh, from its ranked
+    geometries at one LoD (the reader builds its meshes in groups: ``from_polygons_many``)."""
     oid = _gml_id(owner) or f"{os.path.basename(st.path)}/line{owner.sourceline}"
     polys = list(dict.fromkeys(p for c in cands for p in c.polys))
     raw = []  # (poly element, rings, srs name)
@@ -278,7 +278,7 @@ def _mesh(st: _File, owner, cands, lod, available, order, attributes, parent):
         attrs["parent"], attrs["parent_type"], attrs["parent_attributes"] = parent
     if srs_name and srs_name.startswith("#"):
         attrs["local_crs"] = srs_name
-    return BuildingMesh.from_polygons(oid, out, crs=metric_crs, source_crs=file_crs, attributes=attrs)
+    return dict(id=oid, polygons=out, crs=metric_crs, source_crs=file_crs, attributes=attrs)
 
 
 def _one_geometry(st: _File, owner, cands, rings_of):

@@ -45,6 +45,7 @@ import numpy as np
 from lxml import etree
 
 from ...errors import GeometryError, InputError, NotACityModelError
+from ...mesh import BuildingMesh
 from .. import register_reader
 from ..xmlsafe import (
     RECOVER_OPTIONS,
@@ -71,7 +72,7 @@ from .elements import (
     _srs,
     _where,
 )
-from .geometry import _mesh
+from .geometry import _mesh_spec
 from .members import open_member_range
 
 #: one logger for the format (reader and writer), named as before the split
@@ -127,6 +128,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     f = open_xml(path, max_gzip_ratio) if byte_range is None else open_member_range(path, *byte_range)
     meta.setdefault("failed_buildings", [])
     first_error, n_read = None, 0
+    pending, n_polygons = [], 0  # mesh specs read and not yet built: (spec, building id, line)
     try:
         ctx = etree.iterparse(f, events=("start", "end"), **RECOVER_OPTIONS)
         errors = XMLErrors(path, ctx, log)
@@ -164,21 +166,24 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                 else:
                     for b in _top_buildings(el):
                         try:
-                            meshes = list(_read_building(st, b))
+                            specs = list(_read_building(st, b))
                         except InputError as exc:  # this building only: the others are read
                             _building_failed(meta, path, b, exc)
                             first_error = first_error or exc
                             continue
-                        n_read += len(meshes)
+                        n_read += len(specs)
+                        pending += [(s, _gml_id(b), b.sourceline) for s in specs]
+                        n_polygons += sum(len(s["polygons"]) for s in specs)
+                    if len(pending) >= GROUP_MESHES or n_polygons >= GROUP_POLYGONS:
                         meta["bytes_read"] = _consumed(f)
-                        for mesh in meshes:
-                            if meta.get("crs") is None:
-                                meta["crs"] = mesh.source_crs
-                            yield mesh
+                        yield from _built(meta, path, pending)
+                        pending, n_polygons = [], 0
                 el.clear()
                 while el.getprevious() is not None:
                     del root[0]
         except etree.XMLSyntaxError as exc:
+            yield from _built(meta, path, pending)  # read before the break, as they came
+            pending = []
             if is_entity_error(exc.msg):
                 raise doctype_error(path) from None
             errors.check()
@@ -187,6 +192,8 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
         errors.check()
         if root is None:
             raise InputError(path, "empty document", fix="the file is not XML")
+        meta["bytes_read"] = _consumed(f)
+        yield from _built(meta, path, pending)
         if first_error is not None and n_read == 0:
             # nothing could be read: the file's error, not an empty result
             n = len(meta["failed_buildings"])
@@ -197,6 +204,34 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
         f.close()
 
 
+#: meshes are built in groups (``BuildingMesh.from_polygons_many``) of up to this
+#: many meshes or polygons: most buildings have a few dozen polygons, where
+#: triangulating each alone is nearly all per-call overhead
+GROUP_MESHES, GROUP_POLYGONS = 32, 20_000
+
+
+def _built(meta, path, pending):
+    """Yield the meshes of ``pending`` specs, built in one pass; a mesh that cannot be
+    built fails its building alone (the group is then built mesh by mesh)."""
+    if not pending:
+        return
+    try:
+        meshes = BuildingMesh.from_polygons_many([s for s, _, _ in pending])
+    except (InputError, ValueError):
+        meshes = None
+    for i, (spec, bid, line) in enumerate(pending):
+        mesh = meshes[i] if meshes is not None else None
+        if mesh is None:
+            try:
+                mesh = BuildingMesh.from_polygons(**spec)
+            except InputError as exc:
+                _building_failed_id(meta, path, bid or f"Building (line {line})", exc)
+                continue
+        if meta.get("crs") is None:
+            meta["crs"] = mesh.source_crs
+        yield mesh
+
+
 def _consumed(f) -> int:
     """Bytes of the input read so far (on disk: compressed bytes for ``.gz``), for
     progress by bytes (``meta["bytes_read"]``); the parser reads ahead in blocks."""
@@ -205,7 +240,10 @@ def _consumed(f) -> int:
 
 
 def _building_failed(meta, path, bldg, exc) -> None:
-    bid = _gml_id(bldg) or f"Building (line {bldg.sourceline})"
+    _building_failed_id(meta, path, _gml_id(bldg) or f"Building (line {bldg.sourceline})", exc)
+
+
+def _building_failed_id(meta, path, bid, exc) -> None:
     meta["failed_buildings"].append((bid, str(exc)))
     n = len(meta["failed_buildings"])
     if n <= 3:
@@ -283,7 +321,8 @@ class _Geom:
 
 
 def _read_building(st: _File, bldg):
-    """All meshes (the building's own and one per BuildingPart) of one Building element."""
+    """The mesh specs (``_mesh_spec``: the building's own and one per BuildingPart) of
+    one Building element."""
     ids = {}
     for e in _WITH_ID(bldg):
         ids[_gml_id(e)] = e
@@ -324,7 +363,7 @@ def _read_building(st: _File, bldg):
             lod = available[-1]
         if owner is not bldg and parent is None:
             parent = (bid, _local(bldg.tag), _object_attributes(st, bldg))
-        yield _mesh(
+        yield _mesh_spec(
             st,
             owner,
             _ranked([g for g in gs if g.lod == lod]),
