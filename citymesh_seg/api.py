@@ -21,6 +21,7 @@ import logging
 import os
 from collections.abc import Iterable
 
+from . import generalize_params as _gp
 from .errors import CityMeshError, CRSError
 from .georef import as_crs
 from .inputs import expand_paths_found, skip_notice
@@ -58,10 +59,15 @@ __all__ = [
     "write_layers",
     "meshes_from_features",
     "set_gpkg_crs",
+    "GENERALIZE_DEFAULTS",
 ]
 
 log = logging.getLogger(__name__)
 
+
+#: the default tolerances of ``generalized`` (``generalize.simplify``): angle in degrees,
+#: min_area in m², max_distance in m; the QGIS algorithm's defaults are these
+GENERALIZE_DEFAULTS = {"angle": _gp.ANGLE, "min_area": _gp.MIN_AREA, "max_distance": _gp.MAX_DISTANCE}
 
 #: parameters every method shares, set by their own options (K, the seed, the preset)
 SHARED_PARAMS = ("n_segments", "random_state", "preset")

@@ -460,7 +460,10 @@ def _one_blas_thread():
 #: then forks warm workers (each used to pay about 0.7 s of imports on its first chunk)
 WORKER_MODULES = (
     "citymesh_seg.batch",
+    "citymesh_seg.api",
     "citymesh_seg.pipeline",
+    "citymesh_seg.io.citygml",
+    "citymesh_seg.segment.planar",
     "citymesh_seg.classify",
     "citymesh_seg.io",
     "citymesh_seg.io.vector_columns",

@@ -138,6 +138,22 @@ def layer_crs(crs):
     ``georef.gis_crs`` (an EPSG code where there is one), else the CRS itself if
     GDAL can store it (WKT1), else its 2D form (x and y unchanged, Z as computed).
     """
+    got = _LAYER_CRS.get(id(crs))
+    if got is not None and got[0] is crs:  # a run's buildings share their CRS object
+        return got[1]
+    out = _layer_crs(crs)
+    if len(_LAYER_CRS) > 64:
+        _LAYER_CRS.clear()
+    _LAYER_CRS[id(crs)] = (crs, out)  # the key's object is kept: its id is not reused
+    return out
+
+
+#: ``layer_crs`` of the CRS objects seen last: finding the EPSG code (``to_epsg``)
+#: takes milliseconds, and a streaming writer asks for every batch it writes
+_LAYER_CRS: dict = {}
+
+
+def _layer_crs(crs):
     from ..errors import CRSError
 
     out = georef.gis_crs(crs)

@@ -269,3 +269,18 @@ def test_writer_geographic_round_trip(data_dir, tmp_path):
     for a, b in zip(meshes, back):
         assert b.crs == a.crs
         assert np.abs(np.sort(a.real_vertices, axis=0) - np.sort(b.real_vertices, axis=0)).max() < 1e-3
+
+
+def test_progress_bytes_follow_each_building_of_a_group(data_dir):
+    """Meshes are built in groups of buildings (``from_polygons_many``), but
+    ``meta["bytes_read"]`` as each mesh is yielded is where its own building ended:
+    non-decreasing, small for the first buildings, and many steps over the file
+    (progress bars and QGIS cancel between buildings rely on it)."""
+    path = data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+    stream = cms.open_stream(path)
+    seen = [stream.meta["bytes_read"] for _ in stream]
+    size = path.stat().st_size
+    assert len(seen) == 113
+    assert all(a <= b for a, b in zip(seen, seen[1:])) and seen[-1] <= size
+    assert seen[0] < size / 4 and len(set(seen[:32])) > 3  # the first group is not one jump
+    assert len(set(seen)) >= 10

@@ -61,3 +61,20 @@ def test_generalize_targets_are_the_package_models(plugin, tmp_path, to):
         r = back[w.id]
         assert len(r.polygons) == len(w.polygons)
         assert r.face_areas.sum() == pytest.approx(w.face_areas.sum(), rel=1e-5)
+
+
+def test_generalize_defaults_and_targets_are_the_package_s(plugin):
+    """The algorithm's ANGLE / MIN_AREA defaults are ``generalize`` 's own, and TO offers
+    every target the package derives (in the algorithm's pinned order: a saved model
+    stores the index), so the two cannot drift apart."""
+    from qgis.core import QgsApplication
+
+    from citymesh_seg import generalize_params
+    from citymesh_seg_qgis.algorithms.generalize import FALLBACK_DEFAULTS, TARGETS
+
+    alg = QgsApplication.processingRegistry().algorithmById("citymesh_seg:generalize")
+    assert FALLBACK_DEFAULTS == {"angle": generalize_params.ANGLE, "min_area": generalize_params.MIN_AREA}
+    assert alg.parameterDefinition("ANGLE").defaultValue() == generalize_params.ANGLE
+    assert alg.parameterDefinition("MIN_AREA").defaultValue() == generalize_params.MIN_AREA
+    assert sorted(TARGETS) == sorted(generalize_params.TARGETS)
+    assert alg.parameterDefinition("TO").options() == list(TARGETS)

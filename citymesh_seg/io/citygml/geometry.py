@@ -35,7 +35,7 @@ import pyproj
 
 from ... import georef
 from ...errors import CRSError, GeometryError
-from ...polygons import SourcePolygon, open_ring
+from ...polygons import SourcePolygon
 from .elements import OWNERS, THEMATIC, _File, _gml_id, _local, _srs, _where
 
 #: one logger for the format (reader and writer), named as before the split
@@ -252,11 +252,10 @@ def _mesh_spec(st: _File, owner, cands, lod, available, order, attributes, paren
         pts = pts[:, [1, 0, 2]]
     pts = pts + offset
     pts, metric_crs = st.metric.convert(pts, file_crs)
-    splits = np.cumsum(sizes)[:-1]
-    flat = np.split(pts, splits) if len(sizes) else []
+    flat = _open_rings(pts, np.asarray(sizes, dtype=np.int64))
     rings_of, k = {}, 0
     for poly, rings, _ in raw:
-        rings_of[poly] = tuple(open_ring(x) for x in flat[k : k + len(rings)])
+        rings_of[poly] = tuple(flat[k : k + len(rings)])
         k += len(rings)
     kept, geometry_types, skipped = _one_geometry(st, owner, cands, rings_of)
     out = []
@@ -279,6 +278,19 @@ def _mesh_spec(st: _File, owner, cands, lod, available, order, attributes, paren
     if srs_name and srs_name.startswith("#"):
         attrs["local_crs"] = srs_name
     return dict(id=oid, polygons=out, crs=metric_crs, source_crs=file_crs, attributes=attrs)
+
+
+def _open_rings(pts: np.ndarray, sizes: np.ndarray) -> list:
+    """The rings of ``pts`` (N, 3), ``sizes`` (r,) points each, back to back, as views
+    without their closing point (``polygons.open_ring`` of each, in one pass)."""
+    if not len(sizes):
+        return []
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    last = start + sizes - 1
+    closed = sizes > 1
+    closed[closed] = (pts[start[closed]] == pts[last[closed]]).all(axis=1)
+    stop = last + 1 - closed
+    return [pts[a:b] for a, b in zip(start.tolist(), stop.tolist())]
 
 
 def _one_geometry(st: _File, owner, cands, rings_of):
@@ -338,17 +350,17 @@ class _FaceIndex:
 
     def add(self, polys, rings_of):
         for p in polys:
-            rr = rings_of[p]
             self.keys.append(p)
-            self.rings.append(rr)
-            self._centres.append(rr[0].mean(axis=0) if len(rr[0]) else np.full(3, np.inf))
+            self.rings.append(rings_of[p])
         self._array = None
 
     def find(self, rings):
         """The taken polygon with the same rings (within ``tol``), or None."""
         if not self.keys or not len(rings[0]):
             return None
-        if self._array is None:
+        if self._array is None:  # the centres, when a second geometry is compared (not for most objects)
+            for rr in self.rings[len(self._centres) :]:
+                self._centres.append(rr[0].mean(axis=0) if len(rr[0]) else np.full(3, np.inf))
             self._array = np.asarray(self._centres)
         near = np.flatnonzero(np.abs(self._array - rings[0].mean(axis=0)).max(axis=1) <= self.tol)
         for i in near:

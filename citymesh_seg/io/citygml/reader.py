@@ -128,7 +128,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     f = open_xml(path, max_gzip_ratio) if byte_range is None else open_member_range(path, *byte_range)
     meta.setdefault("failed_buildings", [])
     first_error, n_read = None, 0
-    pending, n_polygons = [], 0  # mesh specs read and not yet built: (spec, building id, line)
+    pending, n_polygons = [], 0  # mesh specs read and not yet built: (spec, building id, line, bytes read)
     try:
         ctx = etree.iterparse(f, events=("start", "end"), **RECOVER_OPTIONS)
         errors = XMLErrors(path, ctx, log)
@@ -172,10 +172,10 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                             first_error = first_error or exc
                             continue
                         n_read += len(specs)
-                        pending += [(s, _gml_id(b), b.sourceline) for s in specs]
+                        at = _consumed(f)  # the building's own bytes, for progress as its mesh is yielded
+                        pending += [(s, _gml_id(b), b.sourceline, at) for s in specs]
                         n_polygons += sum(len(s["polygons"]) for s in specs)
                     if len(pending) >= GROUP_MESHES or n_polygons >= GROUP_POLYGONS:
-                        meta["bytes_read"] = _consumed(f)
                         yield from _built(meta, path, pending)
                         pending, n_polygons = [], 0
                 el.clear()
@@ -192,7 +192,6 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
         errors.check()
         if root is None:
             raise InputError(path, "empty document", fix="the file is not XML")
-        meta["bytes_read"] = _consumed(f)
         yield from _built(meta, path, pending)
         if first_error is not None and n_read == 0:
             # nothing could be read: the file's error, not an empty result
@@ -211,15 +210,17 @@ GROUP_MESHES, GROUP_POLYGONS = 32, 20_000
 
 
 def _built(meta, path, pending):
-    """Yield the meshes of ``pending`` specs, built in one pass; a mesh that cannot be
-    built fails its building alone (the group is then built mesh by mesh)."""
+    """Yield the meshes of ``pending`` specs, built in one pass, each with
+    ``meta["bytes_read"]`` where its building ended; a mesh that cannot be built
+    fails its building alone (the group is then built mesh by mesh)."""
     if not pending:
         return
     try:
-        meshes = BuildingMesh.from_polygons_many([s for s, _, _ in pending])
+        meshes = BuildingMesh.from_polygons_many([p[0] for p in pending])
     except (InputError, ValueError):
         meshes = None
-    for i, (spec, bid, line) in enumerate(pending):
+    for i, (spec, bid, line, at) in enumerate(pending):
+        meta["bytes_read"] = at
         mesh = meshes[i] if meshes is not None else None
         if mesh is None:
             try:

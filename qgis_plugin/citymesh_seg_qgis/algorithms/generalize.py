@@ -22,6 +22,18 @@ OUTPUT_SUFFIXES = (".gml", ".citygml", ".city.json", ".json")
 #: the TO enum (``citymesh-seg generalize --to``), in this order; new targets are appended
 #: (a saved model stores the index)
 TARGETS = ("lod1", "lod0", "facets", "simplified")
+#: used for ANGLE / MIN_AREA when citymesh_seg cannot be imported (the algorithm then
+#: refuses to run and says what is missing); a test pins them to the package's
+FALLBACK_DEFAULTS = {"angle": 10.0, "min_area": 1.0}
+
+
+def generalize_defaults() -> dict:
+    """The package's default tolerances of ``generalize`` (``api.GENERALIZE_DEFAULTS``)."""
+    try:
+        from citymesh_seg.api import GENERALIZE_DEFAULTS
+    except ImportError:
+        return FALLBACK_DEFAULTS
+    return GENERALIZE_DEFAULTS
 
 
 class GeneralizeAlgorithm(CityMeshAlgorithm):
@@ -65,6 +77,7 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
         )
 
     def initAlgorithm(self, config=None):
+        defaults = generalize_defaults()
         self.add_files_parameter()
         to = QgsProcessingParameterEnum(self.TO, self.tr("Derive"), options=list(TARGETS), defaultValue=0)
         to.setHelp(
@@ -81,7 +94,7 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
             self.ANGLE,
             self.tr("Angle between facets merged (simplified), degrees"),
             QgsProcessingParameterNumber.Double,
-            defaultValue=10.0,
+            defaultValue=defaults["angle"],
             minValue=0.0,
             maxValue=89.9,
         )
@@ -89,7 +102,7 @@ class GeneralizeAlgorithm(CityMeshAlgorithm):
             self.MIN_AREA,
             self.tr("Minimum facet area (simplified), m²"),
             QgsProcessingParameterNumber.Double,
-            defaultValue=1.0,
+            defaultValue=defaults["min_area"],
             minValue=0.0,
         )
         angle.setHelp(self.tr("simplified: adjacent facets of one class whose normals are this close are merged."))
