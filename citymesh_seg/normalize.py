@@ -48,6 +48,16 @@ def area_weighted_centroid(mesh: BuildingMesh) -> np.ndarray:
     return (mesh.face_centroids * s[:, None]).sum(axis=0) / total
 
 
+def normalization(mesh: BuildingMesh) -> Normalization:
+    """The transform :func:`normalize` applies: the area-weighted centroid and 1 / the
+    maximum radius (ValueError naming the building for zero area or extent)."""
+    g = area_weighted_centroid(mesh)
+    r = np.linalg.norm(mesh.vertices - g, axis=1).max()
+    if not r > 0:
+        raise ValueError(f"building {mesh.id} has zero extent; it cannot be normalized")
+    return Normalization(centroid=g, scale=1.0 / r)
+
+
 def normalize(mesh: BuildingMesh, *, with_orientation: bool = False) -> tuple[BuildingMesh, Normalization]:
     """Normalized copy of ``mesh`` (same faces, polygons and truth) and the transform.
 
@@ -63,11 +73,8 @@ def normalize(mesh: BuildingMesh, *, with_orientation: bool = False) -> tuple[Bu
     itself on demand: the same flips up to rounding in ties (a flat part through the
     centroid, a closed part of zero volume), where the input's are the ones ``classify`` uses.
     """
-    g = area_weighted_centroid(mesh)
-    r = np.linalg.norm(mesh.vertices - g, axis=1).max()
-    if not r > 0:
-        raise ValueError(f"building {mesh.id} has zero extent; it cannot be normalized")
-    tf = Normalization(centroid=g, scale=1.0 / r)
+    tf = normalization(mesh)
+    g = tf.centroid
     attrs = dict(mesh.attributes)
     attrs["normalization"] = {"centroid": g.tolist(), "scale": tf.scale, "origin": mesh.origin.tolist()}
     polygons = tuple(replace(p, rings=tuple(tf.apply(r) for r in p.rings)) for p in mesh.polygons)

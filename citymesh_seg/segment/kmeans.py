@@ -21,8 +21,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import features
 from ..mesh import BuildingMesh
-from ..normalize import normalize
+from ..normalize import normalization
 from .base import Bool, Choice, Int, Progress, Real, Seed, Segmenter, check_count, register, report
 from .kmeans_lloyd import _as_features, _as_weights, _inertia, _lloyd, _Workspace, assign_labels, update_centers
 
@@ -326,13 +327,16 @@ class KMeansPP(Segmenter):
         ``normal_weight ·`` unit normals appended for "centroid+normal";
         weights are the normalized face areas when ``area_weighted``.
         """
-        normed, tf = normalize(mesh)
-        X = normed.face_centroids
+        # the normalized mesh's centroids, normals and areas (``normalize``), without
+        # making the mesh: its polygons are not clustered
+        tf = normalization(mesh)
+        v = tf.apply(mesh.vertices)
+        X = features.face_centroids(v, mesh.faces)
         if self.preset == "building":
             X = np.hstack([X, BUILDING_NORMAL_WEIGHT * mesh.outward_normals])
         elif self.features == "centroid+normal":
-            X = np.hstack([X, self.normal_weight * normed.face_normals])
-        w = normed.face_areas if (self.area_weighted or self.preset == "building") else None
+            X = np.hstack([X, self.normal_weight * features.face_normals(v, mesh.faces)])
+        w = features.face_areas(v, mesh.faces) if (self.area_weighted or self.preset == "building") else None
         return np.ascontiguousarray(X, dtype=np.float64), w, tf
 
     def building_k(self, mesh: BuildingMesh) -> int:

@@ -538,3 +538,24 @@ def test_building_preset_follows_surfaces(data_dir):
             assert k == min(max(2 * regions, 5), m.n_faces)
     acc = {p: ok / tot for p, (ok, tot) in got.items()}
     assert acc["building"] >= 0.98 and acc["paper"] < 0.9
+
+
+@pytest.mark.parametrize("preset,features", [("building", "centroid"), ("paper", "centroid"), ("paper", "centroid+normal")])
+def test_feature_matrix_is_that_of_the_normalized_mesh(data_dir, preset, features):
+    """``feature_matrix`` computes the normalized mesh's centroids, areas and normals
+    without making the mesh (its polygons are not clustered): bitwise the arrays of
+    ``normalize(mesh)``, so the clusters are those of the paper's §3.2.1 model."""
+    from citymesh_seg.normalize import normalize
+    from citymesh_seg.segment.kmeans import BUILDING_NORMAL_WEIGHT, KMeansPP
+
+    seg = KMeansPP(preset=preset, features=features, area_weighted=True)
+    for mesh in list(cms.read(data_dir / "citygml/berlin/berlin_open_data_sample_data.citygml"))[:20]:
+        X, w, tf = seg.feature_matrix(mesh)
+        normed, tf2 = normalize(mesh)
+        want = normed.face_centroids
+        if preset == "building":
+            want = np.hstack([want, BUILDING_NORMAL_WEIGHT * mesh.outward_normals])
+        elif features == "centroid+normal":
+            want = np.hstack([want, seg.normal_weight * normed.face_normals])
+        assert np.array_equal(X, want) and np.array_equal(w, normed.face_areas)
+        assert np.array_equal(tf.centroid, tf2.centroid) and tf.scale == tf2.scale
