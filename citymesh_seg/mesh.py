@@ -177,7 +177,11 @@ class BuildingMesh:
         rings = [np.asarray(r, np.float64) for ps in polys_of for p in ps for r in p.rings]
         ring_mesh = np.repeat(np.arange(len(specs)), [sum(len(p.rings) for p in ps) for ps in polys_of])
         sizes = np.array([len(r) for r in rings], dtype=np.int64)
-        pts = np.concatenate(rings).reshape(-1, 3) if rings else np.zeros((0, 3))
+        wrong = [i for i, r in enumerate(rings) if r.size and (r.ndim != 2 or r.shape[1] != 3)]
+        if wrong:
+            bad = specs[ring_mesh[wrong[0]]]["id"]
+            raise ValueError(f"building {bad}: polygon rings must be (k, 3) arrays of x, y, z")
+        pts = np.concatenate([r.reshape(-1, 3) for r in rings]) if rings else np.zeros((0, 3))
         pt_mesh = np.repeat(ring_mesh, sizes)
         cut = np.searchsorted(pt_mesh, np.arange(len(specs) + 1))
         has = cut[1:] > cut[:-1]

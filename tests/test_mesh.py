@@ -169,3 +169,14 @@ def test_meshes_built_together_equal_meshes_built_alone(data_dir, rel):
         alone = BuildingMesh.from_polygons(**_spec(m))
         assert np.allclose(alone.vertices + alone.origin, m.vertices + m.origin, atol=1e-9)
         assert np.array_equal(alone.faces, m.faces)
+
+
+def test_rings_that_are_not_3d_points_are_refused():
+    """A ring of (x, y) pairs is refused naming the building, also inside a group, never
+    read as the wrong points (six 2D points are twelve numbers: four 3D points)."""
+    good = dict(id="good", polygons=box_polygons())
+    flat = dict(id="flat", polygons=[SourcePolygon("p", (np.arange(12.0).reshape(6, 2),))])
+    with pytest.raises(ValueError, match="building flat: polygon rings must be"):
+        BuildingMesh.from_polygons_many([good, flat])
+    with pytest.raises(ValueError, match="building flat"):
+        BuildingMesh.from_polygons(**flat)
