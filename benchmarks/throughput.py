@@ -8,7 +8,9 @@ jobs: buildings per second end to end (read, normalize, segment, classify,
 write a GeoPackage, exactly what ``citymesh-seg segment`` does), the time of
 ``lxml.etree.parse`` alone on the same file measured in the same run, their
 ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
-ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs.
+ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs. First it
+prints what two processes get from the machine at that moment (a pure-Python loop
+alone and two at once): the ceiling of any two-job speed-up measured in that run.
 Times are the best of ``--repeat`` runs, after one untimed run per method in this
 process (the package imports its libraries on first use; the pool's workers do
 pay their imports, as in a real run). The last three columns time the
@@ -49,6 +51,31 @@ def best(f, repeat):
     return min(times), out
 
 
+def _spin(n: int = 6_000_000) -> float:
+    t = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i
+    return time.perf_counter() - t
+
+
+def parallel_ceiling() -> float:
+    """What two processes get from this machine: 2 x (time of a pure-Python loop
+    alone) / (wall time of two of them at once). 2.0 on two free cores; less when the
+    VM's second core is shared (the ceiling of any ``--jobs 2`` speed-up measured now)."""
+    import multiprocessing
+
+    alone, both = [], []
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(_spin, [100_000, 100_000])  # the workers started
+        for _ in range(3):  # alternated, best of each: the VM's speed drifts
+            alone.append(_spin())
+            t = time.perf_counter()
+            pool.map(_spin, [6_000_000, 6_000_000])
+            both.append(time.perf_counter() - t)
+    return 2 * min(alone) / min(both)
+
+
 def end_to_end(path, method, jobs, out) -> int:
     """What the CLI does: chunks through batch.run (the pool's workers make the
     GeoPackage features, ``Job.layer_level``), buildings streamed to the writer."""
@@ -83,6 +110,7 @@ def main():
         files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"), (synth, f"synthetic ({info['copies']} x NRW)")]
         for method in a.methods.split(","):  # warm-up: the package imports its libraries lazily
             end_to_end(BERLIN, method, 1, Path(tmp) / "warm-up.gpkg")
+        print(f"this machine's two-process ceiling now: {parallel_ceiling():.2f} (2.00 = two free cores)")
         print(
             f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
             f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8} {'CLI s':>7} {'ratio':>6} {'speed-up':>8}"

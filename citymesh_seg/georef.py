@@ -207,6 +207,19 @@ def epsg_label(crs) -> dict | None:
     return {"epsg": code, "name": crs.name}
 
 
+def same_crs(a, b) -> bool:
+    """``a == b`` for two pyproj CRSs (or None), with the cheap answers first: the same
+    object, or the same definition text (``srs``: a run's buildings carry equal CRS
+    objects, one per chunk unpickled, whose comparison in PROJ takes tens of µs)."""
+    if a is b:
+        return True
+    if a is None or b is None:
+        return False
+    if a.srs == b.srs:
+        return True
+    return a == b
+
+
 def gis_crs(crs):
     """The CRS to write into a GIS layer (GeoPackage, GeoJSON, FlatGeobuf) for ``crs``.
 

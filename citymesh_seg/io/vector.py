@@ -138,18 +138,19 @@ def layer_crs(crs):
     ``georef.gis_crs`` (an EPSG code where there is one), else the CRS itself if
     GDAL can store it (WKT1), else its 2D form (x and y unchanged, Z as computed).
     """
-    got = _LAYER_CRS.get(id(crs))
-    if got is not None and got[0] is crs:  # a run's buildings share their CRS object
-        return got[1]
-    out = _layer_crs(crs)
-    if len(_LAYER_CRS) > 64:
-        _LAYER_CRS.clear()
-    _LAYER_CRS[id(crs)] = (crs, out)  # the key's object is kept: its id is not reused
-    return out
+    if crs is None:
+        return None
+    key = crs.srs  # the definition it was made from: equal text, equal CRS
+    if key not in _LAYER_CRS:
+        if len(_LAYER_CRS) > 64:
+            _LAYER_CRS.clear()
+        _LAYER_CRS[key] = _layer_crs(crs)
+    return _LAYER_CRS[key]
 
 
-#: ``layer_crs`` of the CRS objects seen last: finding the EPSG code (``to_epsg``)
-#: takes milliseconds, and a streaming writer asks for every batch it writes
+#: ``layer_crs`` by CRS definition: finding the EPSG code (``to_epsg``) takes
+#: milliseconds, and a streaming writer asks for every batch it writes (its
+#: buildings' CRSs are equal objects, one per chunk a pool's worker sent)
 _LAYER_CRS: dict = {}
 
 
@@ -266,17 +267,8 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         cols, (pts, ring_sizes, part_rings, feat_parts) = _building(seg, level, dst)
         # all rings of the building transformed at once
         pts = pts + mesh.origin
-        if dst is not None and mesh.crs is not None and dst != mesh.crs:
+        if dst is not None and mesh.crs is not None and not georef.same_crs(dst, mesh.crs):
             pts = georef.transform(pts, mesh.crs, dst)
-        feat_pts = (
-            np.add.reduceat(ring_sizes, np.concatenate([[0], np.cumsum(part_rings)[:-1]]))
-            if len(part_rings)
-            else ring_sizes
-        )
-        feat_pts = np.add.reduceat(feat_pts, np.concatenate([[0], np.cumsum(feat_parts)[:-1]]))
-        f_start = np.concatenate([[0], np.cumsum(feat_pts)[:-1]])
-        cols["z_min"] = np.minimum.reduceat(pts[:, 2], f_start)
-        cols["z_max"] = np.maximum.reduceat(pts[:, 2], f_start)
         parts.append(cols)
         geoms.append((pts, ring_sizes, part_rings, feat_parts))
         counts.append(len(cols["surface_id"]))
@@ -285,15 +277,34 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         own = dict(mesh.attributes.get("parent_attributes") or {})
         own.update(mesh.attributes.get("attributes") or {})
         attrs.append(own)
-    data = {c: (np.concatenate([p[c] for p in parts]) if parts else np.zeros(0, dtype=object)) for c in COLUMNS}
     if geoms:
-        geometry = _multipolygons(*(np.concatenate([g[i] for g in geoms]) for i in range(4)))
+        pts, ring_sizes, part_rings, feat_parts = (np.concatenate([g[i] for g in geoms]) for i in range(4))
+        # each feature's lowest and highest point, for all buildings at once (every
+        # feature has a part, every part a ring, every ring points)
+        part_pts = np.add.reduceat(ring_sizes, _starts(part_rings))
+        feat_pts = np.add.reduceat(part_pts, _starts(feat_parts))
+        f_start = _starts(feat_pts)
+        z_min, z_max = np.minimum.reduceat(pts[:, 2], f_start), np.maximum.reduceat(pts[:, 2], f_start)
+        geometry = _multipolygons(pts, ring_sizes, part_rings, feat_parts)
     else:
+        z_min = z_max = np.zeros(0)
         geometry = np.zeros(0, dtype=object)
+    data = {
+        c: (np.concatenate([p[c] for p in parts]) if parts else np.zeros(0, dtype=object))
+        for c in COLUMNS
+        if c not in ("z_min", "z_max")
+    }
+    data["z_min"], data["z_max"] = z_min, z_max
+    data = {c: data[c] for c in COLUMNS}
     if attributes:
         for name, col in attribute_columns(attrs).items():
             data[name] = pd.Series(col).repeat(counts).reset_index(drop=True) if counts else col[:0]
     return gpd.GeoDataFrame(pd.DataFrame(data), geometry=geometry, crs=layer_crs(crs))
+
+
+def _starts(counts) -> np.ndarray:
+    """(n,) index where each of ``counts`` (n,) consecutive runs starts."""
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
 
 
 _DRIVERS = {".gpkg": "GPKG", ".geojson": "GeoJSON", ".fgb": "FlatGeobuf"}

@@ -52,7 +52,7 @@ RESERVED = tuple(COLUMNS) + ("geometry", "geom", "fid", "ogc_fid")
 def _azimuth_in(dst, mesh, centers, az):
     """Azimuth (degrees from north in ``dst``) of azimuths ``az`` (grid north of ``mesh.crs``)
     at local points ``centers`` (k, 3): the direction turned into ``dst``."""
-    if dst is None or mesh.crs is None or dst == mesh.crs:
+    if dst is None or mesh.crs is None or georef.same_crs(dst, mesh.crs):
         return az
     ok = np.isfinite(az)
     if not ok.any():

@@ -162,13 +162,7 @@ class _BatchedLayer(StreamWriter):
                 fix="give its CRS with --crs (Python crs=), or write it to another output",
             )
         own = mesh.source_crs or mesh.crs
-        if (
-            self._to_crs is None
-            and own is not None
-            and not self._warned_crs
-            and own is not self._crs
-            and own != self._crs
-        ):
+        if self._to_crs is None and own is not None and not self._warned_crs and not georef.same_crs(own, self._crs):
             self._warned_crs = True
             from ..api import crs_string
 
