@@ -61,12 +61,16 @@ def timed(tree: Path, path: Path, method: str, jobs: int, tmp: Path) -> float:
     script = tmp / "child.py"
     script.write_text(CHILD)
     out = tmp / f"out-{os.getpid()}-{time.monotonic_ns()}.gpkg"
+    # the tree on PYTHONPATH too: the pool's forkserver and workers are new interpreters,
+    # where the package's editable install would otherwise win over a sys.path insert
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
     res = subprocess.run(
         [sys.executable, str(script), str(tree), str(path), method, str(jobs), str(out)],
         check=True,
         capture_output=True,
         text=True,
         cwd=tmp,
+        env=env,
     )
     return float(res.stdout.strip().splitlines()[-1])
 
