@@ -284,3 +284,28 @@ def test_progress_bytes_follow_each_building_of_a_group(data_dir):
     assert all(a <= b for a, b in zip(seen, seen[1:])) and seen[-1] <= size
     assert seen[0] < size / 4 and len(set(seen[:32])) > 3  # the first group is not one jump
     assert len(set(seen)) >= 10
+
+
+@pytest.mark.parametrize("damage", ["cut", "mismatched tag"])
+def test_buildings_before_a_break_come_before_the_error(data_dir, tmp_path, damage):
+    """A file cut in the middle of a member, or with a mismatched tag in one (which
+    the recovering parser reads past, and the reader refuses before that member),
+    fails with our error, and the buildings read before the break are yielded
+    first, every group of them (the reader builds meshes in groups of 32: none
+    read is held back by the failure)."""
+    path = data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+    src = path.read_bytes()
+    at = src.index(b"<core:cityObjectMember>", int(len(src) * 0.6))
+    bad = src[:at] if damage == "cut" else src[:at] + b"<core:cityObjectMember><x></y>" + src[at + 23 :]
+    (tmp_path / "bad.gml").write_bytes(bad)
+    got = []
+    with pytest.raises(InputError, match="not well-formed"):
+        for mesh in cms.open_stream(tmp_path / "bad.gml"):
+            got.append(mesh.id)
+    # every mesh (buildings and their parts) of the members that ended before the break, in order
+    (tmp_path / "before.gml").write_bytes(src[:at] + src[src.rindex(b"</core:CityModel>") :])
+    before = [m.id for m in cms.read(tmp_path / "before.gml")]
+    if damage == "cut":
+        assert got == before and len(got) > 32
+    else:  # the parser reads ahead: the error can show before the last members' checks
+        assert got == before[: len(got)] and len(before) - 8 <= len(got), (len(got), len(before))

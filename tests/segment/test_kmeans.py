@@ -540,7 +540,9 @@ def test_building_preset_follows_surfaces(data_dir):
     assert acc["building"] >= 0.98 and acc["paper"] < 0.9
 
 
-@pytest.mark.parametrize("preset,features", [("building", "centroid"), ("paper", "centroid"), ("paper", "centroid+normal")])
+@pytest.mark.parametrize(
+    "preset,features", [("building", "centroid"), ("paper", "centroid"), ("paper", "centroid+normal")]
+)
 def test_feature_matrix_is_that_of_the_normalized_mesh(data_dir, preset, features):
     """``feature_matrix`` computes the normalized mesh's centroids, areas and normals
     without making the mesh (its polygons are not clustered): bitwise the arrays of

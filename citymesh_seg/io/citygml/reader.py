@@ -182,8 +182,8 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                 while el.getprevious() is not None:
                     del root[0]
         except etree.XMLSyntaxError as exc:
-            yield from _built(meta, path, pending)  # read before the break, as they came
-            pending = []
+            done, pending = pending, []
+            yield from _built(meta, path, done)  # read before the break, as they came
             if is_entity_error(exc.msg):
                 raise doctype_error(path) from None
             errors.check()
@@ -192,13 +192,20 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
         errors.check()
         if root is None:
             raise InputError(path, "empty document", fix="the file is not XML")
-        yield from _built(meta, path, pending)
+        done, pending = pending, []
+        yield from _built(meta, path, done)
         if first_error is not None and n_read == 0:
             # nothing could be read: the file's error, not an empty result
             n = len(meta["failed_buildings"])
             if n > 1:
                 first_error.args = (f"{first_error.args[0]} (and {n - 1} more building(s) that failed)",)
             raise first_error
+    except InputError:
+        # the file fails here (broken XML after some members): the buildings read
+        # before it still come first, as they did when each was yielded at once
+        done, pending = pending, []
+        yield from _built(meta, path, done)
+        raise
     finally:
         f.close()
 
