@@ -17,6 +17,15 @@ if TYPE_CHECKING:  # scipy is imported by the graph functions: reading a mesh ne
     import scipy.sparse as sp
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (k, 3) arrays: ``np.cross`` for 3-vectors, the same
+    products and differences (bitwise equal results) without its axis handling,
+    which costs more than the arithmetic on the small arrays of one building."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Cross product of the two edges from each face's first vertex.
 
@@ -25,7 +34,8 @@ def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """
     v = vertices
     f = faces
-    return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    a = v[f[:, 0]]
+    return cross(v[f[:, 1]] - a, v[f[:, 2]] - a)
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

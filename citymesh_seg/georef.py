@@ -186,7 +186,18 @@ def vertical(crs: pyproj.CRS):
 
 
 def is_geographic(crs) -> bool:
-    return crs is not None and horizontal(crs).is_geographic
+    """True for a geographic CRS (or a compound one with a geographic horizontal part);
+    known by CRS definition text (``srs``) once asked: ``sub_crs_list`` builds new
+    CRS objects on every call, and readers ask once per building."""
+    if crs is None:
+        return False
+    got = _GEOGRAPHIC.get(crs.srs)
+    if got is None:
+        got = _GEOGRAPHIC[crs.srs] = bool(horizontal(crs).is_geographic)
+    return got
+
+
+_GEOGRAPHIC: dict = {}
 
 
 def epsg_label(crs) -> dict | None:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import mapbox_earcut
 import numpy as np
 
+from .features import cross
+
 
 @dataclass(frozen=True, eq=False)
 class SourcePolygon:
@@ -56,15 +58,6 @@ def open_ring(points: np.ndarray) -> np.ndarray:
     if len(p) > 1 and np.array_equal(p[0], p[-1]):
         p = p[:-1]
     return p
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (k, 3) arrays: ``np.cross`` for 3-vectors, the same
-    products and differences (bitwise equal results) without its axis handling,
-    which costs more than the arithmetic on the small arrays of one building."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def newell(ring: np.ndarray) -> np.ndarray:

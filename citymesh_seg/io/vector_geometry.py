@@ -85,10 +85,7 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     rel = tri - origin[p][:, None, :]
     uv = np.stack([(rel @ u[p][:, :, None])[..., 0], (rel @ w[p][:, :, None])[..., 0]], axis=-1)
     bounds = np.concatenate([[0], np.cumsum(np.bincount(piece, minlength=n_pieces))])
-    tris = shapely.polygons(uv)
-    merged = shapely.buffer(
-        np.array([shapely.union_all(tris[a:b], grid_size=None) for a, b in zip(bounds[:-1], bounds[1:])], object), 0
-    )
+    merged = shapely.buffer(_unions(shapely.polygons(uv), piece, bounds), 0)
     area = np.bincount(piece, mesh.face_areas[faces], minlength=n_pieces)
     ok = np.flatnonzero((area > 0) & ~(np.abs(shapely.area(merged) - area) > rtol * area))
     parts, pi = shapely.get_parts(merged[ok], return_index=True)
@@ -103,13 +100,7 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     # exact match of the union's vertices with the triangles' of the same piece (GEOS keeps input coordinates)
     c_piece = np.repeat(piece, 3)
     f_piece = r_piece[ci]
-    keys = np.concatenate([np.c_[c_piece, uv.reshape(-1, 2)], np.c_[f_piece, xy]])
-    _, inv = np.unique(keys, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    nc = len(c_piece)
-    src = np.full(int(inv.max()) + 1 if len(inv) else 0, -1, np.int64)
-    src[inv[:nc][::-1]] = np.arange(nc)[::-1]
-    hit = src[inv[nc:]]
+    hit = _first_equal(c_piece, uv.reshape(-1, 2), f_piece, xy)
     fp = poly[f_piece]
     pts = np.where(
         (hit >= 0)[:, None], tri.reshape(-1, 3)[np.maximum(hit, 0)], origin[fp] + xy[:, :1] * u[fp] + xy[:, 1:2] * w[fp]
@@ -126,6 +117,46 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
         np.concatenate([r_piece, piece[t_of]]).astype(np.int64),
         np.concatenate([r_part, t_part]).astype(np.int64),
     )
+
+
+def _unions(tris, piece, bounds):
+    """``shapely.union_all`` of each piece's triangles: tris (T,) polygons, piece (T,)
+    sorted, bounds (J + 1,) each piece's first triangle. The pieces go to GEOS by
+    rows of a padded table (``union_all(axis=1)``, missing ones ignored), pieces of
+    up to 2, 4, 8, ... triangles in one table each: one vectorized call per size,
+    the same union of the same triangles as one call per piece."""
+    count = np.diff(bounds)
+    out = np.empty(len(count), object)
+    if not len(count):
+        return out
+    width = 1 << np.ceil(np.log2(np.maximum(count, 1))).astype(np.int64)
+    col = np.arange(len(piece)) - bounds[piece]
+    for w in np.unique(width).tolist():
+        rows = np.flatnonzero(width == w)
+        row_of = np.full(len(count), -1, np.int64)
+        row_of[rows] = np.arange(len(rows))
+        t = np.flatnonzero(row_of[piece] >= 0)
+        table = np.full((len(rows), w), None, object)
+        table[row_of[piece[t]], col[t]] = tris[t]
+        out[rows] = shapely.union_all(table, axis=1)
+    return out
+
+
+def _first_equal(a_group, a_xy, b_group, b_xy) -> np.ndarray:
+    """For each row of (b_group (n,), b_xy (n, 2)), the first row of (a_group (m,),
+    a_xy (m, 2)) with the same group and exactly the same coordinates, else -1."""
+    group = np.concatenate([a_group, b_group])
+    xy = np.concatenate([a_xy, b_xy])
+    m = len(a_group)
+    o = np.lexsort((np.arange(len(group)), xy[:, 1], xy[:, 0], group))  # a's rows first among equals
+    g, x = group[o], xy[o]
+    new = np.ones(len(o), bool)
+    new[1:] = (g[1:] != g[:-1]) | (x[1:, 0] != x[:-1, 0]) | (x[1:, 1] != x[:-1, 1])
+    head = o[np.flatnonzero(new)[np.cumsum(new) - 1]]  # the first row of each run of equal keys
+    hit = np.empty(len(o), np.int64)
+    hit[o] = head
+    hit = hit[m:]
+    return np.where(hit < m, hit, -1)
 
 
 def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piece_feat, n_feat):

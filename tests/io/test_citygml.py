@@ -309,3 +309,40 @@ def test_buildings_before_a_break_come_before_the_error(data_dir, tmp_path, dama
         assert got == before and len(got) > 32
     else:  # the parser reads ahead: the error can show before the last members' checks
         assert got == before[: len(got)] and len(before) - 8 <= len(got), (len(got), len(before))
+
+
+@pytest.mark.parametrize(
+    "name", ["fzk/FZK-Haus-LoD2-KIT-IAI-KHH-B36-V1__v3.gml", "sig3d/v2/Building_and_garage_LOD2-EPSG25832.gml"]
+)
+def test_a_building_as_the_root_element_is_read(data_dir, tmp_path, name):
+    """A file whose root is one bldg:Building (a single feature, as a WFS gives it) is
+    that building, as it reads inside its CityModel: same meshes, points, faces and
+    classes (it used to read as no building at all)."""
+    from lxml import etree
+
+    from citymesh_seg.io.citygml.elements import _gml_id
+
+    path = data_dir / "citygml" / name
+    doc = etree.parse(str(path))
+    root = doc.getroot()
+    first = next(root.iter("{*}Building"))
+    # the building's meshes (its own, its parts') as the whole file gives them
+    ids = {_gml_id(e) for e in first.iter("{*}Building", "{*}BuildingPart")}
+    alone = etree.Element(first.tag, nsmap={**root.nsmap, **first.nsmap})
+    for k, v in first.attrib.items():
+        alone.set(k, v)
+    env = root.find("{*}boundedBy")
+    if env is not None:  # the file's Envelope (its srsName) becomes the building's own
+        alone.append(env)
+    for child in list(first):
+        alone.append(child)
+    (tmp_path / "one.gml").write_bytes(etree.tostring(alone, xml_declaration=True, encoding="UTF-8"))
+    got = list(cms.read(tmp_path / "one.gml"))
+    expected = [m for m in cms.read(path) if m.id in ids]
+    assert expected and [m.id for m in got] == [m.id for m in expected]
+    for a, b in zip(expected, got):
+        assert a.n_faces == b.n_faces > 5
+        np.testing.assert_array_equal(a.faces, b.faces)
+        np.testing.assert_allclose(a.vertices + a.origin, b.vertices + b.origin, atol=1e-9)
+        np.testing.assert_array_equal(a.truth, b.truth)
+        assert a.crs == b.crs and a.crs is not None

@@ -19,6 +19,7 @@ list of dicts when the building has several. ADE properties are not read.
 
 from __future__ import annotations
 
+import functools
 import logging
 import re
 
@@ -77,9 +78,15 @@ _XAL3 = {
 }
 
 
-def _ns_kind(el) -> str:
-    """'gml', 'building', 'construction', 'generics', 'core' or '' for an element's namespace."""
-    ns = _ns(el)
+@functools.lru_cache(maxsize=1024)
+def _tag_kind(tag) -> tuple:
+    """(local name, namespace kind) of an element tag (a file has a few dozen): the kind
+    is 'gml', 'building', 'construction', 'generics', 'core' or ''."""
+    ns = tag[1 : tag.index("}")] if isinstance(tag, str) and tag.startswith("{") else ""
+    return _local(tag), _kind_of(ns)
+
+
+def _kind_of(ns: str) -> str:
     if ns.startswith("http://www.opengis.net/gml"):
         return "gml"
     m = re.match(r"http://www\.opengis\.net/citygml/(?:([a-z]+)/)?\d\.\d$", ns)
@@ -121,10 +128,12 @@ def _object_attributes(st: _File, obj) -> dict:
     out: dict = {}
     names, addresses, generic = [], [], []
     for ch in obj:
-        name = _local(ch.tag)
+        tag = ch.tag
+        if not isinstance(tag, str):
+            continue
+        name, kind = _tag_kind(tag)
         if not name:
             continue
-        kind = _ns_kind(ch)
         if kind == "gml" and name == "name":
             if (ch.text or "").strip():
                 names.append(ch.text.strip())

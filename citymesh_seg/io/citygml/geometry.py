@@ -32,6 +32,7 @@ import re
 
 import numpy as np
 import pyproj
+from lxml import etree
 
 from ... import georef
 from ...errors import CRSError, GeometryError
@@ -55,6 +56,16 @@ def _thematic_of(poly):
             return None, None
         anc = anc.getparent()
     return None, None
+
+
+#: elements inside a building that give srsName / srsDimension to a polygon they hold
+#: (ring-level elements such as posList hold no polygon; ``_mesh_spec``'s ``plain``)
+_RING_LEVEL = ("posList", "pos", "coordinates", "coord", "LinearRing", "Ring", "LineString", "Point", "pointProperty")
+SRS_INSIDE = etree.XPath(
+    "boolean(descendant-or-self::*[(@srsName or @srsDimension) and not("
+    + " or ".join(f"local-name() = '{n}'" for n in _RING_LEVEL)
+    + ")])"
+)
 
 
 def _srs_context(st: _File, el, owner):
@@ -90,7 +101,7 @@ def _numbers(st, text, el):
 
 def _dimension(st: _File, value, el) -> int:
     """srsDimension as 2 or 3; GeometryError naming the element otherwise."""
-    if value is None:
+    if value is None or value == "3" or value == 3:
         return 3
     try:
         d = int(str(value).strip())
@@ -168,11 +179,21 @@ def _ring_points(st: _File, ring, dim: int):
     )
 
 
+#: the boundary elements of a surface, in the order their rings are taken
+_BOUNDARIES = ("exterior", "outerBoundaryIs", "interior", "innerBoundaryIs")
+
+
 def _polygon_rings(st: _File, poly, dim: int):
     """Rings of a surface element: exterior first, then interiors; each (k, dim)."""
     rings = []
-    for bname in ("exterior", "outerBoundaryIs", "interior", "innerBoundaryIs"):
-        for b in poly.iterchildren(f"{{*}}{bname}"):
+    found: dict = {}
+    for b in poly:  # one pass over the children, taken by boundary name
+        if isinstance(b.tag, str):
+            name = _local(b.tag)
+            if name in _BOUNDARIES:
+                found.setdefault(name, []).append(b)
+    for bname in (n for n in _BOUNDARIES if n in found):
+        for b in found[bname]:
             ring = next(b.iterchildren(), None)
             if ring is None:
                 raise GeometryError(st.path, f"empty gml:{bname}", where=_where(poly))
@@ -193,25 +214,34 @@ def _polygon_rings(st: _File, poly, dim: int):
     return rings
 
 
-def _mesh_spec(st: _File, owner, cands, lod, available, order, attributes, parent) -> dict:
+def _mesh_spec(st: _File, bldg, plain, owner, cands, lod, available, order, thematic, attributes, parent) -> dict:
     """The ``BuildingMesh.from_polygons`` arguments of one owner's mesh, from its ranked
-    geometries at one LoD (the reader builds its meshes in groups: ``from_polygons_many``)."""
+    geometries at one LoD (the reader builds its meshes in groups: ``from_polygons_many``).
+    ``bldg``: the Building element read; ``plain``: no element in it that can hold a
+    polygon has srsName or srsDimension (``SRS_INSIDE``), so every polygon has the
+    building's CRS context; ``thematic``: polygon element -> ``_thematic_of`` where the
+    reader knows it already."""
     oid = _gml_id(owner) or f"{os.path.basename(st.path)}/line{owner.sourceline}"
     polys = list(dict.fromkeys(p for c in cands for p in c.polys))
     raw = []  # (poly element, rings, srs name)
     srs_names = {}
-    for poly in polys:
-        name, dim, src = _srs_context(st, poly, owner)
-        d = _dimension(st, dim, poly)
-        rings = _polygon_rings(st, poly, d)
-        rings = [r if r.shape[1] == 3 else np.c_[r[:, :2], np.zeros(len(r))] for r in rings]
-        for r in rings:
-            if not np.isfinite(r).all():
-                raise GeometryError(
-                    st.path, "coordinates contain NaN or infinity", where=_where(poly), fix="fix or remove the polygon"
-                )
-        raw.append((poly, rings, name))
-        srs_names.setdefault(name, src)
+    shared = _srs_context(st, bldg, owner) if plain else None  # the same for every polygon
+    try:
+        for poly in polys:
+            if shared is None:
+                name, dim, src = _srs_context(st, poly, owner)
+            else:
+                name, dim, src = shared
+                src = poly if src is bldg else src  # no srsName above: the polygon is named
+            d = _dimension(st, dim, poly)
+            rings = _polygon_rings(st, poly, d)
+            rings = [r if r.shape[1] == 3 else np.c_[r[:, :2], np.zeros(len(r))] for r in rings]
+            raw.append((poly, rings, name))
+            srs_names.setdefault(name, src)
+    except GeometryError:
+        _check_finite(st, raw)  # a polygon before this one that is not finite is named first
+        raise
+    _check_finite(st, raw)
     srs_name = next(iter(srs_names)) if srs_names else None
     if len(srs_names) > 1:
         names = [n for n in srs_names if n is not None]
@@ -260,7 +290,7 @@ def _mesh_spec(st: _File, owner, cands, lod, available, order, attributes, paren
     kept, geometry_types, skipped = _one_geometry(st, owner, cands, rings_of)
     out = []
     for poly in sorted(kept, key=order.__getitem__):
-        truth, surface = _thematic_of(poly)
+        truth, surface = thematic[poly] if poly in thematic else _thematic_of(poly)
         out.append(SourcePolygon(_gml_id(poly), rings_of[poly], truth, surface))
     attrs = {
         "format": "CityGML",
@@ -278,6 +308,17 @@ def _mesh_spec(st: _File, owner, cands, lod, available, order, attributes, paren
     if srs_name and srs_name.startswith("#"):
         attrs["local_crs"] = srs_name
     return dict(id=oid, polygons=out, crs=metric_crs, source_crs=file_crs, attributes=attrs)
+
+
+def _check_finite(st: _File, raw) -> None:
+    """GeometryError naming the first polygon of ``raw`` with a NaN or infinite coordinate."""
+    if not raw or np.isfinite(np.concatenate([r for _, rings, _ in raw for r in rings])).all():
+        return
+    for poly, rings, _ in raw:
+        if not all(np.isfinite(r).all() for r in rings):
+            raise GeometryError(
+                st.path, "coordinates contain NaN or infinity", where=_where(poly), fix="fix or remove the polygon"
+            )
 
 
 def _open_rings(pts: np.ndarray, sizes: np.ndarray) -> list:

@@ -72,7 +72,7 @@ from .elements import (
     _srs,
     _where,
 )
-from .geometry import _mesh_spec
+from .geometry import SRS_INSIDE, _mesh_spec
 from .members import open_member_range
 
 #: one logger for the format (reader and writer), named as before the split
@@ -88,8 +88,15 @@ _LOD_PROP = re.compile(r"^lod([0-4])(Solid|MultiSolid|MultiSurface|Geometry|Foot
 _XNS = {"g1": GML_IDS[0][1:].split("}")[0], "g2": GML_IDS[1][1:].split("}")[0], "xl": XLINK_HREF[1:].split("}")[0]}
 #: elements with a gml:id (GML 3.1 or 3.2)
 _WITH_ID = etree.XPath("descendant-or-self::*[@g1:id or @g2:id]", namespaces=_XNS)
-#: candidates for a ``lodN...`` geometry property (``_LOD_PROP`` decides)
-_LOD_NAMED = etree.XPath("descendant-or-self::*[starts-with(local-name(), 'lod')]")
+#: the ``lodN...`` geometry properties (the names ``_LOD_PROP`` matches), for ``iter``
+_LOD_TAGS = tuple(
+    f"{{*}}lod{n}{kind}"
+    for n in range(5)
+    for kind in ("Solid", "MultiSolid", "MultiSurface", "Geometry", "FootPrint", "RoofEdge", "CompositeSurface")
+)
+#: elements with an xlink:href (``_surfaces`` looks for links only in properties that hold one)
+_WITH_LINK = etree.XPath("descendant-or-self::*[@xl:href]", namespaces=_XNS)
+_SURFACE_TAGS = tuple(f"{{*}}{n}" for n in sorted(SURFACES))
 #: polygon-like elements (``SURFACES``) and childless xlinks (``len(e) == 0``: no
 #: element, comment or processing-instruction child)
 _SURFACE_OR_LINK = etree.XPath(
@@ -132,7 +139,7 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     try:
         ctx = etree.iterparse(f, events=("start", "end"), **RECOVER_OPTIONS)
         errors = XMLErrors(path, ctx, log)
-        depth = 0
+        depth = member_depth = 0
         root = None
         try:
             for event, el in ctx:
@@ -143,6 +150,9 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                         errors.check()  # "<nope": broken XML, not an unknown root
                         check_doctype(el, path)
                         _check_root(st, el)
+                        # a CityModel's members are read as each ends; a root Building (a
+                        # single feature, as from a WFS) is read whole when it ends
+                        member_depth = 0 if _local(el.tag) in OWNERS else 1
                         meta["version"] = st.version
                     elif st.version is None:
                         m = _VERSION_NS.match(_ns(el))
@@ -150,17 +160,14 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                             st.version = meta["version"] = m.group(1)
                     continue
                 depth -= 1
-                if depth != 1:
+                if depth != member_depth:
                     continue
                 errors.check()  # before the member is used: a broken member is never read
                 name = _local(el.tag)
+                if member_depth == 0 and st.srs_name is None:  # a root Building's Envelope is the file's
+                    _file_envelope(st, meta, next(el.iterchildren("{*}boundedBy"), None))
                 if name == "boundedBy" and st.srs_name is None:
-                    env = next(el.iterchildren(), None)
-                    if env is not None:
-                        st.srs_name = env.get("srsName")
-                        st.srs_dim = env.get("srsDimension")
-                        if st.srs_name and not st.srs_name.startswith("#") and meta.get("crs") is None:
-                            meta["crs"] = _srs(st, st.srs_name, env).crs
+                    _file_envelope(st, meta, el)
                 elif name in ("engineeringCRS", "EngineeringCRS", "metaDataProperty"):
                     _read_local_crs(st, el)
                 else:
@@ -280,6 +287,16 @@ def _check_root(st: _File, root):
                 break
 
 
+def _file_envelope(st: _File, meta, bounded_by) -> None:
+    """The file's srsName / srsDimension (and ``meta["crs"]``) from its gml:boundedBy."""
+    env = next(bounded_by.iterchildren(), None) if bounded_by is not None else None
+    if env is not None:
+        st.srs_name = env.get("srsName")
+        st.srs_dim = env.get("srsDimension")
+        if st.srs_name and not st.srs_name.startswith("#") and meta.get("crs") is None:
+            meta["crs"] = _srs(st, st.srs_name, env).crs
+
+
 def _read_local_crs(st: _File, el):
     """Record local EngineeringCRS definitions: id -> (anchor CRS name, anchor offset)."""
     for crs_el in el.iter("{*}EngineeringCRS"):
@@ -301,6 +318,10 @@ def _top_buildings(member):
     if _local(member.tag) in OWNERS:
         yield member
         return
+    children = [c for c in member if isinstance(c.tag, str)]
+    if len(children) == 1 and _local(children[0].tag) == "Building":  # the usual member: one Building
+        yield children[0]  # (any other Building in it is nested in this one)
+        return
     for el in member.iter("{*}Building"):
         anc = el.getparent()
         nested = False
@@ -321,42 +342,70 @@ class _Geom:
     solid : "Solid" / "CompositeSolid" / "MultiSolid" for solid geometries, else None
     """
 
-    __slots__ = ("prop", "lod", "polys", "semantic", "solid", "desc")
+    __slots__ = ("prop", "lod", "polys", "semantic", "solid", "_desc")
 
     def __init__(self, prop, lod, polys, semantic, solid, desc):
         self.prop, self.lod, self.polys = prop, lod, polys
-        self.semantic, self.solid, self.desc = semantic, solid, desc
+        self.semantic, self.solid, self._desc = semantic, solid, desc
+
+    @property
+    def desc(self) -> str:
+        """'lod2Solid Solid 'S1' (line 42)' for messages; made when a message needs it
+        (``desc`` given as (property, element named)), while the building is read."""
+        if not isinstance(self._desc, str):
+            prop, el = self._desc
+            self._desc = f"{_local(prop.tag)} {_where(el)}"
+        return self._desc
+
+
+class _Ids:
+    """gml:id -> element inside one building, collected when the first xlink is followed
+    (most buildings have none, or only a few)."""
+
+    __slots__ = ("_root", "_map")
+
+    def __init__(self, root):
+        self._root, self._map = root, None
+
+    def get(self, key, default=None):
+        if self._map is None:
+            self._map = {_gml_id(e): e for e in _WITH_ID(self._root)}
+        return self._map.get(key, default)
 
 
 def _read_building(st: _File, bldg):
     """The mesh specs (``_mesh_spec``: the building's own and one per BuildingPart) of
     one Building element."""
-    ids = {}
-    for e in _WITH_ID(bldg):
-        ids[_gml_id(e)] = e
+    ids = _Ids(bldg)
+    thematic: dict = {}  # polygon element -> its thematic surface (name, id), where a geometry holds it
     first_owner: dict = {}  # polygon element -> owner of the first geometry that reaches it
     order: dict = {}  # polygon element -> rank of its first reach (file order)
     geoms: dict = {}  # owner -> [_Geom]
-    for prop in _LOD_NAMED(bldg):
+    linked = _linked(bldg)
+    for prop in bldg.iter(*_LOD_TAGS):
         m = _LOD_PROP.match(_local(prop.tag))
-        if not m:
-            continue
         owner = _owner_of(prop, bldg)
         if owner is None:
             continue
         polys = []
-        for poly in _surfaces(st, prop, ids):
+        them = _thematic_above(prop, owner)
+        for poly, inside in (
+            _surfaces(st, prop, ids) if prop in linked else ((p, True) for p in prop.iter(*_SURFACE_TAGS))
+        ):
             if poly not in order:
                 order[poly] = len(order)
                 first_owner[poly] = owner
+            if inside:  # no thematic surface lies between a property and its own geometry
+                thematic[poly] = them
             if first_owner[poly] is owner:
                 polys.append(poly)
         polys = list(dict.fromkeys(polys))
         if polys:
-            geoms.setdefault(owner, []).append(_geom(prop, int(m.group(1)), m.group(2), polys, owner, ids))
+            g = _geom(prop, int(m.group(1)), m.group(2), polys, them[0] is not None, ids)
+            geoms.setdefault(owner, []).append(g)
     owners = [bldg] + [e for e in bldg.iter("{*}BuildingPart") if e is not bldg]
     bid = _gml_id(bldg)
-    parent = None
+    parent = plain = None
     for owner in owners:
         gs = geoms.get(owner)
         if not gs:
@@ -371,27 +420,53 @@ def _read_building(st: _File, bldg):
             lod = available[-1]
         if owner is not bldg and parent is None:
             parent = (bid, _local(bldg.tag), _object_attributes(st, bldg))
+        if plain is None:
+            plain = not SRS_INSIDE(bldg)
         yield _mesh_spec(
             st,
+            bldg,
+            plain,
             owner,
             _ranked([g for g in gs if g.lod == lod]),
             lod,
             available,
             order,
+            thematic,
             _object_attributes(st, owner),
             (parent[0], parent[1], copy.deepcopy(parent[2])) if owner is not bldg else None,
         )
 
 
-def _geom(prop, lod, kind, polys, owner, ids) -> _Geom:
-    """The _Geom of one ``lodN...`` property (``kind``: Solid, MultiSurface, ...)."""
-    semantic = False
+def _thematic_above(prop, owner) -> tuple:
+    """(local name, gml:id) of the thematic surface (or opening) holding a geometry
+    property below its owner, or (None, None)."""
     anc = prop.getparent()
     while anc is not None and anc is not owner:
-        if _local(anc.tag) in THEMATIC:
-            semantic = True
+        name = _local(anc.tag)
+        if name in THEMATIC:
+            return name, _gml_id(anc)
+        if name in OWNERS:
             break
         anc = anc.getparent()
+    return None, None
+
+
+def _linked(bldg) -> set:
+    """The elements of a building that hold an xlink:href (itself or below): only there
+    does ``_surfaces`` need to look for links; elsewhere a property's polygons are its
+    own surface elements (``iter``, in document order as ``_surfaces`` gives them)."""
+    out: set = set()
+    for e in _WITH_LINK(bldg):
+        while e is not None and e not in out:
+            out.add(e)
+            if e is bldg:
+                break
+            e = e.getparent()
+    return out
+
+
+def _geom(prop, lod, kind, polys, semantic, ids) -> _Geom:
+    """The _Geom of one ``lodN...`` property (``kind``: Solid, MultiSurface, ...)."""
     child = next((c for c in prop if isinstance(c.tag, str)), None)
     geometry = child
     href = prop.get(XLINK_HREF)
@@ -400,8 +475,7 @@ def _geom(prop, lod, kind, polys, owner, ids) -> _Geom:
     solid = None
     if kind in ("Solid", "MultiSolid", "Geometry") and geometry is not None and _local(geometry.tag) in SOLIDS:
         solid = _local(geometry.tag)
-    desc = f"{_local(prop.tag)} {_where(child if child is not None else prop)}"
-    return _Geom(prop, lod, polys, semantic, solid, desc)
+    return _Geom(prop, lod, polys, semantic, solid, (prop, child if child is not None else prop))
 
 
 def _ranked(gs):
@@ -432,15 +506,17 @@ def _owner_of(el, bldg):
 
 
 def _surfaces(st: _File, prop, ids):
-    """Polygon-like elements under a geometry property, following xlinks (no cycles)."""
+    """(polygon-like element, whether it lies inside ``prop``) under a geometry
+    property, following xlinks (no cycles)."""
     stack = [prop]
     seen = set()
     while stack:
         el = stack.pop()
+        inside = el is prop
         for e in _SURFACE_OR_LINK(el):
             name = _local(e.tag)
             if name in SURFACES:
-                yield e
+                yield e, inside
                 continue
             href = e.get(XLINK_HREF)
             if href is not None and len(e) == 0:
@@ -455,6 +531,6 @@ def _surfaces(st: _File, prop, ids):
                 if target not in seen:
                     seen.add(target)
                     if _local(target.tag) in SURFACES:
-                        yield target
+                        yield target, False
                     else:
                         stack.append(target)
