@@ -330,10 +330,9 @@ def _init_worker(job: Job, log_level: int) -> None:
 def _worker_chunk(chunk: Chunk) -> ChunkResult:
     res = run_chunk(chunk, _WORKER_JOB)
     if _WORKER_JOB.layer_level is not None:
-        from .io.vector_columns import prepare_layer
+        from .io.vector_columns import prepare_layers
 
-        for seg in res.results:
-            prepare_layer(seg, _WORKER_JOB.layer_level)
+        prepare_layers(res.results, _WORKER_JOB.layer_level)
     return res
 
 

@@ -162,3 +162,48 @@ class Segmentation:
         out[self.mesh.face_polygon] = c
         sh[self.mesh.face_polygon] = share
         return out.astype(str), sh
+
+
+def cache_parts(results) -> None:
+    """``Segmentation.parts`` of many results computed in one pass and cached on each
+    (the GIS layer's features of a batch of buildings; a call per building is mostly
+    per-call overhead on buildings of a few dozen faces). Each result's table is the
+    one ``parts`` computes alone: the same groups in the same order, sums over the
+    same faces in the same order. Results that have it already, or no faces, are
+    left as they are."""
+    segs = [r for r in results if isinstance(r, Segmentation) and "parts" not in vars(r) and len(r.labels)]
+    if len(segs) < 2:
+        return
+    nf = np.array([len(r.labels) for r in segs], np.int64)
+    f0 = np.concatenate([[0], np.cumsum(nf)])
+    names, ci = np.unique(np.concatenate([np.asarray(r.classes, dtype=str) for r in segs]), return_inverse=True)
+    which = np.repeat(np.arange(len(segs)), nf)
+    labels = np.concatenate([r.labels for r in segs])
+    part, order, starts = group_faces(which, labels, ci.astype(np.int64).reshape(-1))
+    meshes = [r.mesh for r in segs]
+    nv = np.array([len(m.vertices) for m in meshes], np.int64)
+    v0 = np.concatenate([[0], np.cumsum(nv)[:-1]])
+    z = np.concatenate([m.vertices[:, 2] + m.origin[2] for m in meshes])
+    zf = z[np.concatenate([m.faces for m in meshes]) + np.repeat(v0, nf)[:, None]]
+    out = group_figures(
+        part,
+        len(starts),
+        np.concatenate([m.face_areas for m in meshes]),
+        np.concatenate([r.normals for r in segs]),
+        np.concatenate([r.confidence for r in segs]),
+        np.concatenate([m.face_centroids for m in meshes]),
+        zf.min(axis=1),
+        zf.max(axis=1),
+    )
+    p0 = np.searchsorted(starts, f0)  # each result's first part (its faces come first in order)
+    first = order[starts]  # the first face of each part (global)
+    for i, r in enumerate(segs):
+        a, b, fa = int(p0[i]), int(p0[i + 1]), int(f0[i])
+        tab = {k: v[a:b] for k, v in out.items()}
+        face = first[a:b] - fa
+        tab["segment"] = r.labels[face]
+        tab["class"] = r.classes[face]
+        tab.update(part=part[fa : f0[i + 1]] - a, faces=order[fa : f0[i + 1]] - fa, starts=starts[a:b] - fa)
+        for v in tab.values():
+            v.setflags(write=False)
+        r.__dict__["parts"] = tab

@@ -126,6 +126,63 @@ def roof_facets(seg) -> list[Facet]:
     return out
 
 
+def roof_facets_many(segs) -> list[list[Facet]]:
+    """``roof_facets`` of each of ``segs``, computed in one pass over all their roof
+    faces (the same facets, sums over the same faces in the same order)."""
+    from .figures import slope_azimuth
+
+    roofs = [np.flatnonzero(np.asarray(s.classes) == "RoofSurface") for s in segs]
+    todo = [i for i, r in enumerate(roofs) if len(r)]
+    out: list[list[Facet]] = [[] for _ in segs]
+    if not todo:
+        return out
+    meshes = [segs[i].mesh for i in todo]
+    faces = [roofs[i] for i in todo]
+    nr = np.array([len(f) for f in faces], np.int64)
+    nv = np.array([len(m.vertices) for m in meshes], np.int64)
+    v0 = np.concatenate([[0], np.cumsum(nv)[:-1]])
+    # a planar segmentation's segments are the regions already (its parameters may differ)
+    reg = np.concatenate(
+        [
+            (np.asarray(segs[i].labels) if segs[i].method == "planar" else m.planar_regions)[f]
+            for i, m, f in zip(todo, meshes, faces)
+        ]
+    )
+    which = np.repeat(np.arange(len(todo)), nr)
+    order = np.lexsort((reg, which))
+    new = np.ones(len(order), bool)
+    new[1:] = (which[order][1:] != which[order][:-1]) | (reg[order][1:] != reg[order][:-1])
+    inv = np.empty(len(order), np.int64)
+    inv[order] = np.cumsum(new) - 1
+    k = int(inv.max()) + 1
+    first = np.concatenate([[0], np.cumsum(np.bincount(which[order][np.flatnonzero(new)], minlength=len(todo)))])
+    areas = np.concatenate([m.face_areas[f] for m, f in zip(meshes, faces)])
+    normals = np.concatenate([m.outward_normals[f] for m, f in zip(meshes, faces)])
+    n = np.zeros((k, 3))
+    np.add.at(n, inv, normals * areas[:, None])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    slope, az = slope_azimuth(n)
+    verts = np.concatenate([m.vertices for m in meshes])
+    tri = verts[np.concatenate([m.faces[f] + o for m, f, o in zip(meshes, faces, v0)])]  # (r, 3, 3)
+    zmin = np.full(k, np.inf)
+    zmax = np.full(k, -np.inf)
+    np.minimum.at(zmin, inv, tri[:, :, 2].min(axis=1))
+    np.maximum.at(zmax, inv, tri[:, :, 2].max(axis=1))
+    top_face = np.full(k, -1)
+    by_z = np.argsort(tri[:, :, 2].max(axis=1), kind="stable")
+    top_face[inv[by_z]] = by_z  # the last write is the highest face of each facet
+    tops = tri[top_face, np.argmax(tri[top_face, :, 2], axis=1)]
+    area = np.bincount(inv, areas, k)
+    cols = [x.tolist() for x in (area, slope, az, zmin, zmax)]
+    for j, i in enumerate(todo):
+        a, b = int(first[j]), int(first[j + 1])
+        out[i] = [
+            Facet(cols[0][a + t], cols[1][a + t], cols[2][a + t], cols[3][a + t], cols[4][a + t], tops[a + t])
+            for t in np.argsort(-area[a:b]).tolist()
+        ]
+    return out
+
+
 def _directions(facets) -> list[list[Facet]]:
     """Sloped facets grouped by azimuth (within DIRECTION_TOL of the group's first)."""
     groups: list[list[Facet]] = []
@@ -167,9 +224,15 @@ def has_valley(seg, min_slope: float = FLAT_SLOPE) -> bool:
     return bool((ok & up_a & up_b).any())
 
 
-def roof_type(seg) -> RoofType:
-    """The roof type of one building (module docstring): ``RoofType(name, code, confidence)``."""
-    facets = roof_facets(seg)
+def roof_types(segs) -> list[RoofType]:
+    """``roof_type`` of each of ``segs``, their facets found in one pass (``roof_facets_many``)."""
+    return [roof_type(s, f) for s, f in zip(segs, roof_facets_many(segs))]
+
+
+def roof_type(seg, facets=None) -> RoofType:
+    """The roof type of one building (module docstring): ``RoofType(name, code, confidence)``;
+    ``facets``: its ``roof_facets`` when known."""
+    facets = roof_facets(seg) if facets is None else facets
     total = sum(f.area for f in facets)
     if not facets or total <= 0:
         return _result("other", 1.0)

@@ -117,6 +117,7 @@ from .vector_columns import (  # noqa: F401
     _suffix,
     attribute_columns,
     geometry_type,
+    prepare_figures,
 )
 from .vector_geometry import _multipolygons, _piece_geometry  # noqa: F401
 
@@ -246,7 +247,9 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         return gdf.set_crs(layer_crs(gdf.crs), allow_override=True) if gdf.crs is not None else gdf
     parts, geoms, counts, attrs = [], [], [], []
     crs, first = None, True
-    for seg in as_segmentations(results):
+    segs = as_segmentations(results)
+    prepare_figures(segs, level)  # the batch's figures in one pass (a pool's worker made them ahead)
+    for seg in segs:
         mesh = seg.mesh
         # one layer, one CRS: to_crs, else the first building's output CRS for all
         dst = _target_crs(mesh, to_crs) if first else crs

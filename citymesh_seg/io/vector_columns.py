@@ -113,6 +113,28 @@ def prepare_layer(seg, level) -> None:
     seg.derive(("layer", level), _layer_parts(seg, level))
 
 
+def prepare_layers(results, level) -> None:
+    """``prepare_layer`` of each of ``results``, after ``prepare_figures``."""
+    prepare_figures(results, level)
+    for seg in results:
+        prepare_layer(seg, level)
+
+
+def prepare_figures(results, level) -> None:
+    """What the features of ``results`` (Segmentations) need from each building, made
+    for all of them in one pass and kept with each: ``Segmentation.parts`` (segment
+    level, ``result.cache_parts``) and the roof type (``roof_type.roof_types``)."""
+    from ..result import Segmentation, cache_parts
+    from ..roof_type import roof_types
+
+    segs = [s for s in results if isinstance(s, Segmentation) and s.derived(("layer", level)) is None]
+    if level == "segment":
+        cache_parts(segs)
+    todo = [s for s in segs if s.derived(("roof_type",)) is None and s.mesh.n_faces]
+    for s, rt in zip(todo, roof_types(todo)):
+        s.derive(("roof_type",), rt)
+
+
 def _layer_parts(seg, level):
     mesh = seg.mesh
     m = mesh.n_faces
@@ -186,10 +208,12 @@ def _layer_parts(seg, level):
 
 
 def _roof_type(seg):
-    """The building's roof type (``roof_type.roof_type``, from its geometry and classes)."""
+    """The building's roof type (``roof_type.roof_type``, from its geometry and classes;
+    ``prepare_figures`` may have found it already)."""
     from ..roof_type import roof_type
 
-    return roof_type(seg)
+    got = seg.derived(("roof_type",))
+    return got if got is not None else roof_type(seg)
 
 
 def _kind(v):

@@ -27,6 +27,8 @@ maximum radius (and its square), for unitless meshes.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -90,7 +92,7 @@ class PlanarRegions(Segmenter):
 
     def _is_default(self) -> bool:
         """The parameters of ``BuildingMesh.planar_regions`` (the defaults)."""
-        return self.get_params() == PlanarRegions().get_params()
+        return self.get_params() == _default_params()
 
     def _fit_many(self, meshes, progress=None) -> list[np.ndarray]:
         """Labels (m_i,) of each of ``meshes`` (none empty), all grown in one pass: faces
@@ -193,3 +195,9 @@ def cache_planar_regions(meshes) -> None:
     if todo:
         for mesh, labels in zip(todo, PlanarRegions()._fit_many(todo)):
             vars(mesh)["planar_regions"] = _frozen(contiguous_labels(labels))
+
+
+@functools.lru_cache(maxsize=1)
+def _default_params() -> dict:
+    """``PlanarRegions().get_params()``, made once (``_is_default`` runs per building)."""
+    return PlanarRegions().get_params()

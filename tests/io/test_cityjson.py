@@ -529,16 +529,20 @@ def test_jsonl_equals_its_features_merged_into_one_document(data_dir, tmp_path):
 
 
 def test_jsonl_streams_line_by_line(data_dir, tmp_path, caplog):
-    """Buildings come out before a broken later line is even parsed; the broken line is
-    reported (warning naming the file and line, ``meta["failed_features"]``) and skipped."""
+    """Buildings come out as the lines are read, in groups of at most ``GROUP_MESHES``
+    objects (their meshes built together), long before the end of the file; a broken
+    line is reported (warning naming the file and line, ``meta["failed_features"]``) and
+    skipped."""
+    from citymesh_seg.io.cityjson.objects import GROUP_MESHES
+
     lines = (_cj(data_dir) / C4J_SEQ).read_text().splitlines()
     path = _write(
         tmp_path, "broken.city.jsonl", "\n".join(lines[:4] + ['{"type": "CityJSONFeature", oops'] + lines[4:])
     )
     stream = cms.open_stream(path)
-    got = [next(stream) for _ in range(3)]
-    assert len(got) == 3 and stream.meta["n_features"] == 3 and stream.meta["failed_features"] == []
     with caplog.at_level(logging.WARNING, logger="citymesh_seg.io.cityjson"):
+        got = [next(stream) for _ in range(3)]
+        assert len(got) == 3 and 3 <= stream.meta["n_features"] <= GROUP_MESHES < 100
         got += list(stream)
     assert len(got) == 100 and stream.meta["n_features"] == 100  # all 100 features of the file
     ((line, msg),) = stream.meta["failed_features"]
@@ -872,3 +876,42 @@ def test_pretty_printed_cityjson_named_jsonl_and_seq_named_json(tmp_path):
     assert m.id == m2.id == "abc"
     np.testing.assert_allclose(m.real_vertices, m2.real_vertices)
     assert m.face_areas.sum() == pytest.approx(600)
+
+
+@pytest.mark.parametrize(
+    "name, opts",
+    [
+        ("3dbag/5870_ext.jsonl", {}),
+        ("citygml4j/lod2_buildings_v2.json", {}),
+        ("citygml4j/lod2_buildings_as_CityJSON_features.jsonl", {}),
+        (ZURICH, {}),
+        (MULTILOD, {"lod": 1}),
+        ("denhaag/DH_01_subs.city.json", {}),
+    ],
+)
+def test_meshes_built_in_groups_equal_meshes_built_one_by_one(data_dir, monkeypatch, name, opts):
+    """The reader builds the meshes of up to 32 objects (across CityJSONSeq lines too)
+    in one pass (``BuildingMesh.from_polygons_many``): every mesh and the reader's
+    meta equal those of a run that builds each object's mesh on its own."""
+    from citymesh_seg.io.cityjson import objects
+
+    path = data_dir / "cityjson" / name
+    stream = cms.open_stream(path, **opts)
+    grouped = list(stream)
+    monkeypatch.setattr(objects, "GROUP_MESHES", 1)
+    alone_stream = cms.open_stream(path, **opts)
+    alone = list(alone_stream)
+    assert len(grouped) == len(alone) >= 2
+    assert stream.meta == alone_stream.meta
+    for a, b in zip(grouped, alone):
+        assert a.id == b.id and a.n_faces == b.n_faces > 0
+        for f in ("vertices", "faces", "face_polygon", "origin"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+        assert (a.truth is None and b.truth is None) or list(a.truth) == list(b.truth)
+        assert [(p.id, p.truth, p.truth_surface, p.attributes) for p in a.polygons] == [
+            (p.id, p.truth, p.truth_surface, p.attributes) for p in b.polygons
+        ]
+        assert all(
+            np.array_equal(r, s) for p, q in zip(a.polygons, b.polygons) for r, s in zip(p.rings, q.rings, strict=True)
+        )
+        assert dict(a.attributes) == dict(b.attributes) and a.skipped == b.skipped and a.crs == b.crs

@@ -1,8 +1,11 @@
 """CityGML 1.0 / 2.0 / 3.0 reader (streaming): the file, its buildings and their geometry properties.
 
-The file is parsed with ``lxml.etree.iterparse``; every top-level member of the
-CityModel is processed when its end tag arrives and then cleared, so memory
-follows the largest building, not the file. Every Building and BuildingPart
+The file is parsed with ``lxml.etree.iterparse``, which reports only the
+elements the reader acts on (``_EVENT_TAGS``: the root, buildings, the
+CityModel's members and its CRS): every Building that no other building holds
+is read when its end tag arrives, and every member is cleared when it ends, so
+memory follows the largest building, not the file. A root Building (a single
+feature, as a WFS returns it) is read whole, its Envelope taken as the file's. Every Building and BuildingPart
 becomes one ``BuildingMesh`` (a part's ``attributes["parent"]`` names its
 building); BuildingInstallations and openings (Window, Door) join their owner.
 A Building without geometry of its own (only parts) is no mesh; its parts carry
@@ -137,54 +140,61 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
     first_error, n_read = None, 0
     pending, n_polygons = [], 0  # mesh specs read and not yet built: (spec, building id, line, bytes read)
     try:
-        ctx = etree.iterparse(f, events=("start", "end"), **RECOVER_OPTIONS)
+        # events only for the elements the reader acts on (most of a file is geometry
+        # it reads through the tree): the root, buildings, and the members of a CityModel
+        ctx = etree.iterparse(f, events=("start", "end"), tag=_EVENT_TAGS, **RECOVER_OPTIONS)
         errors = XMLErrors(path, ctx, log)
-        depth = member_depth = 0
         root = None
+        owner_root = False  # a root Building (a single feature, as from a WFS): read whole when it ends
         try:
             for event, el in ctx:
+                if root is None:
+                    root = _root_of(el)
+                    errors.check()  # "<nope": broken XML, not an unknown root
+                    check_doctype(root, path)
+                    _check_root(st, root)
+                    owner_root = _local(root.tag) in OWNERS
+                    meta["version"] = st.version
                 if event == "start":
-                    depth += 1
-                    if root is None:
-                        root = el
-                        errors.check()  # "<nope": broken XML, not an unknown root
-                        check_doctype(el, path)
-                        _check_root(st, el)
-                        # a CityModel's members are read as each ends; a root Building (a
-                        # single feature, as from a WFS) is read whole when it ends
-                        member_depth = 0 if _local(el.tag) in OWNERS else 1
-                        meta["version"] = st.version
-                    elif st.version is None:
+                    if st.version is None:
                         m = _VERSION_NS.match(_ns(el))
                         if m:
                             st.version = meta["version"] = m.group(1)
                     continue
-                depth -= 1
-                if depth != member_depth:
+                if owner_root and el is not root:
+                    continue  # a root Building's own content: read with it
+                parent = el.getparent()
+                top = parent is root  # a member of the CityModel
+                name = _local(el.tag)
+                read = el if owner_root else _top_building(el, name, root, top)
+                if read is None and not top:
                     continue
                 errors.check()  # before the member is used: a broken member is never read
-                name = _local(el.tag)
-                if member_depth == 0 and st.srs_name is None:  # a root Building's Envelope is the file's
+                if owner_root and st.srs_name is None:  # a root Building's Envelope is the file's
                     _file_envelope(st, meta, next(el.iterchildren("{*}boundedBy"), None))
-                if name == "boundedBy" and st.srs_name is None:
-                    _file_envelope(st, meta, el)
-                elif name in ("engineeringCRS", "EngineeringCRS", "metaDataProperty"):
-                    _read_local_crs(st, el)
-                else:
-                    for b in _top_buildings(el):
-                        try:
-                            specs = list(_read_building(st, b))
-                        except InputError as exc:  # this building only: the others are read
-                            _building_failed(meta, path, b, exc)
-                            first_error = first_error or exc
-                            continue
+                if read is not None:
+                    try:
+                        specs = list(_read_building(st, read))
+                    except InputError as exc:  # this building only: the others are read
+                        _building_failed(meta, path, read, exc)
+                        first_error = first_error or exc
+                        specs = []
+                    if specs:
                         n_read += len(specs)
                         at = _consumed(f)  # the building's own bytes, for progress as its mesh is yielded
-                        pending += [(s, _gml_id(b), b.sourceline, at) for s in specs]
+                        pending += [(s, _gml_id(read), read.sourceline, at) for s in specs]
                         n_polygons += sum(len(s["polygons"]) for s in specs)
                     if len(pending) >= GROUP_MESHES or n_polygons >= GROUP_POLYGONS:
                         yield from _built(meta, path, pending)
                         pending, n_polygons = [], 0
+                    if not top:
+                        el.clear()  # read: only its member's shell stays until the member ends
+                        continue
+                elif name == "boundedBy":
+                    if st.srs_name is None:
+                        _file_envelope(st, meta, el)
+                elif name in ("engineeringCRS", "EngineeringCRS", "metaDataProperty"):
+                    _read_local_crs(st, el)
                 el.clear()
                 while el.getprevious() is not None:
                     del root[0]
@@ -198,7 +208,11 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
             raise not_well_formed(path, exc.msg, line) from None
         errors.check()
         if root is None:
-            raise InputError(path, "empty document", fix="the file is not XML")
+            if ctx.root is None:
+                raise InputError(path, "empty document", fix="the file is not XML")
+            check_doctype(ctx.root, path)
+            _check_root(st, ctx.root)  # a root the reader has no event for: not a CityModel
+            meta["version"] = st.version
         done, pending = pending, []
         yield from _built(meta, path, done)
         if first_error is not None and n_read == 0:
@@ -314,24 +328,47 @@ def _read_local_crs(st: _File, el):
         st.local_crs[cid] = (anchor.get("codeSpace") or "", off)
 
 
-def _top_buildings(member):
-    if _local(member.tag) in OWNERS:
-        yield member
-        return
-    children = [c for c in member if isinstance(c.tag, str)]
-    if len(children) == 1 and _local(children[0].tag) == "Building":  # the usual member: one Building
-        yield children[0]  # (any other Building in it is nested in this one)
-        return
-    for el in member.iter("{*}Building"):
-        anc = el.getparent()
-        nested = False
-        while anc is not None and anc is not member:
-            if _local(anc.tag) in OWNERS:
-                nested = True
-                break
-            anc = anc.getparent()
-        if not nested:
-            yield el
+#: the elements whose events the reader takes (``iterparse(tag=...)``): the roots it
+#: reads, buildings, the CityModel members it reads or clears, and the file's CRS
+_EVENT_TAGS = tuple(
+    f"{{*}}{n}"
+    for n in (
+        "CityModel",
+        *sorted(OWNERS),
+        "cityObjectMember",
+        "featureMember",
+        "featureMembers",
+        "appearanceMember",
+        "boundedBy",
+        "engineeringCRS",
+        "EngineeringCRS",
+        "metaDataProperty",
+    )
+)
+
+
+def _root_of(el):
+    while True:
+        up = el.getparent()
+        if up is None:
+            return el
+        el = up
+
+
+def _top_building(el, name, root, top):
+    """``el`` when it is a building the reader reads at its end: a Building inside no
+    other Building / BuildingPart, or a BuildingPart that is itself a CityModel
+    member; else None."""
+    if name == "BuildingPart":
+        return el if top else None
+    if name != "Building":
+        return None
+    anc = el.getparent()
+    while anc is not None and anc is not root:
+        if _local(anc.tag) in OWNERS:
+            return None  # nested: read with the building that holds it
+        anc = anc.getparent()
+    return el
 
 
 class _Geom:

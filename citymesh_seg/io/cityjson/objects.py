@@ -125,8 +125,9 @@ def _object_failed(ctx: _Ctx, opts: dict, meta: dict, oid, exc: InputError):
         log.debug("%s: CityObject %r skipped: %s", ctx.path, oid, msg)
 
 
-def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[BuildingMesh]:
-    """The meshes of one CityObjects dictionary (a file or one feature).
+def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[_Spec]:
+    """The meshes to build (``_Spec``, see ``built``) of one CityObjects dictionary (a
+    file or one feature).
 
     Not a generator itself: a "CityObjects" that is no object raises InputError at the
     call (an error of the whole file or feature). A CityObject that cannot be read is
@@ -187,19 +188,87 @@ def _objects(ctx: _Ctx, objs, opts: dict, geo: _Georef, meta: dict) -> Iterator[
 
 
 def _object_meshes(ctx: _Ctx, objs: dict, opts: dict, geo: _Georef, meta: dict, joins: dict, failed: set):
+    """The ``_Spec`` of each building object read (``built`` makes their meshes)."""
     for oid, o in objs.items():
         meta["n_objects"] += 1
         if oid in failed:
             continue
         try:
-            mesh = _object_mesh(ctx, objs, oid, o, opts, geo, meta, joins)
+            spec = _object_mesh(ctx, objs, oid, o, opts, geo, meta, joins)
         except (InputError,) + _MALFORMED as exc:
-            _object_failed(
-                ctx, opts, meta, oid, _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{oid!r}]")
-            )
+            _object_failed(ctx, opts, meta, oid, _object_error(ctx, oid, exc))
             continue
-        if mesh is not None:
-            yield mesh
+        if spec is not None:
+            yield spec
+
+
+def _object_error(ctx: _Ctx, oid, exc) -> InputError:
+    return _as_input_error(ctx.path, exc, "CityObject", f"{ctx.where}CityObjects[{oid!r}]")
+
+
+class _Spec:
+    """A building object read, its mesh not built yet: ``BuildingMesh.from_polygons``
+    arguments, and what ``meta`` records once the mesh is made."""
+
+    __slots__ = ("kwargs", "ctx", "opts", "skipped", "lod")
+
+    def __init__(self, kwargs, ctx, opts, skipped, lod):
+        self.kwargs, self.ctx, self.opts, self.skipped, self.lod = kwargs, ctx, opts, skipped, lod
+
+
+#: meshes are built in groups of up to this many objects or polygons
+#: (``BuildingMesh.from_polygons_many``; the CityGML reader's groups)
+GROUP_MESHES, GROUP_POLYGONS = 32, 20_000
+
+
+def built(items, meta: dict):
+    """The meshes of ``items`` (``_Spec`` from ``_objects``; a BuildingMesh passes
+    through), in order, built in groups; returns what the ``items`` generator returns.
+    A mesh that cannot be built fails its object alone (the group is then built one
+    by one), as when each object was built as it was read."""
+    group, n_polygons = [], 0
+    it = iter(items)
+    while True:
+        try:
+            item = next(it)
+        except StopIteration as stop:
+            yield from _build(group, meta)
+            return stop.value
+        if isinstance(item, BuildingMesh):
+            yield from _build(group, meta)
+            group, n_polygons = [], 0
+            yield item
+            continue
+        group.append(item)
+        n_polygons += len(item.kwargs["polygons"])
+        if len(group) >= GROUP_MESHES or n_polygons >= GROUP_POLYGONS:
+            yield from _build(group, meta)
+            group, n_polygons = [], 0
+
+
+def _build(group: list, meta: dict):
+    if not group:
+        return
+    try:
+        meshes = BuildingMesh.from_polygons_many([g.kwargs for g in group])
+    except (InputError,) + _MALFORMED:
+        meshes = None
+    for i, g in enumerate(group):
+        mesh = meshes[i] if meshes is not None else None
+        if mesh is None:
+            try:
+                mesh = BuildingMesh.from_polygons(**g.kwargs)
+            except (InputError,) + _MALFORMED as exc:
+                _object_failed(g.ctx, g.opts, meta, g.kwargs["id"], _object_error(g.ctx, g.kwargs["id"], exc))
+                continue
+        meta["n_buildings"] += 1
+        if g.skipped:
+            meta["skipped_geometries"] += len(g.skipped)
+            if meta["skipped_geometry_example"] is None:
+                meta["skipped_geometry_example"] = g.skipped[0]
+        if g.lod is not None and g.lod not in meta["lods"]:
+            meta["lods"].append(g.lod)
+        yield mesh
 
 
 def _check_depth(ctx: _Ctx, oid, key: str, value):
@@ -214,8 +283,9 @@ def _check_depth(ctx: _Ctx, oid, key: str, value):
 
 def _object_mesh(
     ctx: _Ctx, objs: dict, oid, o: dict, opts: dict, geo: _Georef, meta: dict, joins: dict
-) -> BuildingMesh | None:
-    """The BuildingMesh of one CityObject, or None (not a building type, nothing at the LoD)."""
+) -> _Spec | None:
+    """The mesh to build (``_Spec``) of one CityObject, or None (not a building type,
+    nothing at the LoD)."""
     types, matcher = opts["types"], opts["lod_matcher"]
     t = o.get("type")
     if t not in types:
@@ -322,12 +392,5 @@ def _object_mesh(
     if inst_ids:
         attrs["installations"] = inst_ids
     attrs.update(ctx.extra_attrs)
-    mesh = BuildingMesh.from_polygons(oid, polys, crs=geo.metric, source_crs=geo.src, attributes=attrs)
-    meta["n_buildings"] += 1
-    if skipped:
-        meta["skipped_geometries"] += len(skipped)
-        if meta["skipped_geometry_example"] is None:
-            meta["skipped_geometry_example"] = skipped[0]
-    if chosen is not None and chosen not in meta["lods"]:
-        meta["lods"].append(chosen)
-    return mesh
+    kwargs = dict(id=oid, polygons=polys, crs=geo.metric, source_crs=geo.src, attributes=attrs)
+    return _Spec(kwargs, ctx, opts, skipped, chosen)

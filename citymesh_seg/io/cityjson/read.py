@@ -5,7 +5,8 @@ vertices are decoded once (``decode``) and then its CityObjects become meshes
 (``objects``). A ``.jsonl`` / ``.city.jsonl`` file is CityJSONSeq: the first line
 is the CityJSON header (transform, metadata, geometry-templates), every other line
 a CityJSONFeature with its own vertices; it is read line by line, so memory follows
-one feature. A file of one JSON object per line named ``.json`` is read as
+one feature (and the polygons of the group of objects whose meshes are built
+together, up to ``objects.GROUP_MESHES``). A file of one JSON object per line named ``.json`` is read as
 CityJSONSeq, a pretty-printed CityJSON named ``.jsonl`` as CityJSON, each with a
 warning.
 
@@ -51,7 +52,7 @@ from .decode import (
     _version,
 )
 from .geometry import _Ctx
-from .objects import BUILDING_TYPES, _objects
+from .objects import BUILDING_TYPES, _objects, built
 
 log = logging.getLogger(__package__)  # one logger for the format: citymesh_seg.io.cityjson
 
@@ -213,7 +214,7 @@ def _read_document(path, meta, opts, text: str | None = None):
     verts = _decode_vertices(doc.get("vertices"), tr, path, max_coordinate=lim)
     meta["n_vertices"] = len(verts)
     ctx = _Ctx(path, version, verts, _templates(doc, path, max_coordinate=lim), "", "the file", {}, opts)
-    yield from _objects(ctx, doc.get("CityObjects"), opts, geo, meta)
+    yield from built(_objects(ctx, doc.get("CityObjects"), opts, geo, meta), meta)
     _finish(path, meta, opts)
 
 
@@ -307,11 +308,23 @@ def _feature(path, text: str, complete: bool, lineno: int, meta: dict, opts: dic
 
 
 def _read_seq(path, meta, opts):
-    """CityJSONSeq: header line, then one CityJSONFeature per line; one feature in memory.
+    """CityJSONSeq: header line, then one CityJSONFeature per line; one feature in memory
+    (and the objects of a group of features, whose meshes are built together: ``built``).
 
     A broken header (line 1) fails the file; a broken feature line is reported
     (``meta["failed_features"]``, a warning) and skipped, the others are read.
     """
+    header = yield from built(_seq_objects(path, meta, opts), meta)
+    if header == "document":  # read as CityJSON, which finished it
+        return
+    if header is None:
+        raise InputError(path, "the file is empty", fix="a CityJSONSeq file starts with a CityJSON header line")
+    _finish(path, meta, opts)
+
+
+def _seq_objects(path, meta, opts):
+    """``_Spec`` of the building objects of a CityJSONSeq file (the meshes of a CityJSON
+    file misnamed .jsonl); returns its header, None if it has none, or "document"."""
     meta["n_features"] = 0
     meta["failed_features"] = []
     header = None
@@ -353,7 +366,7 @@ def _read_seq(path, meta, opts):
                     if isinstance(doc, dict) and doc.get("type") == "CityJSON":
                         log.warning("%s: a CityJSON object over several lines, not CityJSONSeq; read as CityJSON", path)
                         yield from _read_document(path, meta, opts, text=whole)
-                        return
+                        return "document"
                     _parse_json(text, path, where=where, complete=raw.endswith(b"\n"))
                 _check_type(obj, path, where=where)
                 header = obj
@@ -379,6 +392,4 @@ def _read_seq(path, meta, opts):
             meta["n_features"] += 1
             yield from meshes
             del ctx, objs, meshes
-    if header is None:
-        raise InputError(path, "the file is empty", fix="a CityJSONSeq file starts with a CityJSON header line")
-    _finish(path, meta, opts)
+    return header
