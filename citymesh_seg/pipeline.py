@@ -36,7 +36,7 @@ def make_segmenter(method: str | None = None, *, k=None, random_state=None, **pa
         seg.set_params(n_segments=int(k))
     if random_state is not None and "random_state" in names:
         seg.set_params(random_state=random_state)
-    seg._validate_params()
+    seg._validate_once()
     return seg
 
 

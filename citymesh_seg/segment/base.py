@@ -18,7 +18,8 @@ A segmenter is a small class::
 choices); :func:`check_params` checks them all against it, with one message
 style (``ValueError`` naming the parameter and its allowed values), when
 ``_validate_params()`` runs: in ``fit`` and, before any file is read, in
-``pipeline.make_segmenter``. A subclass overrides ``_validate_params`` only for
+``pipeline.make_segmenter`` (once per class and parameter values of plain types:
+``_validate_once``). A subclass overrides ``_validate_params`` only for
 rules between parameters (calling ``super()._validate_params()`` first).
 
 ``fit(mesh, progress=None)`` validates the parameters and the input, calls
@@ -238,6 +239,22 @@ class Seed(Param):
         return "None, an int >= 0 or a numpy Generator"
 
 
+#: (segmenter class, parameters) that ``_validate_params`` accepted (``_validate_once``)
+_ACCEPTED: set = set()
+_PLAIN = (type(None), bool, int, float, str)
+
+
+def _params_key(cls, params: dict):
+    """A hashable key of plain parameter values, or None (an array, a Generator, ...)."""
+
+    def plain(v):
+        return type(v) in _PLAIN or (type(v) is tuple and all(plain(x) for x in v))
+
+    if not all(plain(v) for v in params.values()):
+        return None
+    return cls, tuple(sorted((k, type(v), v) for k, v in params.items()))
+
+
 def check_params(params: dict, declared: dict[str, Param]) -> None:
     """Check every declared parameter: ``ValueError`` naming the first refused one and its allowed values.
 
@@ -345,7 +362,7 @@ class Segmenter:
 
         Raises :class:`Cancelled` when ``progress`` returns False.
         """
-        self._validate_params()
+        self._validate_once()
         self._check_input(mesh)
         labels = np.asarray(self._fit(mesh, progress))
         if labels.shape != (mesh.n_faces,):
@@ -371,6 +388,20 @@ class Segmenter:
         between parameters after ``super()._validate_params()``.
         """
         check_params(self.get_params(), self.parameters)
+
+    def _validate_once(self) -> None:
+        """``_validate_params``, skipped for parameters this class has accepted before
+        (a run makes and fits a segmenter per building with the same parameters; the
+        checks cost as much as segmenting a small building). Only parameters of plain
+        values (numbers, strings, None, tuples of them) are remembered."""
+        key = _params_key(type(self), self.get_params())
+        if key is not None and key in _ACCEPTED:
+            return
+        self._validate_params()
+        if key is not None:
+            if len(_ACCEPTED) >= 4096:
+                _ACCEPTED.clear()
+            _ACCEPTED.add(key)
 
     def _fit(self, mesh: BuildingMesh, progress: Progress | None) -> np.ndarray:
         """Return (m,) integer labels; subclasses implement this."""
