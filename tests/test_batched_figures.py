@@ -75,3 +75,29 @@ def test_roof_facets_of_a_batch_equal_roof_facets_alone(results):
             n_facets += len(fa)
         assert roof_types(together) == [roof_type(s) for s in alone], (name, method, kw)
     assert n_facets > 1000
+
+
+def test_layer_features_of_a_batch_equal_features_alone(results):
+    """The GIS layer's features (columns, centres, azimuths and MultiPolygon rings) of
+    a batch, their geometry made in one pass (``layer_parts_many``), equal those of
+    each building alone: the same pieces, unions of split pieces, rings and points."""
+    from citymesh_seg.io.vector_columns import _layer_parts, layer_parts_many
+
+    def same(x, y):
+        x, y = np.asarray(x), np.asarray(y)
+        if x.dtype.kind == "O":
+            return x.shape == y.shape and x.tolist() == y.tolist()
+        return _equal(x, y)
+
+    n_split = 0
+    for name, method, kw, alone, together in results:
+        for a, b in zip(alone, layer_parts_many(together, "segment")):
+            want = _layer_parts(a, "segment")
+            assert want[0].keys() == b[0].keys()
+            for c in want[0]:
+                assert same(want[0][c], b[0][c]), (name, method, kw, a.building_id, c)
+            assert same(want[1], b[1]) and same(want[2], b[2])
+            for x, y in zip(want[3], b[3]):
+                assert same(x, y), (name, method, kw, a.building_id)
+            n_split += int(len(want[3][1]) > len(a.mesh.polygons))  # more rings than polygons: pieces split
+    assert n_split > 50

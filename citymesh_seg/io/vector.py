@@ -117,6 +117,7 @@ from .vector_columns import (  # noqa: F401
     _suffix,
     attribute_columns,
     geometry_type,
+    layer_parts_many,
     prepare_figures,
 )
 from .vector_geometry import _multipolygons, _piece_geometry  # noqa: F401
@@ -247,8 +248,13 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
         return gdf.set_crs(layer_crs(gdf.crs), allow_override=True) if gdf.crs is not None else gdf
     parts, geoms, counts, attrs = [], [], [], []
     crs, first = None, True
+    from ..result import Segmentation
+
     segs = as_segmentations(results)
-    prepare_figures(segs, level)  # the batch's figures in one pass (a pool's worker made them ahead)
+    # the batch's features in one pass (a pool's worker made them ahead)
+    prepare_figures(segs, level)
+    todo = [s for s in segs if isinstance(s, Segmentation) and s.mesh.n_faces and s.derived(("layer", level)) is None]
+    made = {id(s): got for s, got in zip(todo, layer_parts_many(todo, level))}
     for seg in segs:
         mesh = seg.mesh
         # one layer, one CRS: to_crs, else the first building's output CRS for all
@@ -267,7 +273,7 @@ def to_geodataframe(results, level: str = "segment", to_crs=None, attributes: bo
             )
         if mesh.n_faces == 0:
             continue
-        cols, (pts, ring_sizes, part_rings, feat_parts) = _building(seg, level, dst)
+        cols, (pts, ring_sizes, part_rings, feat_parts) = _building(seg, level, dst, made.get(id(seg)))
         # all rings of the building transformed at once
         pts = pts + mesh.origin
         if dst is not None and mesh.crs is not None and not georef.same_crs(dst, mesh.crs):

@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import georef
 from ..figures import group_faces
-from .vector_geometry import _piece_geometry
+from .vector_geometry import _piece_geometry, piece_geometry_many
 
 LEVELS = ("segment", "polygon", "face", "point")  # "point": point clouds, one PointZ per point
 
@@ -79,7 +79,7 @@ def _suffix(flag: np.ndarray, text: np.ndarray) -> np.ndarray:
     return np.where(flag, text.astype(object), "")
 
 
-def _building(seg, level, dst):
+def _building(seg, level, dst, made=None):
     """Columns (dict of (F,) arrays, z_min/z_max missing) and geometry of one building.
 
     The figures of the features: ``seg.parts`` (segment level) or ``seg.figures_of``
@@ -88,9 +88,9 @@ def _building(seg, level, dst):
 
     Geometry: points (N, 3) of all open rings back to back (local coordinates),
     ring sizes (R,), number of rings of each polygon part (P,) and number of parts
-    of each feature (F,).
+    of each feature (F,). ``made``: its ``layer_parts``, when made already.
     """
-    cols, center, azimuth, geometry = layer_parts(seg, level)
+    cols, center, azimuth, geometry = layer_parts(seg, level) if made is None else made
     cols = dict(cols, azimuth=_azimuth_in(dst, seg.mesh, center, azimuth))
     return cols, geometry
 
@@ -114,10 +114,19 @@ def prepare_layer(seg, level) -> None:
 
 
 def prepare_layers(results, level) -> None:
-    """``prepare_layer`` of each of ``results``, after ``prepare_figures``."""
+    """``prepare_layer`` of each of ``results``, after ``prepare_figures``, the features
+    of the buildings with faces made in one pass (``layer_parts_many``)."""
+    from ..result import Segmentation
+
+    if level == "point":
+        return
     prepare_figures(results, level)
+    batch = [s for s in results if isinstance(s, Segmentation) and s.mesh.n_faces]
+    for seg, got in zip(batch, layer_parts_many(batch, level)):
+        seg.derive(("layer", level), got)
     for seg in results:
-        prepare_layer(seg, level)
+        if not (isinstance(seg, Segmentation) and seg.mesh.n_faces):
+            prepare_layer(seg, level)
 
 
 def prepare_figures(results, level) -> None:
@@ -135,16 +144,44 @@ def prepare_figures(results, level) -> None:
         s.derive(("roof_type",), rt)
 
 
-def _layer_parts(seg, level):
+def layer_parts_many(results, level) -> list:
+    """``_layer_parts`` of each of ``results`` (Segmentations with faces); at the segment
+    level the features' geometry of all of them made in one pass
+    (``vector_geometry.piece_geometry_many``): the same arrays as one by one."""
+    if level != "segment" or len(results) < 2:
+        return [_layer_parts(s, level) for s in results]
+    items = []
+    for s in results:
+        fp, have_polys = _face_polygons(s.mesh)
+        items.append((s.mesh, have_polys, fp, s.labels, s.classes, s.parts["part"], len(s.parts["area"])))
+    return [_layer_parts(s, level, g) for s, g in zip(results, piece_geometry_many(items))]
+
+
+def _face_polygons(mesh):
+    """(polygon of each face (m,), whether the mesh has source polygons): a mesh
+    without them has every face as its own polygon."""
+    m = mesh.n_faces
+    fp = mesh.face_polygon
+    have_polys = len(mesh.polygons) > (int(fp.max()) if m else -1)
+    return (fp if have_polys else np.arange(m)), have_polys
+
+
+def _layer_parts(seg, level, geometry=None):
+    """``layer_parts`` made now; ``geometry``: the features' (segment level), when known."""
     mesh = seg.mesh
     m = mesh.n_faces
+    fp, have_polys = _face_polygons(mesh)
+    if level == "segment" and geometry is not None:
+        fig = seg.parts
+        f_seg = fig["segment"]
+        multi_cls = np.bincount(f_seg)[f_seg] > 1
+        sid = np.char.add(f"{mesh.id}/segment", f_seg.astype(str)).astype(object) + _suffix(
+            multi_cls, np.char.add("/", fig["class"])
+        )
+        return _columns(seg, fig, sid, np.full(len(f_seg), None, dtype=object), geometry)
     names, ci = np.unique(seg.classes, return_inverse=True)
     ci = ci.astype(np.int64)
     lab = seg.labels
-    fp = mesh.face_polygon
-    have_polys = len(mesh.polygons) > (int(fp.max()) if m else -1)
-    if not have_polys:  # a mesh without source polygons: every face is its own polygon
-        fp = np.arange(m)
     pids = _polygon_ids(mesh) if have_polys else np.char.add(f"{mesh.id}/", np.arange(m).astype(str)).astype(object)
     if level == "face":
         fig = seg.figures_of(np.arange(m), m)
@@ -184,6 +221,12 @@ def _layer_parts(seg, level):
         pts, ring_sizes, part_rings, feat_parts = _piece_geometry(
             mesh, have_polys, fp, order, starts, n_in, p_of, whole, fid[pfirst], len(fig["area"])
         )
+    return _columns(seg, fig, sid, poly_id, (pts, ring_sizes, part_rings, feat_parts))
+
+
+def _columns(seg, fig, sid, poly_id, geometry):
+    """``layer_parts`` from the features' figures ``fig``, ids and geometry."""
+    mesh = seg.mesh
     n = len(fig["area"])
     at = mesh.attributes
     lod = at.get("lod")
@@ -204,7 +247,7 @@ def _layer_parts(seg, level):
         "roof_type": np.full(n, rt.name, dtype=object),
         "roof_type_code": np.full(n, rt.code, dtype=np.int64),
     }
-    return cols, fig["center"], fig["azimuth"], (pts, ring_sizes, part_rings, feat_parts)
+    return cols, fig["center"], fig["azimuth"], geometry
 
 
 def _roof_type(seg):

@@ -12,6 +12,7 @@ import numpy as np
 import shapely
 
 from ..features import ranges as _ranges
+from ..figures import group_faces
 
 
 def _cum0(a) -> np.ndarray:
@@ -166,7 +167,75 @@ def _piece_geometry(mesh, have_polys, fp, order, starts, n_in, p_of, whole, piec
     all such pieces at once); the others are the union of their triangles in the
     polygon's plane, or their triangles (``_union_pieces``).
     """
-    t_pts, t_start, t_size, poly_ring0, poly_nr = _ring_table(mesh, have_polys)
+    return _pieces(mesh, _ring_table(mesh, have_polys), fp, order, starts, n_in, p_of, whole, piece_feat, n_feat)
+
+
+class _Meshes:
+    """The meshes of a batch back to back (faces index the joined vertices), as
+    ``_union_pieces`` reads a mesh; each building stays in its own local frame."""
+
+    __slots__ = ("vertices", "faces", "face_areas")
+
+    def __init__(self, meshes):
+        v0 = _cum0([len(m.vertices) for m in meshes])
+        self.vertices = np.concatenate([m.vertices for m in meshes])
+        self.faces = np.concatenate([m.faces + v0[i] for i, m in enumerate(meshes)])
+        self.face_areas = np.concatenate([m.face_areas for m in meshes])
+
+
+def piece_geometry_many(items) -> list:
+    """``_piece_geometry`` of the features of many buildings in one pass, for each the
+    same arrays as alone (the same pieces, rings and points in the same order).
+
+    items : per building (mesh, have_polys, fp (m,) polygon of each face, labels (m,),
+        classes (m,) str, feature (m,) of each face, number of features); every
+        mesh has faces. Returns per building (pts, ring_sizes, part_rings, feat_parts).
+    """
+    meshes = [it[0] for it in items]
+    tables = [_ring_table(m, hp) for m, hp, *_ in items]
+    p0 = _cum0([len(t[3]) for t in tables])
+    q0 = _cum0([it[6] for it in items])
+    t0 = _cum0([len(t[0]) for t in tables])
+    r0 = _cum0([len(t[2]) for t in tables])
+    fp = np.concatenate([it[2] + p0[i] for i, it in enumerate(items)])
+    lab = np.concatenate([it[3] for it in items])
+    _, ci = np.unique(np.concatenate([np.asarray(it[4], dtype=str) for it in items]), return_inverse=True)
+    feat = np.concatenate([it[5] + q0[i] for i, it in enumerate(items)])
+    table = (
+        np.concatenate([t[0] for t in tables]),
+        np.concatenate([t[1] + t0[i] for i, t in enumerate(tables)]),
+        np.concatenate([t[2] for t in tables]),
+        np.concatenate([t[3] + r0[i] for i, t in enumerate(tables)]),
+        np.concatenate([t[4] for t in tables]),
+    )
+    # pieces: the faces of one polygon in one segment with one class (polygons are
+    # numbered building after building, so each building's pieces come in its order)
+    _, order, starts = group_faces(fp, lab, ci.astype(np.int64).reshape(-1))
+    pfirst = order[starts]
+    p_of = fp[pfirst]
+    n_in = np.diff(np.concatenate([starts, [len(fp)]]))
+    whole = n_in == np.bincount(fp, minlength=int(p0[-1]))[p_of]
+    pts, ring_sizes, part_rings, feat_parts = _pieces(
+        _Meshes(meshes), table, fp, order, starts, n_in, p_of, whole, feat[pfirst], int(q0[-1])
+    )
+    # back to buildings: features, then their parts, rings and points, are in building order
+    parts_at = _cum0(feat_parts)[q0]
+    rings_at = _cum0(part_rings)[parts_at]
+    pts_at = _cum0(ring_sizes)[rings_at]
+    return [
+        (
+            pts[pts_at[i] : pts_at[i + 1]],
+            ring_sizes[rings_at[i] : rings_at[i + 1]],
+            part_rings[parts_at[i] : parts_at[i + 1]],
+            feat_parts[q0[i] : q0[i + 1]],
+        )
+        for i in range(len(items))
+    ]
+
+
+def _pieces(mesh, table, fp, order, starts, n_in, p_of, whole, piece_feat, n_feat):
+    """``_piece_geometry`` on the ring table of ``mesh`` (``_ring_table``)."""
+    t_pts, t_start, t_size, poly_ring0, poly_nr = table
     # ring level records (piece, part within the piece, ring id): whole pieces first, vectorized
     wj = np.flatnonzero(whole)
     r_piece = [np.repeat(wj, poly_nr[p_of[wj]])]
