@@ -161,11 +161,18 @@ def orient_many(vertices: list, faces: list, areas: list) -> list:
     """
     if not faces:
         return []
-    nv = np.r_[0, np.cumsum([len(v) for v in vertices])]
+    v, f, nf = _joined(vertices, faces)
+    flip = orient(v, f, np.concatenate(areas), np.repeat(np.arange(len(faces)), nf))
+    return np.split(flip, np.cumsum(nf)[:-1])
+
+
+def _joined(vertices: list, faces: list):
+    """Meshes back to back: vertices (N, 3), faces (M, 3) int64 into them, and the
+    number of faces of each mesh."""
+    nv = np.concatenate([[0], np.cumsum([len(v) for v in vertices])]).astype(np.int64)
     nf = np.array([len(f) for f in faces], np.int64)
     f = np.concatenate([np.asarray(fi, np.int64).reshape(-1, 3) + nv[i] for i, fi in enumerate(faces)])
-    flip = orient(np.concatenate(vertices), f, np.concatenate(areas), np.repeat(np.arange(len(faces)), nf))
-    return np.split(flip, np.cumsum(nf)[:-1])
+    return np.concatenate(vertices), f, nf
 
 
 def orient_meshes(meshes) -> None:
@@ -177,10 +184,23 @@ def orient_meshes(meshes) -> None:
     from .features import face_adjacency_many
     from .mesh import _frozen
 
-    todo = [m for m in meshes if "face_flip" not in vars(m)]
-    flips = orient_many([m.vertices for m in todo], [m.faces for m in todo], [m.face_areas for m in todo])
-    for m, flip in zip(todo, flips):
-        vars(m)["face_flip"] = _frozen(flip, bool)  # the cached_property's slot
+    todo = [m for m in meshes if "face_flip" not in vars(m) and m.n_faces]
+    if todo:
+        # the group's face geometry in one pass too (each mesh's cached_property slots:
+        # the same arrays as computed mesh by mesh): areas, flips, outward normals, centroids
+        v, f, nf = _joined([m.vertices for m in todo], [m.faces for m in todo])
+        at = np.cumsum(nf)[:-1]
+        c = face_cross(v, f)
+        for m, a in zip(todo, np.split(0.5 * np.linalg.norm(c, axis=1), at)):
+            vars(m).setdefault("face_areas", _frozen(a))
+        flip = orient(v, f, np.concatenate([m.face_areas for m in todo]), np.repeat(np.arange(len(todo)), nf))
+        c[flip] *= -1
+        n = np.linalg.norm(c, axis=1, keepdims=True)
+        normals = np.divide(c, n, out=np.zeros_like(c), where=n > 0)
+        for m, fl, nn, cc in zip(todo, np.split(flip, at), np.split(normals, at), np.split(v[f].mean(axis=1), at)):
+            vars(m)["face_flip"] = _frozen(fl, bool)
+            vars(m).setdefault("outward_normals", _frozen(nn))
+            vars(m).setdefault("face_centroids", _frozen(cc))
     todo = [m for m in meshes if "_adjacency" not in vars(m)]
     for m, (pairs, edges) in zip(todo, face_adjacency_many([m.faces for m in todo])):
         vars(m)["_adjacency"] = (_frozen(pairs), _frozen(edges))  # BuildingMesh._adjacency's slot

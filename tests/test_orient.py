@@ -89,3 +89,36 @@ def test_many_meshes_in_one_call_flip_as_one_call_each(data_dir):
     np.testing.assert_array_equal(
         meshes[5].outward_normals, oriented_normals(meshes[5].vertices, meshes[5].faces, own[5])
     )
+
+
+def test_grouped_face_geometry_equals_each_mesh_own(data_dir):
+    """``orient_meshes`` fills each mesh's face areas, outward normals and centroids
+    from one pass over the group: bitwise the arrays each mesh computes alone (NRW
+    and Berlin LoD2, a PLATEAU tile, the CityEngine soups), read-only."""
+    from citymesh_seg import features
+    from citymesh_seg.orient import orient_meshes
+
+    names = (
+        "citygml/nrw/LoD2_32_280_5657_1_NW.gml",
+        "citygml/berlin/berlin_open_data_sample_data.citygml",
+        "citygml/plateau/52397519_bldg_6697_op.gml",
+        "collada/cityengine/virtualCity.dae",
+    )
+    meshes = [m for name in names for m in cms.read(data_dir / name)]
+    for i in range(0, len(meshes), 32):
+        orient_meshes(meshes[i : i + 32])
+    n_flipped = 0
+    for m in meshes:
+        assert {"face_areas", "outward_normals", "face_centroids", "face_flip"} <= set(vars(m)), m.id
+        v, f = m.vertices, m.faces
+        areas = features.face_areas(v, f)
+        flip = orient(v, f, areas)
+        for got, want in (
+            (m.face_areas, areas),
+            (m.face_flip, flip),
+            (m.outward_normals, oriented_normals(v, f, flip)),
+            (m.face_centroids, features.face_centroids(v, f)),
+        ):
+            assert got.dtype == want.dtype and np.array_equal(got, want) and not got.flags.writeable, m.id
+        n_flipped += int(flip.sum())
+    assert len(meshes) > 800 and n_flipped > 100
