@@ -9,8 +9,9 @@ temporary git worktree and times, for the synthetic file of about ``--mb`` MB
 ``throughput.py``'s end to end (read, normalize, segment, classify, write a
 GeoPackage through ``batch.run``) with each tree's package in a fresh process,
 alternating the two trees ``--repeat`` times (best of each), after one untimed
-run of each. It prints both times and their ratio, and the bare ``lxml`` parse
-of the same file.
+run of each. It prints both times, their ratio, and the bare ``lxml`` parse of
+the same file (best of three before each pair of runs, the best of all kept: the
+parse drifts with the machine too) and this tree's ratio to it.
 """
 
 from __future__ import annotations
@@ -57,6 +58,16 @@ if __name__ == "__main__":
 """
 
 
+def parse_time(path: Path, repeat: int = 3) -> float:
+    """Best of ``repeat`` bare ``lxml.etree.parse`` of ``path`` (s), measured in this process."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        etree.parse(str(path))
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def timed(tree: Path, path: Path, method: str, jobs: int, tmp: Path) -> float:
     script = tmp / "child.py"
     script.write_text(CHILD)
@@ -90,20 +101,19 @@ def main():
         try:
             synth = tmp / "synthetic.gml"
             info = make_city(NRW, synth, a.mb)
-            t0 = time.perf_counter()
-            etree.parse(str(synth))
-            t_xml = time.perf_counter() - t0
-            print(f"synthetic ({info['copies']} x NRW), {synth.stat().st_size / 1e6:.1f} MB; lxml parse {t_xml:.3f} s")
-            print(f"{'method':<9} {'jobs':>4} {a.rev[:12]:>12} {'this tree':>10} {'speed-up':>8} {'ratio':>6}")
+            print(f"synthetic ({info['copies']} x NRW), {synth.stat().st_size / 1e6:.1f} MB")
+            head = f"{'method':<9} {'jobs':>4} {a.rev[:12]:>12} {'this tree':>10} {'speed-up':>8}"
+            print(f"{head} {'lxml s':>7} {'ratio':>6}")
             for method in a.methods.split(","):
                 for jobs in (int(j) for j in a.jobs.split(",")):
-                    old, new = [], []
-                    for _ in range(a.repeat):  # alternated: both trees see the same drift
+                    old, new, xml = [], [], []
+                    for _ in range(a.repeat):  # alternated: both trees (and the parse) see the same drift
+                        xml.append(parse_time(synth))
                         old.append(timed(other, synth, method, jobs, tmp))
                         new.append(timed(ROOT, synth, method, jobs, tmp))
                     print(
                         f"{method:<9} {jobs:4d} {min(old):12.2f} {min(new):10.2f} "
-                        f"{min(old) / min(new):8.2f} {min(new) / t_xml:6.1f}",
+                        f"{min(old) / min(new):8.2f} {min(xml):7.3f} {min(new) / min(xml):6.1f}",
                         flush=True,
                     )
         finally:

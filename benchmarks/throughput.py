@@ -6,7 +6,8 @@ For the NRW LoD2 tile, the Berlin sample and a synthetic file of about ``--mb``
 megabytes made of the NRW buildings (``synthetic.py``), prints per method and
 jobs: buildings per second end to end (read, normalize, segment, classify,
 write a GeoPackage, exactly what ``citymesh-seg segment`` does), the time of
-``lxml.etree.parse`` alone on the same file measured in the same run, their
+``lxml.etree.parse`` alone on the same file measured in the same run (before
+each run, the best so far kept: the parse drifts with the machine too), their
 ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
 ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs. First it
 prints what two processes get from the machine at that moment (a pure-Python loop
@@ -122,6 +123,8 @@ def main():
                 t1 = c1 = None
                 for jobs in (1, 2):
                     out = Path(tmp) / f"o{jobs}.gpkg"
+                    # the parse again before each run: it drifts with the machine too (the best is kept)
+                    t_xml = min(t_xml, best(lambda p=path: etree.parse(str(p)), a.repeat)[0])
                     t, n = best(lambda p=path, m=method, j=jobs, o=out: end_to_end(p, m, j, o), a.repeat)
                     c, _ = best(lambda p=path, m=method, j=jobs, o=out: command(p, m, j, o), a.repeat)
                     t1, c1 = (t, c) if jobs == 1 else (t1, c1)
