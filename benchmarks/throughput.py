@@ -11,7 +11,9 @@ each run, the best so far kept: the parse drifts with the machine too), their
 ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
 ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs. First it
 prints what two processes get from the machine at that moment (a pure-Python loop
-alone and two at once): the ceiling of any two-job speed-up measured in that run.
+alone and two at once), and the same for this very work (two chunks of the
+synthetic file read and segmented alone and at once, which also share the VM's
+memory bus and caches): the ceilings of any two-job speed-up measured in that run.
 Times are the best of ``--repeat`` runs, after one untimed run per method in this
 process (the package imports its libraries on first use; the pool's workers do
 pay their imports, as in a real run). The last three columns time the
@@ -77,6 +79,34 @@ def parallel_ceiling() -> float:
     return 2 * min(alone) / min(both)
 
 
+def _chunk_seconds(args) -> float:
+    """Seconds of ``batch.run_chunk`` of chunk ``i`` of ``path`` (in a pool's worker)."""
+    path, method, i = args
+    job = batch.Job(method=method, layer_level="segment")
+    chunk = batch.plan_chunks([str(path)], 2)[i]
+    t = time.perf_counter()
+    batch.run_chunk(chunk, job)
+    return time.perf_counter() - t
+
+
+def workload_ceiling(path, method) -> float:
+    """What two processes get on this very work: 2 x (a chunk of ``path`` read and
+    segmented alone in a worker) / (two such chunks at once, wall time), best of three
+    alternations. Unlike ``parallel_ceiling``'s loop, this work also shares the
+    memory bus and caches of the VM's cores: the ceiling of ``--jobs 2`` on it."""
+    import multiprocessing
+
+    alone, both = [], []
+    with multiprocessing.get_context("forkserver").Pool(2) as pool:
+        pool.map(_chunk_seconds, [(path, method, 0), (path, method, 1)])  # warm workers
+        for k in range(3):
+            alone.append(pool.apply(_chunk_seconds, ((path, method, 2 + k % 2),)))
+            t = time.perf_counter()
+            pool.map(_chunk_seconds, [(path, method, 2), (path, method, 3)], chunksize=1)
+            both.append(time.perf_counter() - t)
+    return 2 * min(alone) / min(both)
+
+
 def end_to_end(path, method, jobs, out) -> int:
     """What the CLI does: chunks through batch.run (the pool's workers make the
     GeoPackage features, ``Job.layer_level``), buildings streamed to the writer."""
@@ -112,6 +142,11 @@ def main():
         for method in a.methods.split(","):  # warm-up: the package imports its libraries lazily
             end_to_end(BERLIN, method, 1, Path(tmp) / "warm-up.gpkg")
         print(f"this machine's two-process ceiling now: {parallel_ceiling():.2f} (2.00 = two free cores)")
+        for method in a.methods.split(","):
+            print(
+                f"... on this work ({method}: chunks of the synthetic file, alone and two at once): "
+                f"{workload_ceiling(synth, method):.2f}"
+            )
         print(
             f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
             f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8} {'CLI s':>7} {'ratio':>6} {'speed-up':>8}"

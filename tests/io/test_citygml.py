@@ -346,3 +346,30 @@ def test_a_building_as_the_root_element_is_read(data_dir, tmp_path, name):
         np.testing.assert_allclose(a.vertices + a.origin, b.vertices + b.origin, atol=1e-9)
         np.testing.assert_array_equal(a.truth, b.truth)
         assert a.crs == b.crs and a.crs is not None
+
+
+@pytest.mark.parametrize("wrap", ["featureMember", "featureMembers"])
+def test_buildings_in_gml_feature_members_read_as_in_city_object_members(data_dir, tmp_path, wrap):
+    """The NRW tile with its buildings in gml:featureMember elements, or all in one
+    gml:featureMembers (GML's own containers instead of core:cityObjectMember): the
+    same meshes in the same order (the reader reads each building when it ends and
+    frees those before it in their container)."""
+    path = data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+    src = path.read_bytes()
+    start = src.index(b"<core:cityObjectMember>")
+    end = src.rindex(b"</core:CityModel>")
+    body = src[start:end].replace(b"</core:cityObjectMember>", b"")
+    if wrap == "featureMember":
+        body = body.replace(b"<core:cityObjectMember>", b"<gml:featureMember>").replace(
+            b"</bldg:Building>", b"</bldg:Building></gml:featureMember>"
+        )
+    else:
+        body = b"<gml:featureMembers>" + body.replace(b"<core:cityObjectMember>", b"") + b"</gml:featureMembers>"
+    (tmp_path / "wrapped.gml").write_bytes(src[:start] + body + src[end:])
+    want = list(cms.read(path))
+    got = list(cms.read(tmp_path / "wrapped.gml"))
+    assert [m.id for m in got] == [m.id for m in want] and len(want) > 100
+    for a, b in zip(want, got):
+        np.testing.assert_array_equal(a.faces, b.faces)
+        np.testing.assert_array_equal(a.vertices + a.origin, b.vertices + b.origin)
+        assert list(a.truth) == list(b.truth)

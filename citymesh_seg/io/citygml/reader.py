@@ -5,9 +5,10 @@ elements the reader acts on (``_EVENT_TAGS``: the root, buildings, the
 CityModel's members and its CRS): every Building that no other building holds
 is read when its end tag arrives, and every member is cleared when it ends, so
 memory follows the largest building, not the file. A root Building (a single
-feature, as a WFS returns it) is read whole, its Envelope taken as the file's. Every Building and BuildingPart
-becomes one ``BuildingMesh`` (a part's ``attributes["parent"]`` names its
-building); BuildingInstallations and openings (Window, Door) join their owner.
+feature, as a WFS returns it) is read whole, its Envelope taken as the file's.
+Every Building and BuildingPart becomes one ``BuildingMesh`` (a part's
+``attributes["parent"]`` names its building); BuildingInstallations and
+openings (Window, Door) join their owner.
 A Building without geometry of its own (only parts) is no mesh; its parts carry
 its type and attributes (``parent_type``, ``parent_attributes``).
 
@@ -187,8 +188,10 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                     if len(pending) >= GROUP_MESHES or n_polygons >= GROUP_POLYGONS:
                         yield from _built(meta, path, pending)
                         pending, n_polygons = [], 0
-                    if not top:
-                        el.clear()  # read: only its member's shell stays until the member ends
+                    if not top:  # read: cleared, and what ended before it in its member (a
+                        el.clear()  # gml:featureMembers of every building) goes too
+                        while el.getprevious() is not None:
+                            del parent[0]
                         continue
                 elif name == "boundedBy":
                     if st.srs_name is None:
