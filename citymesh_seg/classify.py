@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .classes import SurfaceClass
-from .features import ranges
+from .features import joined_meshes, ranges
 from .figures import vote
 from .mesh import BuildingMesh, _frozen
 from .result import Segmentation
@@ -129,11 +129,9 @@ def _classes(meshes, normals, wall_angle, clearance):
     (m_i, 3), computed for all of them at once (the rules of the module docstring)."""
     if not meshes:
         return []
-    nf = np.array([m.n_faces for m in meshes], np.int64)
+    v, f, v0, nf = joined_meshes(meshes)
     nv = np.array([m.n_vertices for m in meshes], np.int64)
-    v0, f0 = np.r_[0, np.cumsum(nv)[:-1]], np.r_[0, np.cumsum(nf)[:-1]]
-    v = np.concatenate([m.vertices for m in meshes])
-    f = np.concatenate([m.faces + o for m, o in zip(meshes, v0)])
+    f0 = np.concatenate([[0], np.cumsum(nf)[:-1]])
     group = np.repeat(np.arange(len(meshes)), nf)
     normals = np.concatenate(normals)
     phi = np.degrees(np.arcsin(np.clip(normals[:, 2], -1, 1)))

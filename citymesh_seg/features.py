@@ -97,6 +97,17 @@ def face_adjacency(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return adjacent_pairs(*edge_face_incidence(faces))
 
 
+def joined_meshes(meshes):
+    """Meshes back to back, for one vectorized pass over a group of buildings: vertices
+    (N, 3) of all (each mesh in its own local frame), faces (M, 3) int64 into them, the
+    first vertex (k,) and the number of faces (k,) of each mesh."""
+    nv = np.array([len(m.vertices) for m in meshes], np.int64)
+    nf = np.array([len(m.faces) for m in meshes], np.int64)
+    v0 = np.concatenate([[0], np.cumsum(nv)[:-1]]).astype(np.int64)
+    f = np.concatenate([np.asarray(m.faces, np.int64).reshape(-1, 3) + v0[i] for i, m in enumerate(meshes)])
+    return np.concatenate([m.vertices for m in meshes]), f, v0, nf
+
+
 def face_adjacency_many(faces: list) -> list:
     """:func:`face_adjacency` of many small meshes in one call: ``faces`` a list of
     (m_i, 3) arrays, each indexing its own vertices; returns ``(pairs, shared_edge)``

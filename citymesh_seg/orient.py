@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .features import edge_face_incidence, face_cross
+from .features import edge_face_incidence, face_cross, joined_meshes
 
 
 def duplicate_groups(faces: np.ndarray) -> np.ndarray:
@@ -102,7 +102,7 @@ def orient(
     vertices (n, 3) float64 local coordinates, faces (m, 3) int64, areas (m,) the
     faces' areas (computed when None). ``group`` (m,) int64, non-decreasing: several
     buildings back to back (no vertex shared between groups), each oriented about its
-    own centroid, as one call per building would (``orient_many``).
+    own centroid, as one call per building would (``orient_meshes``).
     """
     m = len(faces)
     if m == 0:
@@ -149,38 +149,18 @@ def orient(
     return flip
 
 
-def orient_many(vertices: list, faces: list, areas: list) -> list:
-    """``orient`` of many small meshes in one call: lists of vertices (n_i, 3), faces
-    (m_i, 3) and face areas (m_i,) per mesh; returns the flip masks (m_i,) bool.
-
-    The meshes' faces are put back to back (vertex indices shifted), so that the
-    numpy / csgraph calls of ``orient`` run once for all of them instead of once per
-    building (about 2 ms each on a building of a hundred faces, nearly all call
-    overhead). Components never span two meshes, and each mesh's open components are
-    judged about its own centroid, so the flips are those of one call per mesh.
-    """
-    if not faces:
-        return []
-    v, f, nf = _joined(vertices, faces)
-    flip = orient(v, f, np.concatenate(areas), np.repeat(np.arange(len(faces)), nf))
-    return np.split(flip, np.cumsum(nf)[:-1])
-
-
-def _joined(vertices: list, faces: list):
-    """Meshes back to back: vertices (N, 3), faces (M, 3) int64 into them, and the
-    number of faces of each mesh."""
-    nv = np.concatenate([[0], np.cumsum([len(v) for v in vertices])]).astype(np.int64)
-    nf = np.array([len(f) for f in faces], np.int64)
-    f = np.concatenate([np.asarray(fi, np.int64).reshape(-1, 3) + nv[i] for i, fi in enumerate(faces)])
-    return np.concatenate(vertices), f, nf
-
-
 def orient_meshes(meshes) -> None:
-    """Cache ``face_flip`` and the face adjacency on each BuildingMesh of ``meshes``
-    from one ``orient_many`` and one ``features.face_adjacency_many`` call (meshes
-    whose caches are filled already are left as they are); ``batch`` does this for
-    a chunk's buildings before segmenting them one by one (``classify`` and the
-    segmenters read both)."""
+    """Cache ``face_flip``, the face areas, outward normals, centroids and the face
+    adjacency on each BuildingMesh of ``meshes`` from one ``orient`` and one
+    ``features.face_adjacency_many`` call (meshes whose caches are filled already
+    are left as they are); ``batch`` does this for a chunk's buildings before
+    segmenting them one by one (``classify`` and the segmenters read them).
+
+    The meshes go back to back (``features.joined_meshes``), so that the numpy /
+    csgraph calls run once for all of them instead of once per building (about 2 ms
+    each on a building of a hundred faces, nearly all call overhead). Components
+    never span two meshes, and each mesh's open components are judged about its
+    own centroid, so every array is that of the mesh alone."""
     from .features import face_adjacency_many
     from .mesh import _frozen
 
@@ -188,7 +168,7 @@ def orient_meshes(meshes) -> None:
     if todo:
         # the group's face geometry in one pass too (each mesh's cached_property slots:
         # the same arrays as computed mesh by mesh): areas, flips, outward normals, centroids
-        v, f, nf = _joined([m.vertices for m in todo], [m.faces for m in todo])
+        v, f, _, nf = joined_meshes(todo)
         at = np.cumsum(nf)[:-1]
         c = face_cross(v, f)
         for m, a in zip(todo, np.split(0.5 * np.linalg.norm(c, axis=1), at)):

@@ -7,6 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .features import joined_meshes
 from .figures import group_faces, group_figures, vote
 from .mesh import BuildingMesh
 
@@ -176,15 +177,14 @@ def cache_parts(results) -> None:
         return
     nf = np.array([len(r.labels) for r in segs], np.int64)
     f0 = np.concatenate([[0], np.cumsum(nf)])
-    names, ci = np.unique(np.concatenate([np.asarray(r.classes, dtype=str) for r in segs]), return_inverse=True)
+    _, ci = np.unique(np.concatenate([np.asarray(r.classes, dtype=str) for r in segs]), return_inverse=True)
     which = np.repeat(np.arange(len(segs)), nf)
     labels = np.concatenate([r.labels for r in segs])
     part, order, starts = group_faces(which, labels, ci.astype(np.int64).reshape(-1))
     meshes = [r.mesh for r in segs]
-    nv = np.array([len(m.vertices) for m in meshes], np.int64)
-    v0 = np.concatenate([[0], np.cumsum(nv)[:-1]])
-    z = np.concatenate([m.vertices[:, 2] + m.origin[2] for m in meshes])
-    zf = z[np.concatenate([m.faces for m in meshes]) + np.repeat(v0, nf)[:, None]]
+    v, f, v0, _ = joined_meshes(meshes)
+    z = v[:, 2] + np.repeat([m.origin[2] for m in meshes], np.diff(np.append(v0, len(v))))
+    zf = z[f]
     out = group_figures(
         part,
         len(starts),

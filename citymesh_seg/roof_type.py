@@ -129,6 +129,7 @@ def roof_facets(seg) -> list[Facet]:
 def roof_facets_many(segs) -> list[list[Facet]]:
     """``roof_facets`` of each of ``segs``, computed in one pass over all their roof
     faces (the same facets, sums over the same faces in the same order)."""
+    from .features import joined_meshes
     from .figures import slope_azimuth
 
     roofs = [np.flatnonzero(np.asarray(s.classes) == "RoofSurface") for s in segs]
@@ -139,8 +140,8 @@ def roof_facets_many(segs) -> list[list[Facet]]:
     meshes = [segs[i].mesh for i in todo]
     faces = [roofs[i] for i in todo]
     nr = np.array([len(f) for f in faces], np.int64)
-    nv = np.array([len(m.vertices) for m in meshes], np.int64)
-    v0 = np.concatenate([[0], np.cumsum(nv)[:-1]])
+    verts, all_faces, _, nf = joined_meshes(meshes)
+    f0 = np.concatenate([[0], np.cumsum(nf)[:-1]])
     # a planar segmentation's segments are the regions already (its parameters may differ)
     reg = np.concatenate(
         [
@@ -162,8 +163,7 @@ def roof_facets_many(segs) -> list[list[Facet]]:
     np.add.at(n, inv, normals * areas[:, None])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     slope, az = slope_azimuth(n)
-    verts = np.concatenate([m.vertices for m in meshes])
-    tri = verts[np.concatenate([m.faces[f] + o for m, f, o in zip(meshes, faces, v0)])]  # (r, 3, 3)
+    tri = verts[all_faces[np.concatenate([f + o for f, o in zip(faces, f0)])]]  # (r, 3, 3)
     zmin = np.full(k, np.inf)
     zmax = np.full(k, -np.inf)
     np.minimum.at(zmin, inv, tri[:, :, 2].min(axis=1))

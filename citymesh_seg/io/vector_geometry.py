@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from ..features import joined_meshes
 from ..features import ranges as _ranges
 from ..figures import group_faces
 
@@ -177,9 +178,7 @@ class _Meshes:
     __slots__ = ("vertices", "faces", "face_areas")
 
     def __init__(self, meshes):
-        v0 = _cum0([len(m.vertices) for m in meshes])
-        self.vertices = np.concatenate([m.vertices for m in meshes])
-        self.faces = np.concatenate([m.faces + v0[i] for i, m in enumerate(meshes)])
+        self.vertices, self.faces, _, _ = joined_meshes(meshes)
         self.face_areas = np.concatenate([m.face_areas for m in meshes])
 
 
