@@ -99,6 +99,9 @@ class Job:
     #: features of their buildings at it (``vector_columns.prepare_layer``), so that
     #: the parent, which writes, only transforms and appends them; None: not done
     layer_level: str | None = None
+    #: ``vector_stream.part_options`` of the output: with a ``parts_dir``, a pool's
+    #: workers (Dask tasks) write their chunk's features to a part (``batch_parts``)
+    layer_part: dict | None = None
     #: ``citymesh-seg compare``: ``(label, method, params, k from k_by_file)`` runs of
     #: every building read (read once, every variant segmented); each result carries
     #: its label (``derived(("variant",))``). Empty: the one run of method / k / params
@@ -143,6 +146,8 @@ class ChunkResult:
     meta: dict = field(default_factory=dict)
     seconds: float = 0.0
     n_buildings: int = 0  # meshes read (segmented or failed in segmenting)
+    part: object = None  # the chunk's features in a part file, no results (``batch_parts``)
+    tally: object = None  # batch_parts.Tally of the buildings of ``part``
 
 
 def plan_chunks(paths, jobs: int = 1, chunk_bytes: int | None = None) -> list[Chunk]:
@@ -313,12 +318,14 @@ def _sub(progress, at: float, building_id):
 # -- the pool ---------------------------------------------------------------------------
 
 _WORKER_JOB: Job | None = None
+_WORKER_PARTS: str | None = None
 
 
-def _init_worker(job: Job, log_level: int) -> None:
-    """Pool initializer: the run's Job once per worker, one BLAS thread, the log level."""
-    global _WORKER_JOB
-    _WORKER_JOB = job
+def _init_worker(job: Job, log_level: int, parts_dir=None) -> None:
+    """Pool initializer: the run's Job and parts folder once per worker, one BLAS
+    thread, the log level."""
+    global _WORKER_JOB, _WORKER_PARTS
+    _WORKER_JOB, _WORKER_PARTS = job, parts_dir
     logging.basicConfig(level=log_level, format="%(levelname)s %(name)s: %(message)s")
     from threadpoolctl import threadpool_limits
 
@@ -328,12 +335,9 @@ def _init_worker(job: Job, log_level: int) -> None:
 
 
 def _worker_chunk(chunk: Chunk) -> ChunkResult:
-    res = run_chunk(chunk, _WORKER_JOB)
-    if _WORKER_JOB.layer_level is not None:
-        from .io.vector_columns import prepare_layers
+    from .batch_parts import finish_chunk
 
-        prepare_layers(res.results, _WORKER_JOB.layer_level)
-    return res
+    return finish_chunk(run_chunk(chunk, _WORKER_JOB), _WORKER_JOB, _WORKER_PARTS)
 
 
 def default_jobs() -> int:
@@ -366,8 +370,9 @@ def run(
     scheduler : address of a Dask distributed scheduler (``tcp://host:8786``): the
         chunks run as tasks of that cluster instead (see ``batch_dask.run_dask``); ``jobs``
         then only sets the chunk size
-    parts_dir : folder shared by the client and the cluster's workers where each
-        task leaves its part file (required with ``scheduler``)
+    parts_dir : folder where each task leaves its part file: shared by the client
+        and the cluster's workers (required with ``scheduler``); with a pool and
+        ``job.layer_part``, the workers' part GeoPackages (``batch_parts``)
     resume : a ``resume.Parts``: chunks it holds (same input bytes, same Job) are
         loaded instead of run, and every chunk run is saved there as it finishes
 
@@ -430,7 +435,7 @@ def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir, part) -> Iterat
     pool = ctx.Pool(
         min(jobs, len(chunks)),
         initializer=_init_worker,
-        initargs=(job, logging.getLogger("citymesh_seg").getEffectiveLevel()),
+        initargs=(job, logging.getLogger("citymesh_seg").getEffectiveLevel(), parts_dir),
     )
     try:
         report(progress, 0.0, f"{len(chunks)} chunks on {min(jobs, len(chunks))} workers")
@@ -459,11 +464,15 @@ def _one_blas_thread():
 #: then forks warm workers (each used to pay about 0.7 s of imports on its first chunk)
 WORKER_MODULES = (
     "citymesh_seg.batch",
+    "citymesh_seg.batch_parts",
     "citymesh_seg.api",
     "citymesh_seg.pipeline",
     "citymesh_seg.io.citygml",
     "citymesh_seg.segment.planar",
     "citymesh_seg.classify",
+    "citymesh_seg.orient",
+    "citymesh_seg.roof_type",
+    "citymesh_seg.cloud",
     "citymesh_seg.io",
     "citymesh_seg.io.vector_columns",
     "citymesh_seg.io.vector_geometry",
@@ -476,12 +485,16 @@ WORKER_MODULES = (
 
 
 def worker_modules(job: Job) -> list[str]:
-    """:data:`WORKER_MODULES` and the modules of ``job``'s methods that are the
-    package's (the forkserver stops at an import that raises anything but
-    ImportError, so a user's module is left to the worker); nothing is imported here."""
+    """:data:`WORKER_MODULES`, the format modules (a worker's first reader lookup
+    imports them all), the GeoPackage writer for ``job.layer_part`` and the modules
+    of ``job``'s methods that are the package's (the forkserver stops at an import
+    that raises anything but ImportError, so a user's module is left to the worker)."""
+    from .io import _READER_MODULES
     from .segment.registry import SEGMENTERS
 
-    out = list(WORKER_MODULES)
+    out = list(WORKER_MODULES) + [f"citymesh_seg.io.{m}" for m in _READER_MODULES]
+    if job.layer_part is not None:  # the workers write their part GeoPackages
+        out += ["citymesh_seg.io.vector_stream", "citymesh_seg.io.gpkg_append", "sqlite3", "geopandas", "pyogrio"]
     for _, method, _, _ in job.runs(None):
         entry = SEGMENTERS.loaded(method)
         module = entry.partition(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
@@ -565,35 +578,3 @@ def iter_buildings(results: Iterator[ChunkResult]):
         while items:
             yield items.pop()
         yield from res.failures
-
-
-#: columns of ``OUT.errors.csv``
-ERROR_COLUMNS = ("file", "building_id", "stage", "message")
-
-
-def errors_path(out) -> str:
-    return f"{out}.errors.csv"
-
-
-def write_errors(out, failures) -> str | None:
-    """Write the run's failures to ``OUT.errors.csv`` (columns ``ERROR_COLUMNS``,
-    atomic like every output) and return its path; with no failures, remove such a
-    file left by an earlier run (it would describe another run) and return None."""
-    import csv
-
-    from .io.atomic import atomic_output
-
-    path = errors_path(out)
-    if not failures:
-        if os.path.isfile(path):
-            with open(path, newline="", encoding="utf-8") as f:
-                ours = next(csv.reader(f), None) == list(ERROR_COLUMNS)
-            if ours:
-                os.remove(path)
-        return None
-    with atomic_output(path) as tmp:
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(ERROR_COLUMNS)
-            w.writerows((x.file, x.building_id or "", x.stage, x.message) for x in failures)
-    return path

@@ -2,7 +2,11 @@
 
 Each task runs :func:`batch.run_chunk` with one BLAS thread, leaves its
 ChunkResult in a part file of a folder the client and the workers share, and
-returns a small summary; the client reads the parts in input order.
+returns a small summary; the client reads the parts in input order. With a
+layer output (``Job.layer_part``), the task writes its chunk's features to a
+part GeoPackage in that folder too (``batch_parts.finish_chunk``), its
+ChunkResult keeps only their tally, and the client appends the part to the
+output in SQLite (``batch_parts.written``).
 """
 
 from __future__ import annotations
@@ -24,8 +28,10 @@ def run_chunk_to_part(chunk: Chunk, job: Job, parts_dir) -> dict:
     a small summary: ``{"index", "part", "buildings", "failures", "seconds"}``."""
     import pickle
 
+    from .batch_parts import finish_chunk
+
     with _one_blas_thread():
-        res = run_chunk(chunk, job)
+        res = finish_chunk(run_chunk(chunk, job), job, parts_dir)
     path = _part_path(parts_dir, chunk)
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "wb") as f:
@@ -34,7 +40,7 @@ def run_chunk_to_part(chunk: Chunk, job: Job, parts_dir) -> dict:
     return {
         "index": chunk.index,
         "part": path,
-        "buildings": len(res.results),
+        "buildings": res.tally.buildings if res.tally is not None else len(res.results),
         "failures": len(res.failures),
         "seconds": res.seconds,
     }

@@ -13,6 +13,7 @@ failed (the rest is written), 2 for usage errors.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -52,6 +53,13 @@ def _reader_options(args) -> dict:
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
     return opts
+
+
+def _part_options(out, opts) -> dict | None:
+    """``vector_stream.part_options`` of a layer output and its flags."""
+    from .io.vector_stream import part_options
+
+    return part_options(out, **{k: opts[k] for k in ("level", "to_crs", "attributes") if k in opts})
 
 
 def _job(args, **extra):
@@ -172,9 +180,10 @@ def cmd_segment(args) -> int:
     from . import batch
     from . import io as cio
     from .api import expand_paths
-    from .batch import write_errors
+    from .batch_parts import Tally, written
+    from .failures import write_errors
     from .georef import as_crs
-    from .io.atomic import check_output_path
+    from .io.atomic import check_output_path, temp_folder
 
     out = args.output
     if args.format:
@@ -204,10 +213,13 @@ def cmd_segment(args) -> int:
         return 2
     t0 = time.perf_counter()
     bar = ProgressBar()
+    layered = writer.format in ("GeoPackage", "GeoJSON", "FlatGeobuf")
     job = _job(
         args,
-        # the workers make the GIS features, at the level the writer will use (its default too)
-        layer_level=(args.level or "segment") if writer.format in ("GeoPackage", "GeoJSON", "FlatGeobuf") else None,
+        # the workers make the GIS features, at the level the writer will use (its default too),
+        # and write them to part files the output appends (not for --png: it needs the buildings)
+        layer_level=(args.level or "segment") if layered else None,
+        layer_part=_part_options(out, opts) if layered and not args.png else None,
     )
     try:
         job.check()
@@ -224,31 +236,32 @@ def cmd_segment(args) -> int:
     parts = Parts(f"{out}.parts", job) if args.resume else None
     failures: list = []
     keep = [] if args.png else None  # the picture needs every building
-    n_done = faces = points = 0
-    areas: dict = {}
+    tally = Tally()
     try:
-        with cio.open_writer(out, **opts) as sink:
+        with contextlib.ExitStack() as stack:
+            sink = stack.enter_context(cio.open_writer(out, **opts))
+            parts_dir = f"{out}.parts" if args.scheduler or parts is not None else None
+            if parts_dir is None and job.layer_part is not None and args.jobs != 1:
+                parts_dir = stack.enter_context(temp_folder(out))  # the workers' parts, then gone
             chunks = batch.run(
                 args.inputs,
                 job,
                 jobs=args.jobs,
                 progress=bar,
                 scheduler=args.scheduler,
-                parts_dir=f"{out}.parts" if args.scheduler else None,
+                parts_dir=parts_dir,
                 resume=parts,
             )
-            for item in batch.iter_buildings(chunks):
+            stack.callback(chunks.close)  # on an error: the pool stops before its parts folder goes
+            for item in written(chunks, sink, job, keep_parts=parts is not None):
+                if isinstance(item, Tally):  # a chunk a worker wrote: in the output now
+                    tally.update(item)
+                    continue
                 if isinstance(item, batch.Failure):
                     failures.append(item)
                     continue
                 sink.write([item])
-                n_done += 1
-                if hasattr(item, "points"):  # a point cloud's result: areas of its facets
-                    points += item.points.n_points
-                else:
-                    faces += item.mesh.n_faces
-                for c, a in item.class_areas().items():
-                    areas[c] = areas.get(c, 0.0) + a
+                tally.add(item)
                 if keep is not None and getattr(item, "facets", item) is not None:
                     keep.append(getattr(item, "facets", item))
             if hasattr(sink, "add_failures"):  # a GeoPackage: its "errors" layer
@@ -267,9 +280,10 @@ def cmd_segment(args) -> int:
         from .render import render_classes
 
         render_classes(keep, args.png, title=f"{_method_label(job)}: classes")
+    n_done, areas = tally.buildings, tally.areas
     total_area = sum(areas.values()) or 1.0
-    counts = [f"{faces} faces"] if faces or not points else []
-    counts += [f"{points} points"] if points else []
+    counts = [f"{tally.faces} faces"] if tally.faces or not tally.points else []
+    counts += [f"{tally.points} points"] if tally.points else []
     print(
         f"{n_done} buildings segmented ({_method_label(job)}), {', '.join(counts)}, "
         f"{time.perf_counter() - t0:.1f} s -> {out}" + (f" and {args.png}" if keep else "")

@@ -7,6 +7,9 @@ command after an interruption, it loads the chunks whose key still matches
 instead of segmenting them again, then writes the output as usual (the output
 itself is never half-written: see ``io.atomic``), and removes the folder.
 
+A chunk that a pool's worker wrote as a part GeoPackage (``batch_parts``) keeps
+its part in the same folder (``part-<index>.gpkg``), its pickle only the tally.
+
 A chunk's key is the SHA-256 of its input bytes (the file, or its byte range),
 of the Job (method, parameters, reader options) and of the package version: a
 changed file, option or version recomputes the chunk.
@@ -71,7 +74,10 @@ class Parts:
                 res = pickle.load(f)
         except (OSError, EOFError, pickle.UnpicklingError, ValueError):
             return None
-        return res if res.chunk.path == chunk.path and res.chunk.byte_range == chunk.byte_range else None
+        if res.chunk.path != chunk.path or res.chunk.byte_range != chunk.byte_range:
+            return None
+        part = getattr(res, "part", None)  # the chunk's features, written by a worker (batch_parts)
+        return res if part is None or os.path.isfile(part.path) else None
 
     def save(self, res) -> None:
         data, key = self._paths(res.chunk)

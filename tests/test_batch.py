@@ -10,6 +10,7 @@ import pickle
 import numpy as np
 import pyogrio
 import pytest
+import shapely
 
 import citymesh_seg as cms
 from citymesh_seg import batch
@@ -337,13 +338,19 @@ def test_dask_cluster_gives_the_local_result(dask_cluster, data_dir, tmp_path):
     assert not parts.exists()
 
 
-def test_cli_scheduler_writes_the_local_layer(dask_cluster, data_dir, tmp_path):
+def test_cli_scheduler_writes_the_local_layer(dask_cluster, data_dir, tmp_path, monkeypatch):
+    from citymesh_seg.io.vector_stream import _BatchedLayer
+
+    taken, real = [], _BatchedLayer.append_part
+    monkeypatch.setattr(_BatchedLayer, "append_part", lambda self, part: taken.append(real(self, part)) or taken[-1])
     src = str(data_dir / "citygml/potsdam/Potsdam_LoD1.gml")
     a, b = tmp_path / "local.gpkg", tmp_path / "dask.gpkg"
     assert main(["segment", src, "-o", str(a), "--jobs", "1"]) == 0
     assert main(["segment", src, "-o", str(b), "--scheduler", dask_cluster.scheduler_address]) == 0
-    x, y = pyogrio.read_dataframe(a), pyogrio.read_dataframe(b)
+    x, y = pyogrio.read_dataframe(a, fid_as_index=True), pyogrio.read_dataframe(b, fid_as_index=True)
     assert len(x) > 50 and x.drop(columns="geometry").equals(y.drop(columns="geometry"))
+    # the task wrote its chunk's features to a part GeoPackage, which the client appended
+    assert (shapely.to_wkb(x.geometry.values) == shapely.to_wkb(y.geometry.values)).all() and taken == [True]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dask.gpkg", "local.gpkg"]
 
 

@@ -16,7 +16,8 @@ Every writer of the package writes through :func:`atomic_output`::
 * Any exception, Ctrl-C or SIGTERM (the CLI turns it into ``SystemExit``)
   removes the temporary file and its SQLite side files; temporary files of this
   naming left by runs that were killed (their process is gone) are removed by
-  the next write to the same output.
+  the next write to the same output (so are the folders of :func:`temp_folder`,
+  where a pool's workers leave the parts of an output).
 """
 
 from __future__ import annotations
@@ -101,11 +102,27 @@ def remove_stale(path) -> int:
         m = pat.match(os.path.basename(f))
         if m and int(m.group(1)) != os.getpid() and not _pid_alive(int(m.group(1))):
             with contextlib.suppress(FileNotFoundError):
-                os.remove(f)
+                if os.path.isdir(f):  # a folder of a pool's part files (``temp_folder``)
+                    shutil.rmtree(f)
+                else:
+                    os.remove(f)
                 n += 1
     if n:
         log.info("%s: removed %d temporary file(s) of runs that were interrupted", path, n)
     return n
+
+
+@contextlib.contextmanager
+def temp_folder(path):
+    """Yield a new temporary folder beside the output ``path`` (named like its temporary
+    files, so a killed run's folder is removed by the next write, see
+    :func:`remove_stale`); removed with what it holds on exit."""
+    d = temp_path(path) + ".d"
+    os.makedirs(d)
+    try:
+        yield d
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -15,7 +15,7 @@ first building here: the layer's CRS is ``to_crs``, else the first building's
 input CRS; a later building in another CRS is reprojected to it (one warning
 naming both); a building without CRS in a georeferenced layer (or the reverse)
 is an error, as in ``to_geodataframe``. Failures given to ``add_failures`` go to
-a non-spatial ``errors`` layer (``batch.ERROR_COLUMNS``) of the same file.
+a non-spatial ``errors`` layer (``failures.ERROR_COLUMNS``) of the same file.
 
 ``attributes=True`` is not streamed: the type of an attribute column (numbers
 where every building gives numbers, else strings) depends on every building, so
@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import warnings
+from dataclasses import dataclass, field
 
 from .. import georef
 from ..errors import CRSError
@@ -83,6 +85,8 @@ class _BatchedLayer(StreamWriter):
         self._warned_crs = False
         self._n_features = 0
         self._ctx = self._tmp = self._stage = None
+        self._quiet = False  # a worker's part (``write_part``): the parent warns, once
+        self._created = False  # the layer exists in the stage
 
     # -- StreamWriter ---------------------------------------------------------------
     def write(self, items) -> None:
@@ -130,10 +134,41 @@ class _BatchedLayer(StreamWriter):
             except RuntimeError as exc:
                 ctx.__exit__(type(exc), exc, exc.__traceback__)  # removes the temporary file
 
+    def append_part(self, part: LayerPart) -> bool:
+        """Append the features of a worker's part (``write_part`` with this writer's
+        ``part_options``) after those given so far, copied in SQLite
+        (``gpkg_append``). False, appending nothing, when the part's CRS is not the
+        layer's (or one of them has none) or its layer differs: the caller then
+        writes the chunk's buildings with :meth:`write`, which reprojects or fails
+        exactly as for any building."""
+        from .gpkg_append import append_layer
+
+        if not self._streaming:
+            return False
+        if self._ctx is None:
+            self._open(part)
+        if (self._crs is None) != (part.crs is None) or (
+            part.crs is not None and not georef.same_crs(part.crs, self._crs)
+        ):
+            return False
+        self._flush()  # the buildings given before come first
+        if not self._created:
+            if self._keep:
+                return False
+            shutil.copyfile(part.path, self._stage)  # the first features: the part is the layer
+            self._created = True
+        else:
+            try:
+                append_layer(self._stage, part.path, self._name)  # checks the layouts first
+            except ValueError:  # another layout: nothing was appended
+                return False
+        self._n_features += part.features
+        return True
+
     # -- internals ------------------------------------------------------------------
     def _open(self, first) -> None:
-        """Output checks and the temporary file, at the first building."""
-        inputs = input_paths([first])
+        """Output checks and the temporary file, at the first building (or part)."""
+        inputs = list(first.inputs) if isinstance(first, LayerPart) else input_paths([first])
         check_output_path(self.path, inputs)
         keep = self._kept_layers()
         if keep:
@@ -142,9 +177,12 @@ class _BatchedLayer(StreamWriter):
         self._tmp = self._ctx.__enter__()
         self._stage = self._stage_path()
         self._keep = bool(keep)
-        self._first = _source(first)
-        self._crs = self._to_crs if self._to_crs is not None else _target_crs(self._first, None)
-        if self._crs is None:
+        self._first = first if isinstance(first, LayerPart) else _source(first)
+        if self._to_crs is not None:
+            self._crs = self._to_crs
+        else:
+            self._crs = first.crs if isinstance(first, LayerPart) else _target_crs(self._first, None)
+        if self._crs is None and not self._quiet:
             log.warning(
                 "%s: written without a CRS (the input has none); give the input's CRS "
                 "(--crs, Python crs=) to georeference the layer",
@@ -183,7 +221,7 @@ class _BatchedLayer(StreamWriter):
             return
         gdf = to_geodataframe(self._batch, level=self._level, to_crs=self._crs)
         self._batch, self._faces = [], 0
-        first_batch = self._n_features == 0 and not getattr(self, "_created", False)
+        first_batch = self._n_features == 0 and not self._created
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="'crs' was not provided", category=UserWarning)
             pyogrio.write_dataframe(
@@ -228,12 +266,67 @@ class GeoPackageStream(_BatchedLayer):
         import pandas as pd
         import pyogrio
 
-        from ..batch import ERROR_COLUMNS
+        from ..failures import ERROR_COLUMNS
 
         df = pd.DataFrame(
             [(f.file, f.building_id or "", f.stage, f.message) for f in self._failures], columns=list(ERROR_COLUMNS)
         )
         pyogrio.write_dataframe(df, target, layer=ERRORS_LAYER, driver="GPKG", append=False)
+
+
+@dataclass(frozen=True)
+class LayerPart:
+    """The features of one chunk, written by a worker to a part GeoPackage
+    (:func:`write_part`) for the parent to append (``append_part``).
+
+    path : the part file; crs : its layer's CRS (pyproj.CRS or None)
+    features : how many; inputs : the source files of its buildings
+    id, attributes : of its first building (the layer's first, for messages)
+    """
+
+    path: str
+    crs: object
+    features: int
+    inputs: tuple = ()
+    id: str = ""
+    attributes: dict = field(default_factory=dict)
+
+
+def part_options(path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
+    """The options of :func:`write_part` for a streamed layer output ``path`` (GeoPackage,
+    GeoJSON, FlatGeobuf), or None where the output cannot take parts: a layer made on
+    close (``attributes=True``, see the module docstring) or a GeoPackage whose other
+    layers are kept (their file is the output's start, not a part)."""
+    cls = writer_for(path).stream
+    if attributes or not (isinstance(cls, type) and issubclass(cls, _BatchedLayer)):
+        return None
+    name = cls(path, level=level, to_crs=to_crs, layer=layer, gpkg_version=gpkg_version)._name
+    if cls is GeoPackageStream and _other_layers(os.fspath(path), name):
+        return None
+    return {"level": level, "to_crs": to_crs, "layer": name, "gpkg_version": gpkg_version}
+
+
+def write_part(results, path, options: dict) -> LayerPart:
+    """Write the layer features of ``results`` (Segmentations, in order) to the part
+    GeoPackage ``path`` with ``options`` (:func:`part_options`), exactly as the
+    output's writer makes them."""
+    sink = GeoPackageStream(path, **options)
+    sink._quiet = True
+    try:
+        sink.write(results)
+    except BaseException:
+        sink.abort()  # no temporary file is left in the parts folder
+        raise
+    sink.close()
+    first = sink._first
+    return LayerPart(
+        path=os.fspath(path),
+        crs=sink._crs,
+        features=sink._n_features,
+        inputs=tuple(dict.fromkeys(input_paths(results))),
+        id=getattr(first, "id", "") or "",
+        attributes={"source_path": (getattr(first, "attributes", None) or {}).get("source_path")},
+    )
 
 
 def _source(seg):
@@ -264,7 +357,7 @@ class StagedLayerStream(_BatchedLayer):
     (pyogrio ``open_arrow`` -> ``write_arrow``: batches of features, never the whole
     layer in memory), with the one-shot writer's layer name and layer options
     (RFC 7946 GeoJSON in WGS 84, JSON strings kept strings). Failures go to
-    ``OUT.errors.csv`` (``batch.write_errors``): these formats hold one layer."""
+    ``OUT.errors.csv`` (``failures.write_errors``): these formats hold one layer."""
 
     def __init__(self, path, level="segment", to_crs=None, layer=None, attributes=False, gpkg_version=None):
         super().__init__(path, level=level, to_crs=to_crs, layer=layer, attributes=attributes)
