@@ -7,7 +7,8 @@ different sessions cannot be compared. This script checks ``REV`` out into a
 temporary git worktree and times, for the synthetic file of about ``--mb`` MB
 (``synthetic.py``: the NRW tile's buildings repeated), the same run as
 ``throughput.py``'s end to end (read, normalize, segment, classify, write a
-GeoPackage through ``batch.run``) with each tree's package in a fresh process,
+GeoPackage through ``batch.run``, as the command does: with two jobs the workers
+write part GeoPackages that the output appends, where the tree has them) with each tree's package in a fresh process,
 alternating the two trees ``--repeat`` times (best of each), after one untimed
 run of each. It prints both times, their ratio, and the bare ``lxml`` parse of
 the same file (best of three before each pair of runs, the best of all kept: the
@@ -42,11 +43,26 @@ sys.path.insert(0, sys.argv[1])
 import citymesh_seg as cms
 from citymesh_seg import batch
 
+try:  # as the command does: a pool's workers write part GeoPackages the output appends
+    from citymesh_seg.batch_parts import Tally, written
+    from citymesh_seg.io.atomic import temp_folder
+    from citymesh_seg.io.vector_stream import part_options
+except ImportError:  # a tree from before the parts
+    written = None
+
 def run(path, method, jobs, out):
-    job = batch.Job(method=method, layer_level="segment")
-    with cms.open_writer(out) as sink:
-        for item in batch.iter_buildings(batch.run([path], job, jobs=jobs)):
-            if not isinstance(item, batch.Failure):
+    if written is None:
+        job = batch.Job(method=method, layer_level="segment")
+        with cms.open_writer(out) as sink:
+            for item in batch.iter_buildings(batch.run([path], job, jobs=jobs)):
+                if not isinstance(item, batch.Failure):
+                    sink.write([item])
+        return
+    job = batch.Job(method=method, layer_level="segment", layer_part=part_options(out))
+    with cms.open_writer(out) as sink, temp_folder(out) as parts:
+        chunks = batch.run([path], job, jobs=jobs, parts_dir=parts if jobs > 1 else None)
+        for item in written(chunks, sink, job):
+            if not isinstance(item, (batch.Failure, Tally)):
                 sink.write([item])
 
 if __name__ == "__main__":

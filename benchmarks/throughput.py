@@ -18,7 +18,8 @@ Times are the best of ``--repeat`` runs, after one untimed run per method in thi
 process (the package imports its libraries on first use; the pool's workers do
 pay their imports, as in a real run). The last three columns time the
 ``citymesh-seg segment`` command itself in a new process (interpreter start and
-imports included, in the parent and in the workers): what a user waits for.
+imports included, in the parent and in the workers, with compiled modules kept as
+an installed package has them): what a user waits for.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ from synthetic import make_city  # noqa: E402
 
 import citymesh_seg as cms  # noqa: E402
 from citymesh_seg import batch  # noqa: E402
+from citymesh_seg.batch_parts import Tally, finish_chunk, written  # noqa: E402
+from citymesh_seg.io.atomic import temp_folder  # noqa: E402
+from citymesh_seg.io.vector_stream import part_options  # noqa: E402
 
 DATA = Path(os.environ.get("CITYMESH_SHARED", Path(__file__).resolve().parents[2] / "shared")) / "data"
 NRW = DATA / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
@@ -80,13 +84,15 @@ def parallel_ceiling() -> float:
 
 
 def _chunk_seconds(args) -> float:
-    """Seconds of ``batch.run_chunk`` of chunk ``i`` of ``path`` (in a pool's worker)."""
+    """Seconds of what a pool's worker does with chunk ``i`` of ``path``: ``run_chunk``,
+    then its features written to a part GeoPackage (``batch_parts.finish_chunk``)."""
     path, method, i = args
-    job = batch.Job(method=method, layer_level="segment")
-    chunk = batch.plan_chunks([str(path)], 2)[i]
-    t = time.perf_counter()
-    batch.run_chunk(chunk, job)
-    return time.perf_counter() - t
+    with tempfile.TemporaryDirectory() as parts:
+        job = batch.Job(method=method, layer_level="segment", layer_part=part_options(Path(parts) / "out.gpkg"))
+        chunk = batch.plan_chunks([str(path)], 2)[i]
+        t = time.perf_counter()
+        finish_chunk(batch.run_chunk(chunk, job), job, parts)
+        return time.perf_counter() - t
 
 
 def workload_ceiling(path, method) -> float:
@@ -94,10 +100,9 @@ def workload_ceiling(path, method) -> float:
     segmented alone in a worker) / (two such chunks at once, wall time), best of three
     alternations. Unlike ``parallel_ceiling``'s loop, this work also shares the
     memory bus and caches of the VM's cores: the ceiling of ``--jobs 2`` on it."""
-    import multiprocessing
 
     alone, both = [], []
-    with multiprocessing.get_context("forkserver").Pool(2) as pool:
+    with batch._mp_context().Pool(2) as pool:  # the run's forkserver (``_start_forkserver``)
         pool.map(_chunk_seconds, [(path, method, 0), (path, method, 1)])  # warm workers
         for k in range(3):
             alone.append(pool.apply(_chunk_seconds, ((path, method, 2 + k % 2),)))
@@ -108,25 +113,49 @@ def workload_ceiling(path, method) -> float:
 
 
 def end_to_end(path, method, jobs, out) -> int:
-    """What the CLI does: chunks through batch.run (the pool's workers make the
-    GeoPackage features, ``Job.layer_level``), buildings streamed to the writer."""
-    n = 0
-    job = batch.Job(method=method, layer_level="segment")
-    with cms.open_writer(out) as sink:
-        for item in batch.iter_buildings(batch.run([str(path)], job, jobs=jobs)):
-            if not isinstance(item, batch.Failure):
+    """What the CLI does: chunks through batch.run (a pool's workers write the
+    features of their chunks to part GeoPackages, ``Job.layer_part``, which the
+    output appends; in one process the buildings are streamed to the writer)."""
+    tally = Tally()
+    job = batch.Job(method=method, layer_level="segment", layer_part=part_options(out))
+    with cms.open_writer(out) as sink, temp_folder(out) as parts:
+        chunks = batch.run([str(path)], job, jobs=jobs, parts_dir=parts if jobs > 1 else None)
+        for item in written(chunks, sink, job):
+            if isinstance(item, Tally):
+                tally.update(item)
+            elif not isinstance(item, batch.Failure):
                 sink.write([item])
-                n += 1
-    return n
+                tally.add(item)
+    return tally.buildings
 
 
 def command(path, method, jobs, out) -> None:
     """The ``citymesh-seg segment`` command itself, in a new process: wall time includes
-    the interpreter's start and the imports, in the parent and in the pool's workers."""
+    the interpreter's start and the imports, in the parent and in the pool's workers.
+    Compiled modules are kept (in a folder beside ``out``, ``PYTHONPYCACHEPREFIX``) even
+    where ``PYTHONDONTWRITEBYTECODE`` is set, as an installed package has them: else
+    every run, and the forkserver of every two-job run, compiles the package again."""
     cli = Path(sys.executable).with_name("citymesh-seg")
     run = [str(cli)] if cli.exists() else [sys.executable, "-m", "citymesh_seg.cli"]
     args = ["segment", str(path), "-o", str(out), "--method", method, "--jobs", str(jobs)]
-    subprocess.run(run + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = str(Path(out).parent / "pycache")
+    subprocess.run(run + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+
+
+def _start_forkserver(methods, out) -> None:
+    """Start this process's forkserver with the modules the workers of ``methods``
+    import (``batch.worker_modules``): a forkserver started by a plain pool (the
+    ceilings) would keep no preload, and each worker would import on its first chunk."""
+    from multiprocessing import forkserver
+
+    mods = []
+    for m in methods:
+        job = batch.Job(method=m, layer_level="segment", layer_part=part_options(out))
+        mods += [x for x in batch.worker_modules(job) if x not in mods]
+    ctx = batch._mp_context()
+    ctx.set_forkserver_preload(mods)
+    forkserver.ensure_running()
 
 
 def main():
@@ -136,6 +165,9 @@ def main():
     ap.add_argument("--repeat", type=int, default=1)
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
+        # the forkserver that every pool of this process uses, started once as the command
+        # starts it (``batch.start_workers``), with what the workers of every method import
+        _start_forkserver(a.methods.split(","), Path(tmp) / "o.gpkg")
         synth = Path(tmp) / "synthetic_nrw.gml"
         info = make_city(NRW, synth, a.mb)
         files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"), (synth, f"synthetic ({info['copies']} x NRW)")]
