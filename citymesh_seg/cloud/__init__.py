@@ -10,7 +10,23 @@ region growing on the k-NN graph), ``labels`` (roof / wall / ground per point),
 ``result`` (PointSegmentation), ``sample`` (labelled clouds from labelled meshes).
 """
 
-from .pipeline import POINT_METHODS, segment_points
-from .result import CLASS_CODES, PointSegmentation
+import importlib
+
+#: the package's names and the module that defines each: imported on first use, so
+#: that ``cloud.result`` (which the GIS writers check every item against) comes
+#: without the point pipeline's scipy.spatial / Open3D imports
+_LAZY = {
+    "segment_points": "pipeline",
+    "POINT_METHODS": "pipeline",
+    "PointSegmentation": "result",
+    "CLASS_CODES": "result",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["segment_points", "POINT_METHODS", "PointSegmentation", "CLASS_CODES"]
