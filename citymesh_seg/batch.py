@@ -31,9 +31,12 @@ import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from .errors import CityMeshError
-from .segment import Cancelled, Progress, report
+
+if TYPE_CHECKING:
+    from .segment import Progress
 
 log = logging.getLogger(__name__)
 
@@ -211,6 +214,7 @@ def iter_chunk(chunk: Chunk, job: Job, progress: Progress | None = None, first: 
     from .api import PART_FAILURE_KEYS, skip_notice
     from .io import open_stream
     from .pipeline import segment_item
+    from .segment.base import Cancelled, report
 
     t0 = time.perf_counter()
     out, held = ChunkResult(chunk), 0
@@ -405,6 +409,8 @@ def run(
 def _dispatch(chunks, job, jobs, progress, scheduler, parts_dir, part) -> Iterator[ChunkResult]:
     """Run ``chunks`` in this process (a chunk's results in parts of ``part`` faces /
     points, see ``iter_chunk``), a pool or on Dask; results in order."""
+    from .segment.base import report
+
     total = float(sum(c.nbytes for c in chunks)) or 1.0
     done = 0
     if scheduler is not None:
@@ -473,9 +479,13 @@ WORKER_MODULES = (
     "citymesh_seg.orient",
     "citymesh_seg.roof_type",
     "citymesh_seg.cloud",
-    "citymesh_seg.io",
+    "citymesh_seg.io.preload",  # the format modules, the GIS part writer (vector_stream) too
     "citymesh_seg.io.vector_columns",
     "citymesh_seg.io.vector_geometry",
+    "citymesh_seg.io.gpkg_append",
+    "sqlite3",
+    "geopandas",
+    "pyogrio",
     "scipy.sparse.csgraph",
     "scipy.spatial",
     "shapely",
@@ -485,16 +495,14 @@ WORKER_MODULES = (
 
 
 def worker_modules(job: Job) -> list[str]:
-    """:data:`WORKER_MODULES`, the format modules (a worker's first reader lookup
-    imports them all), the GeoPackage writer for ``job.layer_part`` and the modules
-    of ``job``'s methods that are the package's (the forkserver stops at an import
-    that raises anything but ImportError, so a user's module is left to the worker)."""
-    from .io import _READER_MODULES
+    """:data:`WORKER_MODULES`, every format module and the GIS part writer
+    (``io.preload``: whatever the output, so that the list needs no Job field but
+    the methods) and the modules of ``job``'s methods that are the package's (the
+    forkserver stops at an import that raises anything but ImportError, so a user's
+    module is left to the worker); nothing is imported here but the method registry."""
     from .segment.registry import SEGMENTERS
 
-    out = list(WORKER_MODULES) + [f"citymesh_seg.io.{m}" for m in _READER_MODULES]
-    if job.layer_part is not None:  # the workers write their part GeoPackages
-        out += ["citymesh_seg.io.vector_stream", "citymesh_seg.io.gpkg_append", "sqlite3", "geopandas", "pyogrio"]
+    out = list(WORKER_MODULES)
     for _, method, _, _ in job.runs(None):
         entry = SEGMENTERS.loaded(method)
         module = entry.partition(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
@@ -504,20 +512,20 @@ def worker_modules(job: Job) -> list[str]:
 
 def start_workers(paths, job: Job, jobs: int | None) -> bool:
     """Start the forkserver now if a run over ``paths`` with ``jobs`` will likely use a
-    pool (several files, or more bytes than two of the smallest chunks), so that it
-    imports :func:`worker_modules` while this process goes on (the CLI calls it
-    before opening its writer: on two cores the workers' imports then overlap the
-    parent's). The pool forks its workers from it. Returns whether it was started;
-    does nothing if the forkserver already runs (its preloaded modules stay as they
-    were). Cheap: it lists the files and their sizes, reading nothing."""
+    pool (a folder, several inputs, or a file of more bytes than two of the smallest
+    chunks), so that it imports :func:`worker_modules` while this process goes on:
+    the CLI calls it first, before its own imports (numpy, pyproj, the writers), and
+    on two cores the workers' imports then overlap the parent's. The pool forks its
+    workers from it. Returns whether it was started; does nothing if the forkserver
+    already runs (its preloaded modules stay as they were). Cheap: it looks at the
+    sizes of the inputs named, reading nothing and importing nothing heavy."""
     from multiprocessing import forkserver
 
-    from .inputs import expand_paths_found
-
     jobs = default_jobs() if jobs is None else int(jobs)
-    found = expand_paths_found(paths)
-    size = sum(os.path.getsize(p) for p, _ in found if os.path.isfile(p))
-    if jobs < 2 or (len(found) < 2 and size <= 2 * MIN_CHUNK_BYTES):
+    paths = [os.fspath(p) for p in paths]
+    if jobs < 2 or not paths:
+        return False
+    if len(paths) < 2 and os.path.isfile(paths[0]) and os.path.getsize(paths[0]) <= 2 * MIN_CHUNK_BYTES:
         return False
     _mp_context(job)
     forkserver.ensure_running()

@@ -178,6 +178,14 @@ def _method_params(items) -> dict:
 
 def cmd_segment(args) -> int:
     from . import batch
+
+    if args.scheduler is None:
+        # first of all: the pool's forkserver imports what the workers need while this
+        # process imports its own (numpy, pyproj, the writers) and checks the output
+        try:
+            batch.start_workers(args.inputs, _job(args), args.jobs)
+        except (ValueError, SystemExit):  # a bad method or --param: reported below, in order
+            pass
     from . import io as cio
     from .api import expand_paths
     from .batch_parts import Tally, written
@@ -229,8 +237,6 @@ def cmd_segment(args) -> int:
     # buildings are written as they come; nothing segmented: OUT is still written,
     # valid and empty, so that an earlier run's file never stands in for this run's
     # result (and the exit status is 1)
-    if args.scheduler is None:  # the pool's workers import while this process opens its writer
-        batch.start_workers(args.inputs, job, args.jobs)
     from .resume import Parts
 
     parts = Parts(f"{out}.parts", job) if args.resume else None
