@@ -486,8 +486,7 @@ WORKER_MODULES = (
     "sqlite3",
     "geopandas",
     "pyogrio",
-    "scipy.sparse.csgraph",
-    "scipy.spatial",
+    "scipy.sparse.csgraph",  # not scipy.spatial (0.15 s): the methods that need it preload it
     "shapely",
     "pyproj",
     "threadpoolctl",
