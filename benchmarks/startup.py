@@ -7,6 +7,9 @@ Each command is run ``--repeat`` times in a child process (the console script
 ``python -m citymesh_seg.cli`` where it is not installed); printed is the best
 wall time (seconds) of each, next to that of ``python -c pass`` in the same run
 (the interpreter's own start-up, which no change to the package can remove).
+Compiled modules are kept (``PYTHONPYCACHEPREFIX``, a temporary folder, filled by
+one untimed run of each command) even where ``PYTHONDONTWRITEBYTECODE`` is set, as
+an installed package has them: else every run compiles the package again.
 FILE (default: the FZK-Haus LoD2 CityGML of the shared data, 14 kB) is the input
 of ``info``. Target (issue 13): every ``--help`` under 0.3 s; ``info`` imports no
 GIS writer, plotting, point-cloud or cluster library before reading.
@@ -18,6 +21,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,15 +36,17 @@ def command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "citymesh_seg.cli"]
 
 
-def best_time(cmd: list[str], repeat: int) -> float:
-    """The shortest wall time (s) of ``repeat`` runs of ``cmd`` (each must exit 0)."""
+def best_time(cmd: list[str], repeat: int, env: dict) -> float:
+    """The shortest wall time (s) of ``repeat`` runs of ``cmd`` (each must exit 0),
+    after one untimed run (which compiles the modules into ``env``'s pycache)."""
     best = float("inf")
-    for _ in range(repeat):
+    for i in range(repeat + 1):
         t0 = time.perf_counter()
-        done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        best = min(best, time.perf_counter() - t0)
+        done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+        took = time.perf_counter() - t0
         if done.returncode != 0:
             sys.exit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
+        best = min(best, took) if i else best
     return best
 
 
@@ -58,8 +64,11 @@ def main():
     ]
     width = max(len(name) for name, _ in rows)
     print(f"{'command':<{width}}  best of {a.repeat} (s)")
-    for name, cmd in rows:
-        print(f"{name:<{width}}  {best_time(cmd, a.repeat):.3f}", flush=True)
+    with tempfile.TemporaryDirectory() as pycache:
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = pycache
+        for name, cmd in rows:
+            print(f"{name:<{width}}  {best_time(cmd, a.repeat, env):.3f}", flush=True)
 
 
 if __name__ == "__main__":

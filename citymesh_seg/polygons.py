@@ -328,7 +328,9 @@ def triangulate_many(polygons: list[SourcePolygon], group: np.ndarray, tols) -> 
     t_poly = np.concatenate(t_poly).astype(np.int64)
     order = np.argsort(t_poly, kind="stable")  # polygon order, each polygon's triangles in their order
     t_poly = t_poly[order]
-    made = np.unique(t_poly)  # candidates that gave triangles, in polygon (so group) order
+    # candidates that gave triangles, in polygon (so group) order: t_poly is sorted
+    # (not np.unique, whose first call imports numpy.ma, 0.1 s of `citymesh-seg info`)
+    made = t_poly[np.diff(t_poly, prepend=-1) != 0]
     if not len(made):
         return [_empty(per[g]) for g in range(n_groups)]
     tri = np.concatenate(t_idx).astype(np.int64)[order]
