@@ -32,7 +32,6 @@ import re
 
 import numpy as np
 import pyproj
-from lxml import etree
 
 from ... import georef
 from ...errors import CRSError, GeometryError
@@ -58,14 +57,9 @@ def _thematic_of(poly):
     return None, None
 
 
-#: elements inside a building that give srsName / srsDimension to a polygon they hold
-#: (ring-level elements such as posList hold no polygon; ``_mesh_spec``'s ``plain``)
+#: elements inside a building whose srsName / srsDimension reach no polygon (ring-level
+#: elements such as posList hold none; ``_mesh_spec``'s ``plain``, ``reader._scan``)
 _RING_LEVEL = ("posList", "pos", "coordinates", "coord", "LinearRing", "Ring", "LineString", "Point", "pointProperty")
-SRS_INSIDE = etree.XPath(
-    "boolean(descendant-or-self::*[(@srsName or @srsDimension) and not("
-    + " or ".join(f"local-name() = '{n}'" for n in _RING_LEVEL)
-    + ")])"
-)
 
 
 def _srs_context(st: _File, el, owner):
@@ -218,7 +212,7 @@ def _mesh_spec(st: _File, bldg, plain, owner, cands, lod, available, order, them
     """The ``BuildingMesh.from_polygons`` arguments of one owner's mesh, from its ranked
     geometries at one LoD (the reader builds its meshes in groups: ``from_polygons_many``).
     ``bldg``: the Building element read; ``plain``: no element in it that can hold a
-    polygon has srsName or srsDimension (``SRS_INSIDE``), so every polygon has the
+    polygon has srsName or srsDimension (``reader._scan``), so every polygon has the
     building's CRS context; ``thematic``: polygon element -> ``_thematic_of`` where the
     reader knows it already."""
     oid = _gml_id(owner) or f"{os.path.basename(st.path)}/line{owner.sourceline}"

@@ -76,7 +76,7 @@ from .elements import (
     _srs,
     _where,
 )
-from .geometry import SRS_INSIDE, _mesh_spec
+from .geometry import _RING_LEVEL, _mesh_spec
 from .members import open_member_range
 
 #: one logger for the format (reader and writer), named as before the split
@@ -86,20 +86,18 @@ _VERSION_NS = re.compile(r"http://www\.opengis\.net/citygml/(?:[a-z]+/)?(\d\.\d)
 _LOD_PROP = re.compile(r"^lod([0-4])(Solid|MultiSolid|MultiSurface|Geometry|FootPrint|RoofEdge|CompositeSurface)$")
 
 
-# The element walks of ``_read_building`` as compiled XPath (node sets come in
-# document order, so the order is that of ``el.iter()``): lxml walks the tree in C
-# and Python sees only the elements that matter, not every ring and posList.
+# The element walks of ``_read_building`` that select by tag or name go through lxml's
+# ``iter`` / compiled XPath (in document order, as ``el.iter()``): lxml walks the tree
+# in C and Python sees only the elements that matter, not every ring and posList.
+# Those that select by attribute are one pass of ``_scan`` instead (an XPath with an
+# attribute test walks the tree about as slowly as Python does, and it took three).
 _XNS = {"g1": GML_IDS[0][1:].split("}")[0], "g2": GML_IDS[1][1:].split("}")[0], "xl": XLINK_HREF[1:].split("}")[0]}
-#: elements with a gml:id (GML 3.1 or 3.2)
-_WITH_ID = etree.XPath("descendant-or-self::*[@g1:id or @g2:id]", namespaces=_XNS)
 #: the ``lodN...`` geometry properties (the names ``_LOD_PROP`` matches), for ``iter``
 _LOD_TAGS = tuple(
     f"{{*}}lod{n}{kind}"
     for n in range(5)
     for kind in ("Solid", "MultiSolid", "MultiSurface", "Geometry", "FootPrint", "RoofEdge", "CompositeSurface")
 )
-#: elements with an xlink:href (``_surfaces`` looks for links only in properties that hold one)
-_WITH_LINK = etree.XPath("descendant-or-self::*[@xl:href]", namespaces=_XNS)
 _SURFACE_TAGS = tuple(f"{{*}}{n}" for n in sorted(SURFACES))
 #: polygon-like elements (``SURFACES``) and childless xlinks (``len(e) == 0``: no
 #: element, comment or processing-instruction child)
@@ -399,29 +397,55 @@ class _Geom:
 
 
 class _Ids:
-    """gml:id -> element inside one building, collected when the first xlink is followed
-    (most buildings have none, or only a few)."""
+    """gml:id -> element inside one building (``_scan``'s elements with an id, the last
+    one of an id kept), made when the first xlink is followed (most buildings have
+    none, or only a few)."""
 
-    __slots__ = ("_root", "_map")
+    __slots__ = ("_nodes", "_map")
 
-    def __init__(self, root):
-        self._root, self._map = root, None
+    def __init__(self, nodes):
+        self._nodes, self._map = nodes, None
 
     def get(self, key, default=None):
         if self._map is None:
-            self._map = {_gml_id(e): e for e in _WITH_ID(self._root)}
+            self._map = {_gml_id(e): e for e in self._nodes}
         return self._map.get(key, default)
+
+
+_RING_LEVEL_NAMES = frozenset(_RING_LEVEL)
+
+
+def _scan(bldg):
+    """One pass over the elements of a building (itself included, in document order):
+    (the elements with a gml:id, GML 3.1 or 3.2; those with an xlink:href; whether an
+    element that can hold a polygon, i.e. not a ring-level one, sets srsName or
+    srsDimension: if not, every polygon has the building's CRS context, see
+    ``_mesh_spec``'s ``plain``)."""
+    g31, g32 = GML_IDS
+    with_id, links, srs = [], [], False
+    for e in bldg.iter(tag=etree.Element):
+        keys = e.keys()
+        if not keys:
+            continue
+        if g31 in keys or g32 in keys:
+            with_id.append(e)
+        if XLINK_HREF in keys:
+            links.append(e)
+        if not srs and ("srsName" in keys or "srsDimension" in keys):
+            srs = _local(e.tag) not in _RING_LEVEL_NAMES
+    return with_id, links, srs
 
 
 def _read_building(st: _File, bldg):
     """The mesh specs (``_mesh_spec``: the building's own and one per BuildingPart) of
     one Building element."""
-    ids = _Ids(bldg)
+    with_id, links, srs_inside = _scan(bldg)
+    ids = _Ids(with_id)
     thematic: dict = {}  # polygon element -> its thematic surface (name, id), where a geometry holds it
     first_owner: dict = {}  # polygon element -> owner of the first geometry that reaches it
     order: dict = {}  # polygon element -> rank of its first reach (file order)
     geoms: dict = {}  # owner -> [_Geom]
-    linked = _linked(bldg)
+    linked = _linked(bldg, links)
     for prop in bldg.iter(*_LOD_TAGS):
         m = _LOD_PROP.match(_local(prop.tag))
         owner = _owner_of(prop, bldg)
@@ -445,7 +469,8 @@ def _read_building(st: _File, bldg):
             geoms.setdefault(owner, []).append(g)
     owners = [bldg] + [e for e in bldg.iter("{*}BuildingPart") if e is not bldg]
     bid = _gml_id(bldg)
-    parent = plain = None
+    parent = None
+    plain = not srs_inside
     for owner in owners:
         gs = geoms.get(owner)
         if not gs:
@@ -460,8 +485,6 @@ def _read_building(st: _File, bldg):
             lod = available[-1]
         if owner is not bldg and parent is None:
             parent = (bid, _local(bldg.tag), _object_attributes(st, bldg))
-        if plain is None:
-            plain = not SRS_INSIDE(bldg)
         yield _mesh_spec(
             st,
             bldg,
@@ -491,12 +514,13 @@ def _thematic_above(prop, owner) -> tuple:
     return None, None
 
 
-def _linked(bldg) -> set:
-    """The elements of a building that hold an xlink:href (itself or below): only there
-    does ``_surfaces`` need to look for links; elsewhere a property's polygons are its
-    own surface elements (``iter``, in document order as ``_surfaces`` gives them)."""
+def _linked(bldg, links) -> set:
+    """The elements of a building that hold an xlink:href (itself or below; ``links``:
+    those that have one, from ``_scan``): only there does ``_surfaces`` need to look
+    for links; elsewhere a property's polygons are its own surface elements (``iter``,
+    in document order as ``_surfaces`` gives them)."""
     out: set = set()
-    for e in _WITH_LINK(bldg):
+    for e in links:
         while e is not None and e not in out:
             out.add(e)
             if e is bldg:
