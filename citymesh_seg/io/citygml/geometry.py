@@ -175,34 +175,42 @@ def _ring_points(st: _File, ring, dim: int):
 
 #: the boundary elements of a surface, in the order their rings are taken
 _BOUNDARIES = ("exterior", "outerBoundaryIs", "interior", "innerBoundaryIs")
+_BOUNDARY_RANK = {name: i for i, name in enumerate(_BOUNDARIES)}
+
+
+def _rank(item):
+    return item[0]
 
 
 def _polygon_rings(st: _File, poly, dim: int):
     """Rings of a surface element: exterior first, then interiors; each (k, dim)."""
     rings = []
-    found: dict = {}
-    for b in poly:  # one pass over the children, taken by boundary name
-        if isinstance(b.tag, str):
-            name = _local(b.tag)
-            if name in _BOUNDARIES:
-                found.setdefault(name, []).append(b)
-    for bname in (n for n in _BOUNDARIES if n in found):
-        for b in found[bname]:
-            ring = next(b.iterchildren(), None)
-            if ring is None:
-                raise GeometryError(st.path, f"empty gml:{bname}", where=_where(poly))
-            if _local(ring.tag) not in ("LinearRing", "Ring"):
-                raise GeometryError(
-                    st.path,
-                    f"unsupported ring type gml:{_local(ring.tag)}",
-                    where=_where(ring),
-                    fix="use gml:LinearRing",
-                )
-            if _local(ring.tag) == "Ring":  # a Ring of curve members: take their points in order
-                pts = [_ring_points(st, ls, dim) for ls in ring.iter("{*}LineString")]
-                rings.append(np.concatenate(pts) if pts else np.zeros((0, dim)))
-            else:
-                rings.append(_ring_points(st, ring, dim))
+    found = []  # (rank of the boundary's name, element), one pass over the children
+    for b in poly:
+        tag = b.tag
+        if isinstance(tag, str):
+            r = _BOUNDARY_RANK.get(_local(tag))
+            if r is not None:
+                found.append((r, b))
+    if len(found) > 1:
+        found.sort(key=_rank)  # stable: in file order within each boundary name
+    for _, b in found:
+        ring = next(b.iterchildren(), None)
+        if ring is None:
+            raise GeometryError(st.path, f"empty gml:{_local(b.tag)}", where=_where(poly))
+        kind = _local(ring.tag)
+        if kind == "LinearRing":
+            rings.append(_ring_points(st, ring, dim))
+        elif kind == "Ring":  # a Ring of curve members: take their points in order
+            pts = [_ring_points(st, ls, dim) for ls in ring.iter("{*}LineString")]
+            rings.append(np.concatenate(pts) if pts else np.zeros((0, dim)))
+        else:
+            raise GeometryError(
+                st.path,
+                f"unsupported ring type gml:{kind}",
+                where=_where(ring),
+                fix="use gml:LinearRing",
+            )
     if not rings:
         raise GeometryError(st.path, "surface has no exterior ring", where=_where(poly))
     return rings
