@@ -511,20 +511,25 @@ def worker_modules(job: Job) -> list[str]:
 
 def start_workers(paths, job: Job, jobs: int | None) -> bool:
     """Start the forkserver now if a run over ``paths`` with ``jobs`` will likely use a
-    pool (a folder, several inputs, or a file of more bytes than two of the smallest
-    chunks), so that it imports :func:`worker_modules` while this process goes on:
-    the CLI calls it first, before its own imports (numpy, pyproj, the writers), and
-    on two cores the workers' imports then overlap the parent's. The pool forks its
+    pool (several files, named or in the folders named, or one of more bytes than two
+    of the smallest chunks), so that it imports :func:`worker_modules` while this
+    process goes on: the CLI calls it first, before its own imports (numpy, pyproj,
+    the writers), and on two cores the workers' imports then overlap the parent's. The pool forks its
     workers from it. Returns whether it was started; does nothing if the forkserver
-    already runs (its preloaded modules stay as they were). Cheap: it looks at the
-    sizes of the inputs named, reading nothing and importing nothing heavy."""
+    already runs (its preloaded modules stay as they were). Cheap: it lists the files
+    and their sizes, reading nothing and importing nothing heavy."""
     from multiprocessing import forkserver
 
     jobs = default_jobs() if jobs is None else int(jobs)
-    paths = [os.fspath(p) for p in paths]
-    if jobs < 2 or not paths:
+    if jobs < 2:
         return False
-    if len(paths) < 2 and os.path.isfile(paths[0]) and os.path.getsize(paths[0]) <= 2 * MIN_CHUNK_BYTES:
+    files = []  # every file named or in a folder named (whatever its suffix: no io import)
+    for p in map(os.fspath, paths):
+        if os.path.isdir(p):
+            files += [os.path.join(root, f) for root, _, names in os.walk(p) for f in names]
+        elif os.path.isfile(p):
+            files.append(p)
+    if len(files) < 2 and sum(map(os.path.getsize, files)) <= 2 * MIN_CHUNK_BYTES:
         return False
     _mp_context(job)
     forkserver.ensure_running()

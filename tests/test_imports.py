@@ -163,3 +163,48 @@ def test_info_finds_the_files_as_the_api_does(sample_dir, tmp_path):
     ]
     assert inputs.skip_notice("x", NotACityModelError("x.json", "a JSON document")).startswith("skipped x: not a city")
     assert inputs.skip_notice("x", InputError("x.gml", "broken")) is None
+
+
+def test_the_pool_starts_before_the_parent_imports_numpy(tmp_path):
+    """``citymesh-seg segment`` starts the pool's forkserver first (its imports then run
+    beside the parent's): ``batch`` and ``batch.start_workers`` import no heavy library
+    (the forkserver itself is replaced here: what it imports is not this process's)."""
+    for name in ("a.gml", "b.gml"):  # two files: a pool is likely
+        (tmp_path / name).write_bytes(b"x")
+    code = (
+        "import sys\n"
+        "from multiprocessing import forkserver\n"
+        "from citymesh_seg import batch\n"
+        "started = []\n"
+        "forkserver.ensure_running = lambda: started.append(True)\n"
+        "assert batch.start_workers([sys.argv[1]], batch.Job(method='planar'), 2) and started\n"
+    )
+    assert not loaded_after(code, str(tmp_path)).intersection(STARTUP_FREE)
+
+
+def test_start_workers_only_where_a_pool_is_likely(tmp_path, monkeypatch):
+    """One small file (it runs in this process) or ``--jobs 1``: no forkserver; several
+    files, named or in a folder, or one large file: started."""
+    from multiprocessing import forkserver
+
+    from citymesh_seg import batch
+
+    started = []
+    monkeypatch.setattr(forkserver, "ensure_running", lambda: started.append(True))
+    job = batch.Job(method="planar")
+    small = tmp_path / "a.gml"
+    small.write_bytes(b"x" * 1000)
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    (folder / "a.gml").write_bytes(b"x" * 1000)
+    big = tmp_path / "big.gml"
+    big.write_bytes(b"x" * (2 * batch.MIN_CHUNK_BYTES + 1))
+    assert not batch.start_workers([small], job, 2)
+    assert not batch.start_workers([folder], job, 2)
+    assert not batch.start_workers([big, small], job, 1)
+    assert not started
+    assert batch.start_workers([big], job, 2)
+    assert batch.start_workers([small, folder], job, 2)
+    (folder / "b.gml").write_bytes(b"x" * 1000)
+    assert batch.start_workers([folder], job, 2)
+    assert len(started) == 3
