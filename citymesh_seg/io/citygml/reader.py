@@ -91,7 +91,7 @@ _LOD_PROP = re.compile(r"^lod([0-4])(Solid|MultiSolid|MultiSurface|Geometry|Foot
 # in C and Python sees only the elements that matter, not every ring and posList.
 # Those that select by attribute are one pass of ``_scan`` instead (an XPath with an
 # attribute test walks the tree about as slowly as Python does, and it took three).
-_XNS = {"g1": GML_IDS[0][1:].split("}")[0], "g2": GML_IDS[1][1:].split("}")[0], "xl": XLINK_HREF[1:].split("}")[0]}
+_XNS = {"xl": XLINK_HREF[1:].split("}")[0]}  # the xlink namespace of ``_SURFACE_OR_LINK``
 #: the ``lodN...`` geometry properties (the names ``_LOD_PROP`` matches), for ``iter``
 _LOD_TAGS = tuple(
     f"{{*}}lod{n}{kind}"
