@@ -217,8 +217,21 @@ def _address(prop) -> dict:
         if not isinstance(e.tag, str) or len(e) or not (e.text or "").strip():
             continue
         anc = e.getparent()
-        if any(_local(a.tag) in ("multiPoint", "MultiPoint", "Point") for a in e.iterancestors()):
+        if _in_point(e, prop):
             continue
         key = _XAL3.get((_local(anc.tag), _local(e.tag)), _local(e.tag)) if _ns(e).endswith(":xal:3") else _local(e.tag)
         fields.setdefault(key, e.text.strip())
     return fields
+
+
+_POINTS = frozenset(("multiPoint", "MultiPoint", "Point"))
+
+
+def _in_point(e, prop) -> bool:
+    """Whether ``e`` lies in a (multi)point of the address ``prop`` (its location, not a text field)."""
+    a = e.getparent()
+    while a is not None and a is not prop:
+        if _local(a.tag) in _POINTS:
+            return True
+        a = a.getparent()
+    return False

@@ -115,7 +115,8 @@ def _ring_points(st: _File, ring, dim: int):
     """(k, dim) float64 of a LinearRing (posList | pos* | coordinates | coord*)."""
     pl = next(ring.iterchildren("{*}posList"), None)
     if pl is not None:
-        d = _dimension(st, pl.get("srsDimension") or pl.get("dimension") or dim, pl)
+        own = pl.get("srsDimension") or pl.get("dimension")
+        d = dim if own is None else _dimension(st, own, pl)
         a = _numbers(st, pl.text, pl)
         if len(a) % d:
             raise GeometryError(
@@ -178,6 +179,11 @@ _BOUNDARIES = ("exterior", "outerBoundaryIs", "interior", "innerBoundaryIs")
 _BOUNDARY_RANK = {name: i for i, name in enumerate(_BOUNDARIES)}
 
 
+#: a surface child's full tag -> its ``_BOUNDARY_RANK`` (None: not a boundary), as met
+_RANK_OF: dict = {}
+_UNSEEN = object()
+
+
 def _rank(item):
     return item[0]
 
@@ -189,7 +195,9 @@ def _polygon_rings(st: _File, poly, dim: int):
     for b in poly:
         tag = b.tag
         if isinstance(tag, str):
-            r = _BOUNDARY_RANK.get(_local(tag))
+            r = _RANK_OF.get(tag, _UNSEEN)
+            if r is _UNSEEN:
+                r = _RANK_OF[tag] = _BOUNDARY_RANK.get(_local(tag))
             if r is not None:
                 found.append((r, b))
     if len(found) > 1:
@@ -228,14 +236,16 @@ def _mesh_spec(st: _File, bldg, plain, owner, cands, lod, available, order, them
     raw = []  # (poly element, rings, srs name)
     srs_names = {}
     shared = _srs_context(st, bldg, owner) if plain else None  # the same for every polygon
+    shared_d = _dimension(st, shared[1], polys[0]) if plain and polys else None  # the first polygon named
     try:
         for poly in polys:
             if shared is None:
                 name, dim, src = _srs_context(st, poly, owner)
+                d = _dimension(st, dim, poly)
             else:
-                name, dim, src = shared
+                name, _, src = shared
                 src = poly if src is bldg else src  # no srsName above: the polygon is named
-            d = _dimension(st, dim, poly)
+                d = shared_d
             rings = _polygon_rings(st, poly, d)
             rings = [r if r.shape[1] == 3 else np.c_[r[:, :2], np.zeros(len(r))] for r in rings]
             raw.append((poly, rings, name))

@@ -74,7 +74,7 @@ from .elements import (
 )
 from .geometry import _mesh_spec
 from .members import open_member_range
-from .walk import _SURFACE_TAGS, _Ids, _linked, _owner_of, _scan, _surfaces, _thematic_above
+from .walk import _SURFACE_TAGS, _context, _Ids, _linked, _scan, _surfaces
 
 #: one logger for the format (reader and writer), named as before the split
 log = logging.getLogger("citymesh_seg.io.citygml")
@@ -89,6 +89,16 @@ _LOD_TAGS = tuple(
     for n in range(5)
     for kind in ("Solid", "MultiSolid", "MultiSurface", "Geometry", "FootPrint", "RoofEdge", "CompositeSurface")
 )
+
+
+#: (LoD, kind) of a ``lodN...`` property's tag (``_LOD_PROP``), for each tag met
+_LOD_OF: dict = {}
+
+
+def _lod_of(tag) -> tuple:
+    m = _LOD_PROP.match(_local(tag))
+    _LOD_OF[tag] = out = (int(m.group(1)), m.group(2))
+    return out
 
 
 @register_reader("CityGML", ".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz")
@@ -389,25 +399,31 @@ def _read_building(st: _File, bldg):
     geoms: dict = {}  # owner -> [_Geom]
     linked = _linked(bldg, links)
     for prop in bldg.iter(*_LOD_TAGS):
-        m = _LOD_PROP.match(_local(prop.tag))
-        owner = _owner_of(prop, bldg)
+        lod_kind = _LOD_OF.get(prop.tag) or _lod_of(prop.tag)
+        owner, them = _context(prop, bldg)
         if owner is None:
             continue
         polys = []
-        them = _thematic_above(prop, owner)
-        for poly, inside in (
-            _surfaces(st, prop, ids) if prop in linked else ((p, True) for p in prop.iter(*_SURFACE_TAGS))
-        ):
-            if poly not in order:
-                order[poly] = len(order)
-                first_owner[poly] = owner
-            if inside:  # no thematic surface lies between a property and its own geometry
+        if prop in linked:
+            for poly, inside in _surfaces(st, prop, ids):
+                if poly not in order:
+                    order[poly] = len(order)
+                    first_owner[poly] = owner
+                if inside:  # no thematic surface lies between a property and its own geometry
+                    thematic[poly] = them
+                if first_owner[poly] is owner:
+                    polys.append(poly)
+            polys = list(dict.fromkeys(polys))
+        else:  # its own surface elements, each once: all inside it
+            for poly in prop.iter(*_SURFACE_TAGS):
+                if poly not in order:
+                    order[poly] = len(order)
+                    first_owner[poly] = owner
                 thematic[poly] = them
-            if first_owner[poly] is owner:
-                polys.append(poly)
-        polys = list(dict.fromkeys(polys))
+                if first_owner[poly] is owner:
+                    polys.append(poly)
         if polys:
-            g = _geom(prop, int(m.group(1)), m.group(2), polys, them[0] is not None, ids)
+            g = _geom(prop, *lod_kind, polys, them[0] is not None, ids)
             geoms.setdefault(owner, []).append(g)
     owners = [bldg] + [e for e in bldg.iter("{*}BuildingPart") if e is not bldg]
     bid = _gml_id(bldg)
@@ -444,7 +460,11 @@ def _read_building(st: _File, bldg):
 
 def _geom(prop, lod, kind, polys, semantic, ids) -> _Geom:
     """The _Geom of one ``lodN...`` property (``kind``: Solid, MultiSurface, ...)."""
-    child = next((c for c in prop if isinstance(c.tag, str)), None)
+    child = None
+    for c in prop:
+        if isinstance(c.tag, str):
+            child = c
+            break
     geometry = child
     href = prop.get(XLINK_HREF)
     if geometry is None and href is not None and href.startswith("#"):

@@ -5,8 +5,8 @@ The walks that select by tag or name go through lxml's ``iter`` / compiled XPath
 only the elements that matter, not every ring and posList. Those that select by
 attribute are one pass of ``_scan`` instead (an XPath with an attribute test walks
 the tree about as slowly as Python does). ``_surfaces`` follows a geometry
-property's xlinks inside the building; ``_owner_of`` / ``_thematic_above`` name
-the Building / BuildingPart and the thematic surface a property belongs to.
+property's xlinks inside the building; ``_context`` names the Building /
+BuildingPart and the thematic surface a property belongs to.
 """
 
 from __future__ import annotations
@@ -69,20 +69,6 @@ def _scan(bldg):
     return with_id, links, srs
 
 
-def _thematic_above(prop, owner) -> tuple:
-    """(local name, gml:id) of the thematic surface (or opening) holding a geometry
-    property below its owner, or (None, None)."""
-    anc = prop.getparent()
-    while anc is not None and anc is not owner:
-        name = _local(anc.tag)
-        if name in THEMATIC:
-            return name, _gml_id(anc)
-        if name in OWNERS:
-            break
-        anc = anc.getparent()
-    return None, None
-
-
 def _linked(bldg, links) -> set:
     """The elements of a building that hold an xlink:href (itself or below; ``links``:
     those that have one, from ``_scan``): only there does ``_surfaces`` need to look
@@ -98,19 +84,26 @@ def _linked(bldg, links) -> set:
     return out
 
 
-def _owner_of(el, bldg):
-    """Nearest Building/BuildingPart ancestor (None inside interior objects)."""
-    anc = el.getparent()
+_NO_THEME = (None, None)
+
+
+def _context(prop, bldg) -> tuple:
+    """(owner, (local name, gml:id) of the thematic surface) of a geometry property,
+    in one walk up from it: the owner is the nearest Building / BuildingPart ancestor
+    (None inside an interior object: the property is not read), the thematic surface
+    (or opening) the nearest one below the owner, or (None, None)."""
+    them = _NO_THEME
+    anc = prop.getparent()
     while anc is not None:
         name = _local(anc.tag)
         if name in INTERIOR:
-            return None
+            return None, _NO_THEME
         if name in OWNERS:
-            return anc
-        if anc is bldg:
-            return bldg
+            return anc, them
+        if them is _NO_THEME and name in THEMATIC:
+            them = (name, _gml_id(anc))
         anc = anc.getparent()
-    return bldg
+    return bldg, them
 
 
 def _surfaces(st: _File, prop, ids):
