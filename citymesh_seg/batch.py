@@ -509,10 +509,38 @@ def worker_modules(job: Job) -> list[str]:
     return out
 
 
+#: the suffixes of a folder's files that are read (``io.readable_suffixes(in_folders=True)``,
+#: spelled out so that ``start_workers`` imports no reader: a test keeps the two equal)
+FOLDER_SUFFIXES = (
+    ".city.json",
+    ".city.jsonl",
+    ".citygml",
+    ".citygml.gz",
+    ".dae",
+    ".gml",
+    ".gml.gz",
+    ".json",
+    ".jsonl",
+    ".kml",
+    ".kmz",
+    ".las",
+    ".laz",
+    ".obj",
+    ".off",
+    ".pcd",
+    ".ply",
+    ".stl",
+    ".xml",
+    ".xml.gz",
+    ".xyz",
+)
+
+
 def start_workers(paths, job: Job, jobs: int | None) -> bool:
     """Start the forkserver now if a run over ``paths`` with ``jobs`` will likely use a
-    pool (several files, named or in the folders named, or one of more bytes than two
-    of the smallest chunks), so that it imports :func:`worker_modules` while this
+    pool (several files, named or in the folders named (those a reader takes: a
+    folder's sidecar files start no pool), or one of more bytes than two of the
+    smallest chunks), so that it imports :func:`worker_modules` while this
     process goes on: the CLI calls it first, before its own imports (numpy, pyproj,
     the writers), and on two cores the workers' imports then overlap the parent's. The pool forks its
     workers from it. Returns whether it was started; does nothing if the forkserver
@@ -523,10 +551,15 @@ def start_workers(paths, job: Job, jobs: int | None) -> bool:
     jobs = default_jobs() if jobs is None else int(jobs)
     if jobs < 2:
         return False
-    files = []  # every file named or in a folder named (whatever its suffix: no io import)
+    files = []  # every file named, and a folder's files that a reader takes
     for p in map(os.fspath, paths):
         if os.path.isdir(p):
-            files += [os.path.join(root, f) for root, _, names in os.walk(p) for f in names]
+            files += [
+                os.path.join(root, f)
+                for root, _, names in os.walk(p)
+                for f in names
+                if f.lower().endswith(FOLDER_SUFFIXES)
+            ]
         elif os.path.isfile(p):
             files.append(p)
     if len(files) < 2 and sum(map(os.path.getsize, files)) <= 2 * MIN_CHUNK_BYTES:

@@ -205,6 +205,19 @@ def test_start_workers_only_where_a_pool_is_likely(tmp_path, monkeypatch):
     assert not started
     assert batch.start_workers([big], job, 2)
     assert batch.start_workers([small, folder], job, 2)
-    (folder / "b.gml").write_bytes(b"x" * 1000)
+    for sidecar in ("a.gml.aux.xml.txt", "metadata.pdf", "README", "a.prj"):  # files no reader takes
+        (folder / sidecar).write_bytes(b"x" * 1000)
+    assert not batch.start_workers([folder], job, 2)
+    assert len(started) == 2
+    (folder / "b.GML").write_bytes(b"x" * 1000)  # a second model (suffixes ignore case, as the run's)
     assert batch.start_workers([folder], job, 2)
     assert len(started) == 3
+
+
+def test_start_workers_knows_the_suffixes_a_folder_is_read_by():
+    """``batch.FOLDER_SUFFIXES`` (spelled out, so that the early start imports no reader)
+    are the registry's."""
+    from citymesh_seg import batch
+    from citymesh_seg.io import readable_suffixes
+
+    assert sorted(batch.FOLDER_SUFFIXES) == sorted(readable_suffixes(in_folders=True))
