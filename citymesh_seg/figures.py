@@ -2,11 +2,12 @@
 
 ``vote``: the area-weighted majority class of each segment (or polygon);
 ``slope_azimuth``: slope and azimuth of unit normals; ``group_faces``: faces
-grouped by integer keys; ``group_figures``: area, mean normal, slope, azimuth,
-confidence, centre and heights of groups of faces (the one place they are
-computed: ``Segmentation.parts`` / ``segments`` and the GIS layer writer read
-them). One module that ``classify``, ``result`` and the writers import, so none
-imports another to reach them.
+grouped by integer keys; ``contiguous_labels``: labels renumbered 0..n-1;
+``group_figures``: area, mean normal, slope, azimuth, confidence, centre and
+heights of groups of faces (the one place they are computed:
+``Segmentation.parts`` / ``segments`` and the GIS layer writer read them). One
+module that ``classify``, ``result`` and the writers import, so none imports
+another to reach them.
 """
 
 from __future__ import annotations
@@ -108,3 +109,23 @@ def group_figures(gid, n, areas, normals, confidence, centroids, z_low, z_high) 
         "z_max": z_max,
         "n_faces": count,
     }
+
+
+def contiguous_labels(labels: np.ndarray) -> np.ndarray:
+    """Relabel to 0..n-1 keeping the order of the values: (m,) int64.
+
+    The mapping is monotone, so labels that are already contiguous are unchanged
+    and per-segment arrays sorted by label stay aligned.
+    """
+    lab = np.asarray(labels)
+    if lab.ndim != 1 or (lab.size and not np.issubdtype(lab.dtype, np.integer)):
+        raise ValueError(f"labels must be a 1-d integer array, got shape {lab.shape} dtype {lab.dtype}")
+    lab = lab.astype(np.int64, copy=False)
+    if lab.size == 0:
+        return lab.copy()
+    if lab.min() >= 0 and lab.max() < 4 * lab.size + 1024:  # cheap path, no sort
+        present = np.bincount(lab) > 0
+        if present.all():
+            return lab.copy()
+        return (np.cumsum(present) - 1)[lab]
+    return np.unique(lab, return_inverse=True)[1].astype(np.int64).reshape(-1)

@@ -8,7 +8,7 @@ from functools import cached_property
 import numpy as np
 
 from .features import joined_meshes
-from .figures import group_faces, group_figures, vote
+from .figures import contiguous_labels, group_faces, group_figures, vote
 from .mesh import BuildingMesh
 
 
@@ -34,7 +34,7 @@ class Segmentation:
 
     @classmethod
     def build(cls, mesh, labels, classes, confidence, normals, method=None, params=None):
-        _, lab = np.unique(np.asarray(labels, np.int64), return_inverse=True)
+        lab = contiguous_labels(np.asarray(labels, np.int64).reshape(-1))  # 0..n-1, in the labels' order
         arrs = [
             lab.astype(np.int64),
             np.asarray(classes, dtype=str),

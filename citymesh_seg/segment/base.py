@@ -45,6 +45,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from ..errors import CityMeshError
+from ..figures import contiguous_labels  # noqa: F401  (segmenters and tests take it from here)
 from ..mesh import BuildingMesh
 
 # the registry has its own module (listing the methods imports none of them); its names stay importable from here
@@ -271,26 +272,6 @@ def check_count(name: str, value, *, automatic: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer >= 1 (not a bool), or
     None when ``automatic`` (the segmenter then chooses it)."""
     Int(1, none="automatic" if automatic else None).check(name, value)
-
-
-def contiguous_labels(labels: np.ndarray) -> np.ndarray:
-    """Relabel to 0..n-1 keeping the order of the values: (m,) int64.
-
-    The mapping is monotone, so labels that are already contiguous are unchanged
-    and per-segment arrays sorted by label stay aligned.
-    """
-    lab = np.asarray(labels)
-    if lab.ndim != 1 or (lab.size and not np.issubdtype(lab.dtype, np.integer)):
-        raise ValueError(f"labels must be a 1-d integer array, got shape {lab.shape} dtype {lab.dtype}")
-    lab = lab.astype(np.int64, copy=False)
-    if lab.size == 0:
-        return lab.copy()
-    if lab.min() >= 0 and lab.max() < 4 * lab.size + 1024:  # cheap path, no sort
-        present = np.bincount(lab) > 0
-        if present.all():
-            return lab.copy()
-        return (np.cumsum(present) - 1)[lab]
-    return np.unique(lab, return_inverse=True)[1].astype(np.int64).reshape(-1)
 
 
 @functools.cache

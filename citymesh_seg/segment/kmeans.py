@@ -92,21 +92,31 @@ def _check_seeding(seeding) -> str:
 
 
 # --------------------------------------------------------------- seeding
-def _sq_dist_to(XT: np.ndarray, c: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """‖x − c‖² for every column x of XT (d, n), written to ``out`` (n,)."""
-    np.subtract(XT[0], c[0], out=out)
-    np.multiply(out, out, out=out)
-    for j in range(1, len(c)):
-        np.subtract(XT[j], c[j], out=tmp)
-        np.multiply(tmp, tmp, out=tmp)
-        out += tmp
+#: columns of the seeding's scratch block (``_sq_dist_to``): d · this many floats at most
+_SEED_BLOCK = 1 << 16
+
+
+def _sq_dist_to(XT: np.ndarray, c: np.ndarray, out: np.ndarray, buf: np.ndarray) -> np.ndarray:
+    """‖x − c‖² for every column x of XT (d, n), written to ``out`` (n,); ``buf``: (d, b)
+    scratch, b <= n columns at a time. The squares are summed coordinate by coordinate
+    in order (a reduction over the rows of a C-ordered block adds them one row after
+    the other), three numpy calls per block instead of three per coordinate: a
+    building's seeding makes K of these calls on a few hundred faces."""
+    n, b = XT.shape[1], buf.shape[1]
+    col = c[:, None]
+    for s in range(0, n, b):
+        e = min(s + b, n)
+        blk = buf[:, : e - s]
+        np.subtract(XT[:, s:e], col, out=blk)
+        np.multiply(blk, blk, out=blk)
+        np.add.reduce(blk, axis=0, out=out[s:e])
     return out
 
 
 def _draw(cum: np.ndarray, rng: np.random.Generator) -> int:
     """Index i with probability (cum[i] − cum[i−1]) / cum[−1] (Step 3's walk V −= D until V ≤ 0)."""
     v = (1.0 - rng.random()) * cum[-1]  # V in (0, ΣD]
-    return min(int(np.searchsorted(cum, v, side="left")), len(cum) - 1)
+    return min(int(cum.searchsorted(v, side="left")), len(cum) - 1)
 
 
 def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -> np.ndarray:
@@ -139,7 +149,8 @@ def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -
     d2 = np.empty(n)
     tmp = np.empty(n)
     p = np.empty(n)
-    _sq_dist_to(XT, X[first], d2, tmp)
+    buf = np.empty((XT.shape[0], min(n, _SEED_BLOCK)))
+    _sq_dist_to(XT, X[first], d2, buf)
     for _ in range(1, k):
         # Step 2: D (or D²) to the nearest chosen centre, and its sum
         if seeding == "paper":
@@ -148,7 +159,7 @@ def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -
             p[:] = d2
         if w is not None:
             p *= w
-        cum = np.cumsum(p, out=p)
+        cum = p.cumsum(out=p)
         if not cum[-1] > 0:
             logger.warning(
                 "k-means++ seeding: only %d distinct points (with positive weight); %d centres instead of %d",
@@ -161,7 +172,7 @@ def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -
         i = _draw(cum, rng)
         chosen.append(i)
         # Step 4: update the nearest-centre distances and repeat
-        np.minimum(d2, _sq_dist_to(XT, X[i], tmp, p), out=d2)
+        np.minimum(d2, _sq_dist_to(XT, X[i], tmp, buf), out=d2)
     return np.asarray(chosen, dtype=np.int64)
 
 
@@ -342,7 +353,7 @@ class KMeansPP(Segmenter):
     def building_k(self, mesh: BuildingMesh) -> int:
         """The building preset's K: ``BUILDING_REGIONS_FACTOR`` times the planar regions of
         ``mesh`` (``planar``'s defaults), at least :data:`PAPER_K`, at most the faces."""
-        regions = len(np.unique(mesh.planar_regions))
+        regions = np.count_nonzero(np.bincount(mesh.planar_regions))  # the distinct labels (>= 0), unsorted
         return int(min(max(BUILDING_REGIONS_FACTOR * regions, PAPER_K), mesh.n_faces))
 
     def preset_k(self, mesh: BuildingMesh) -> int:

@@ -561,3 +561,20 @@ def test_feature_matrix_is_that_of_the_normalized_mesh(data_dir, preset, feature
             want = np.hstack([want, seg.normal_weight * normed.face_normals])
         assert np.array_equal(X, want) and np.array_equal(w, normed.face_areas)
         assert np.array_equal(tf.centroid, tf2.centroid) and tf.scale == tf2.scale
+
+
+@pytest.mark.parametrize("d, n", [(3, 7), (6, 500), (6, (1 << 16) + 123)])
+def test_seeding_distances_add_the_coordinates_in_order(d, n):
+    """The seeding's squared distances (a block of coordinates at a time) are bit for bit
+    the sum of the coordinates' squares taken in order, as the seeding always summed
+    them: the same seeds, the same segments, whatever the block (here across two)."""
+    from citymesh_seg.segment.kmeans import _SEED_BLOCK, _sq_dist_to
+
+    rng = np.random.default_rng(7)
+    XT = np.ascontiguousarray(rng.normal(size=(d, n)) * rng.uniform(1e-3, 1e3, size=(d, 1)))
+    c = rng.normal(size=d)
+    want = (XT[0] - c[0]) ** 2
+    for j in range(1, d):
+        want = want + (XT[j] - c[j]) ** 2
+    got = _sq_dist_to(XT, c, np.empty(n), np.empty((d, min(n, _SEED_BLOCK))))
+    assert np.array_equal(got, want)
