@@ -104,6 +104,10 @@ def _sq_dist_to(XT: np.ndarray, c: np.ndarray, out: np.ndarray, buf: np.ndarray)
     building's seeding makes K of these calls on a few hundred faces."""
     n, b = XT.shape[1], buf.shape[1]
     col = c[:, None]
+    if b == n:  # one block (a building's faces): no slicing
+        np.subtract(XT, col, out=buf)
+        np.multiply(buf, buf, out=buf)
+        return np.add.reduce(buf, axis=0, out=out)
     for s in range(0, n, b):
         e = min(s + b, n)
         blk = buf[:, : e - s]
