@@ -2,6 +2,9 @@
 
     .venv/bin/python benchmarks/revisions.py REV [--mb 20] [--methods planar,kmeans++] [--jobs 1,2] [--repeat 3]
 
+``--methods`` takes ``default`` too: the method a run without ``--method`` gets
+(kmeans++ with preset=building).
+
 This machine's speed drifts by a factor of two over hours, so figures measured in
 different sessions cannot be compared. This script checks ``REV`` out into a
 temporary git worktree and times, for the synthetic file of about ``--mb`` MB
@@ -67,6 +70,7 @@ def run(path, method, jobs, out):
 
 if __name__ == "__main__":
     path, method, jobs, out = sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+    method = None if method == "default" else method  # no --method: kmeans++ preset=building
     run(path, method, jobs, out + ".warm.gpkg")
     t = time.perf_counter()
     run(path, method, jobs, out)

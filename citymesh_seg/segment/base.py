@@ -271,6 +271,8 @@ def check_params(params: dict, declared: dict[str, Param]) -> None:
 def check_count(name: str, value, *, automatic: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer >= 1 (not a bool), or
     None when ``automatic`` (the segmenter then chooses it)."""
+    if type(value) is int and value >= 1:  # the common case, without the ABC check (per building)
+        return
     Int(1, none="automatic" if automatic else None).check(name, value)
 
 
