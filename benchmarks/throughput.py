@@ -1,6 +1,6 @@
 """End-to-end throughput against a bare XML parse, with 1 and 2 worker processes.
 
-    .venv/bin/python benchmarks/throughput.py [--mb 20] [--methods planar,kmeans++] [--repeat 1]
+    .venv/bin/python benchmarks/throughput.py [--mb 20] [--methods planar,kmeans++,default] [--repeat 1]
 
 For the NRW LoD2 tile, the Berlin sample and a synthetic file of about ``--mb``
 megabytes made of the NRW buildings (``synthetic.py``), prints per method and
@@ -49,6 +49,13 @@ NRW = DATA / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
 BERLIN = DATA / "citygml/berlin/berlin_open_data_sample_data.citygml"
 
 
+def _named(method: str) -> str | None:
+    """The Job's method of a ``--methods`` entry: ``default`` is none named (what a run
+    without ``--method`` gets: kmeans++ with preset=building); a named method runs its
+    paper preset (``--method kmeans++``)."""
+    return None if method == "default" else method
+
+
 def best(f, repeat):
     times = []
     for _ in range(repeat):
@@ -88,7 +95,7 @@ def _chunk_seconds(args) -> float:
     then its features written to a part GeoPackage (``batch_parts.finish_chunk``)."""
     path, method, i = args
     with tempfile.TemporaryDirectory() as parts:
-        job = batch.Job(method=method, layer_level="segment", layer_part=part_options(Path(parts) / "out.gpkg"))
+        job = batch.Job(method=_named(method), layer_level="segment", layer_part=part_options(Path(parts) / "out.gpkg"))
         chunk = batch.plan_chunks([str(path)], 2)[i]
         t = time.perf_counter()
         finish_chunk(batch.run_chunk(chunk, job), job, parts)
@@ -117,7 +124,7 @@ def end_to_end(path, method, jobs, out) -> int:
     features of their chunks to part GeoPackages, ``Job.layer_part``, which the
     output appends; in one process the buildings are streamed to the writer)."""
     tally = Tally()
-    job = batch.Job(method=method, layer_level="segment", layer_part=part_options(out))
+    job = batch.Job(method=_named(method), layer_level="segment", layer_part=part_options(out))
     with cms.open_writer(out) as sink, temp_folder(out) as parts:
         chunks = batch.run([str(path)], job, jobs=jobs, parts_dir=parts if jobs > 1 else None)
         for item in written(chunks, sink, job):
@@ -137,7 +144,8 @@ def command(path, method, jobs, out) -> None:
     every run, and the forkserver of every two-job run, compiles the package again."""
     cli = Path(sys.executable).with_name("citymesh-seg")
     run = [str(cli)] if cli.exists() else [sys.executable, "-m", "citymesh_seg.cli"]
-    args = ["segment", str(path), "-o", str(out), "--method", method, "--jobs", str(jobs)]
+    args = ["segment", str(path), "-o", str(out), "--jobs", str(jobs)]
+    args += [] if _named(method) is None else ["--method", method]
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env["PYTHONPYCACHEPREFIX"] = str(Path(out).parent / "pycache")
     subprocess.run(run + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
@@ -151,7 +159,7 @@ def _start_forkserver(methods, out) -> None:
 
     mods = []
     for m in methods:
-        job = batch.Job(method=m, layer_level="segment", layer_part=part_options(out))
+        job = batch.Job(method=_named(m), layer_level="segment", layer_part=part_options(out))
         mods += [x for x in batch.worker_modules(job) if x not in mods]
     ctx = batch._mp_context()
     ctx.set_forkserver_preload(mods)
@@ -161,7 +169,9 @@ def _start_forkserver(methods, out) -> None:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mb", type=float, default=20.0, help="size of the synthetic file")
-    ap.add_argument("--methods", default="planar,kmeans++")
+    ap.add_argument(
+        "--methods", default="planar,kmeans++,default", help="default: no --method (kmeans++, preset=building)"
+    )
     ap.add_argument("--repeat", type=int, default=1)
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
