@@ -98,3 +98,25 @@ def test_doctype_refused_by_every_xml_reader(tmp_path, suffix, body, pad):
     p.write_text(f'<?xml version="1.0"?>{pad}<!DOCTYPE x [<!ENTITY e "1">]>{body}')
     with pytest.raises(InputError, match="document type declaration"):
         list(read(p))
+
+
+def test_tag_memos_stay_bounded_on_invented_tags(tmp_path):
+    """A file whose polygons hold many children of invented tags (each its own
+    namespace) is read, and the reader's per-tag memos stop growing at their bound."""
+    from citymesh_seg.io.citygml import geometry
+
+    n = geometry.MEMO_TAGS + 500
+    junk = "".join(f'<x{i}:a xmlns:x{i}="urn:x{i}"/>' for i in range(n))
+    ring = "0 0 0 1 0 0 1 1 0 0 1 0 0 0 0"
+    gml = f"""<?xml version="1.0"?>
+<core:CityModel xmlns:core="http://www.opengis.net/citygml/2.0" xmlns:bldg="http://www.opengis.net/citygml/building/2.0"
+  xmlns:gml="http://www.opengis.net/gml"><core:cityObjectMember><bldg:Building gml:id="B1">
+<bldg:lod2MultiSurface><gml:MultiSurface><gml:surfaceMember><gml:Polygon gml:id="P1">{junk}
+<gml:exterior><gml:LinearRing><gml:posList>{ring}</gml:posList></gml:LinearRing></gml:exterior>
+</gml:Polygon></gml:surfaceMember></gml:MultiSurface></bldg:lod2MultiSurface>
+</bldg:Building></core:cityObjectMember></core:CityModel>"""
+    path = tmp_path / "invented_tags.gml"
+    path.write_text(gml)
+    meshes = list(read(str(path), crs="EPSG:25832"))
+    assert len(meshes) == 1 and meshes[0].n_faces == 2
+    assert len(geometry._RANK_OF) <= geometry.MEMO_TAGS

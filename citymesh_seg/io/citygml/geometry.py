@@ -180,6 +180,8 @@ _BOUNDARY_RANK = {name: i for i, name in enumerate(_BOUNDARIES)}
 
 
 #: a surface child's full tag -> its ``_BOUNDARY_RANK`` (None: not a boundary), as met
+#: (at most ``MEMO_TAGS`` tags: real files have a handful of namespaces)
+MEMO_TAGS = 4096
 _RANK_OF: dict = {}
 _UNSEEN = object()
 
@@ -197,7 +199,9 @@ def _polygon_rings(st: _File, poly, dim: int):
         if isinstance(tag, str):
             r = _RANK_OF.get(tag, _UNSEEN)
             if r is _UNSEEN:
-                r = _RANK_OF[tag] = _BOUNDARY_RANK.get(_local(tag))
+                r = _BOUNDARY_RANK.get(_local(tag))
+                if len(_RANK_OF) < MEMO_TAGS:  # bounded: a hostile file may invent any number of tags
+                    _RANK_OF[tag] = r
             if r is not None:
                 found.append((r, b))
     if len(found) > 1:

@@ -72,7 +72,7 @@ from .elements import (
     _srs,
     _where,
 )
-from .geometry import _mesh_spec
+from .geometry import MEMO_TAGS, _mesh_spec
 from .members import open_member_range
 from .walk import _SURFACE_TAGS, _context, _Ids, _linked, _scan, _surfaces
 
@@ -97,7 +97,9 @@ _LOD_OF: dict = {}
 
 def _lod_of(tag) -> tuple:
     m = _LOD_PROP.match(_local(tag))
-    _LOD_OF[tag] = out = (int(m.group(1)), m.group(2))
+    out = (int(m.group(1)), m.group(2))
+    if len(_LOD_OF) < MEMO_TAGS:  # bounded, as ``geometry._RANK_OF``
+        _LOD_OF[tag] = out
     return out
 
 
