@@ -19,7 +19,7 @@ import pyproj
 from . import features, georef
 from .classes import NAMES
 from .errors import CRSError
-from .polygons import SourcePolygon, triangulate_many
+from .polygons import SourcePolygon, split_rings, triangulate_many
 
 #: Classes a thematic surface of CityGML / CityJSON can give a face (names, table order of ``classes.py``).
 SURFACE_CLASSES = NAMES
@@ -200,7 +200,7 @@ class BuildingMesh:
         # local rings: one subtraction for all, each ring a read-only view of it
         local_pts = pts - np.asarray(origins).reshape(-1, 3)[pt_mesh] if len(pts) else pts
         local_pts.setflags(write=False)
-        views = np.split(local_pts, np.cumsum(sizes)[:-1]) if len(rings) else []
+        views = split_rings(local_pts, sizes)
         local, group, k = [], [], 0
         for i, ps in enumerate(polys_of):
             for p in ps:

@@ -30,7 +30,7 @@ import numpy as np
 
 from ... import georef
 from ...errors import CRSError, GeometryError, InputError
-from ...polygons import SourcePolygon
+from ...polygons import SourcePolygon, split_rings
 from .values import _brief, _finite, _is_number
 
 log = logging.getLogger(__package__)  # one logger for the format: citymesh_seg.io.cityjson
@@ -300,7 +300,7 @@ class _Georef:
         except CRSError as exc:
             raise CRSError(self.path, exc.what, where=exc.where, fix=exc.fix) from None
         self.metric = self.meta["metric_crs"] = crs
-        flat = np.split(out, np.cumsum(sizes)[:-1])
+        flat = split_rings(out, sizes)
         res, k = [], 0
         for p in polygons:
             n = len(p.rings)

@@ -49,6 +49,7 @@ import numpy as np
 
 from ... import georef
 from ...errors import CRSError, InputError
+from ...polygons import split_rings
 from .. import as_models
 from ..atomic import atomic_output, temp_path
 from ..results import as_meshes
@@ -181,7 +182,7 @@ class CityJSONStream:
         if rr and self._dst is not None and m.crs is not self._dst and self._dst != m.crs:
             sizes = [len(r) for r in rr]
             pts = georef.transform(np.concatenate(rr), m.crs, self._dst)
-            rr = np.split(pts, np.cumsum(sizes)[:-1])
+            rr = split_rings(pts, sizes)
         return rr
 
     def write(self, items) -> None:

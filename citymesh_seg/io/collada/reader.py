@@ -35,7 +35,7 @@ from ... import georef
 from ...classes import NAMES
 from ...errors import InputError
 from ...mesh import BuildingMesh
-from ...polygons import SourcePolygon
+from ...polygons import SourcePolygon, split_rings
 from .. import register_reader
 from .model import ColladaModel, ModelPart, _stem, load_model
 
@@ -96,7 +96,7 @@ def build_mesh(
     ok = np.logical_and.reduceat(finite, starts) if len(sizes) else np.zeros(0, bool)
     ok &= sizes > 0
     skipped = tuple((f"{part.id}/polygon{i}", "non-finite coordinates") for i in np.flatnonzero(~ok & (sizes > 0)))
-    rings = np.split(points, np.cumsum(sizes)[:-1]) if len(sizes) else []
+    rings = split_rings(points, sizes)
     mats = part.materials
     attr_of = {m: {"material": m} for m in set(mats.tolist())}
     truth_of = {m: (m if truth_from_material and m in NAMES else None) for m in attr_of}
