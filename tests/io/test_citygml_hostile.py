@@ -105,7 +105,7 @@ def test_tag_memos_stay_bounded_on_invented_tags(tmp_path):
     namespace) is read, and the reader's per-tag memos stop growing at their bound."""
     from citymesh_seg.io.citygml import geometry
 
-    n = geometry.MEMO_TAGS + 500
+    n = geometry._boundary_rank.cache_info().maxsize + 500
     junk = "".join(f'<x{i}:a xmlns:x{i}="urn:x{i}"/>' for i in range(n))
     ring = "0 0 0 1 0 0 1 1 0 0 1 0 0 0 0"
     gml = f"""<?xml version="1.0"?>
@@ -119,4 +119,5 @@ def test_tag_memos_stay_bounded_on_invented_tags(tmp_path):
     path.write_text(gml)
     meshes = list(read(str(path), crs="EPSG:25832"))
     assert len(meshes) == 1 and meshes[0].n_faces == 2
-    assert len(geometry._RANK_OF) <= geometry.MEMO_TAGS
+    info = geometry._boundary_rank.cache_info()
+    assert info.currsize <= info.maxsize

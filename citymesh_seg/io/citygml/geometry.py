@@ -26,6 +26,7 @@ and converted to the local UTM zone (or ``target_crs``); the file's CRS is kept 
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import re
@@ -179,11 +180,10 @@ _BOUNDARIES = ("exterior", "outerBoundaryIs", "interior", "innerBoundaryIs")
 _BOUNDARY_RANK = {name: i for i, name in enumerate(_BOUNDARIES)}
 
 
-#: a surface child's full tag -> its ``_BOUNDARY_RANK`` (None: not a boundary), as met
-#: (at most ``MEMO_TAGS`` tags: real files have a handful of namespaces)
-MEMO_TAGS = 4096
-_RANK_OF: dict = {}
-_UNSEEN = object()
+@functools.lru_cache(maxsize=1024)  # per tag, as ``attributes._tag_kind``: bounded whatever a file invents
+def _boundary_rank(tag: str):
+    """A surface child's ``_BOUNDARY_RANK`` by its full tag (None: not a boundary)."""
+    return _BOUNDARY_RANK.get(_local(tag))
 
 
 def _rank(item):
@@ -197,11 +197,7 @@ def _polygon_rings(st: _File, poly, dim: int):
     for b in poly:
         tag = b.tag
         if isinstance(tag, str):
-            r = _RANK_OF.get(tag, _UNSEEN)
-            if r is _UNSEEN:
-                r = _BOUNDARY_RANK.get(_local(tag))
-                if len(_RANK_OF) < MEMO_TAGS:  # bounded: a hostile file may invent any number of tags
-                    _RANK_OF[tag] = r
+            r = _boundary_rank(tag)
             if r is not None:
                 found.append((r, b))
     if len(found) > 1:

@@ -42,6 +42,7 @@ rule, CRS) is in ``geometry``; the attributes read are listed in
 from __future__ import annotations
 
 import copy
+import functools
 import logging
 import re
 
@@ -72,7 +73,7 @@ from .elements import (
     _srs,
     _where,
 )
-from .geometry import MEMO_TAGS, _mesh_spec
+from .geometry import _mesh_spec
 from .members import open_member_range
 from .walk import _SURFACE_TAGS, _context, _Ids, _linked, _scan, _surfaces
 
@@ -91,16 +92,11 @@ _LOD_TAGS = tuple(
 )
 
 
-#: (LoD, kind) of a ``lodN...`` property's tag (``_LOD_PROP``), for each tag met
-_LOD_OF: dict = {}
-
-
-def _lod_of(tag) -> tuple:
+@functools.lru_cache(maxsize=1024)  # per tag, as ``attributes._tag_kind``
+def _lod_of(tag: str) -> tuple:
+    """(LoD, kind) of a ``lodN...`` property's tag (``_LOD_PROP``)."""
     m = _LOD_PROP.match(_local(tag))
-    out = (int(m.group(1)), m.group(2))
-    if len(_LOD_OF) < MEMO_TAGS:  # bounded, as ``geometry._RANK_OF``
-        _LOD_OF[tag] = out
-    return out
+    return int(m.group(1)), m.group(2)
 
 
 @register_reader("CityGML", ".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz")
@@ -401,7 +397,7 @@ def _read_building(st: _File, bldg):
     geoms: dict = {}  # owner -> [_Geom]
     linked = _linked(bldg, links)
     for prop in bldg.iter(*_LOD_TAGS):
-        lod_kind = _LOD_OF.get(prop.tag) or _lod_of(prop.tag)
+        lod_kind = _lod_of(prop.tag)
         owner, them = _context(prop, bldg)
         if owner is None:
             continue
