@@ -22,12 +22,12 @@ import os
 from collections.abc import Iterable
 
 from . import generalize_params as _gp
+from .classes import CLASS_COLORS, OTHER_COLOR
 from .errors import CityMeshError, CRSError
 from .georef import as_crs
 from .inputs import expand_paths_found, skip_notice
 from .io import check_reader_options, open_stream, readable_suffixes, save
 from .io.vector import COLUMNS, LEVELS, to_geodataframe
-from .render import CLASS_COLORS, OTHER_COLOR
 from .segment import Cancelled, Progress, available_methods, report
 
 __all__ = [

@@ -164,3 +164,12 @@ def class_colors(classes=None) -> dict[str, str]:
     if classes is None:
         return {c.value: TABLE[c].color for c in SurfaceClass if TABLE[c].color}
     return {str(c): color(c) for c in classes}
+
+
+#: the classes a segmentation gives a face (``classify.CLASSES``; the last two only by a
+#: segment vote of a labeled model), in the order of the legends
+FACE_CLASSES = (_S.ROOF, _S.WALL, _S.GROUND, _S.OUTER_CEILING, _S.OUTER_FLOOR, _S.CLOSURE)
+#: ``{class name: colour}`` of ``FACE_CLASSES``, in that order (the PNG rendering,
+#: ``api.CLASS_COLORS``), shared with the QGIS style: roofs red, walls light grey,
+#: ground dark grey
+CLASS_COLORS = class_colors(FACE_CLASSES)

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .classes import SurfaceClass
+from .classes import FACE_CLASSES, SurfaceClass
 from .features import joined_meshes, ranges
 from .figures import vote
 from .mesh import BuildingMesh, _frozen
@@ -39,7 +39,7 @@ from .result import Segmentation
 ROOF, WALL, GROUND = SurfaceClass.ROOF, SurfaceClass.WALL, SurfaceClass.GROUND
 CEILING = SurfaceClass.OUTER_CEILING  # overhangs, eaves, passage ceilings (not a room's CeilingSurface)
 #: the classes a segmentation gives a face (the last two only by a segment vote of a labeled model)
-CLASSES = (ROOF, WALL, GROUND, CEILING, SurfaceClass.OUTER_FLOOR, SurfaceClass.CLOSURE)
+CLASSES = FACE_CLASSES
 
 
 #: (query, target) pairs tested at once by ``_rays_hit_below``

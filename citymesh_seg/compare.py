@@ -247,8 +247,7 @@ def _pictures(out_dir: Path, kept) -> Path | None:
     from matplotlib import colormaps
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from .classes import OTHER_COLOR
-    from .render import CLASS_COLORS
+    from .classes import CLASS_COLORS, OTHER_COLOR
 
     plt = _plt()
     labels = [v for v in kept if kept[v]]

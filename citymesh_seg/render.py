@@ -4,13 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .classes import OTHER_COLOR, class_colors
-from .classify import CLASSES
-
-#: class colours of the classes a segmentation gives (``classify.CLASSES``, in that
-#: order), from the class table (``classes.py``), shared with the QGIS style: roofs
-#: red, walls light grey, ground dark grey
-CLASS_COLORS = class_colors(CLASSES)
+from .classes import CLASS_COLORS, OTHER_COLOR
 
 
 def render_classes(results, path, *, title=None, elev=35.0, azim=-60.0, size=(10, 8), dpi=120):

@@ -221,3 +221,32 @@ def test_start_workers_knows_the_suffixes_a_folder_is_read_by():
     from citymesh_seg.io import readable_suffixes
 
     assert sorted(batch.FOLDER_SUFFIXES) == sorted(readable_suffixes(in_folders=True))
+
+
+#: what the parent of a pool run does not import: its workers make and write the GIS
+#: features to part GeoPackages, which it appends in SQLite (``batch_parts``)
+POOL_PARENT_FREE = ("geopandas", "pyogrio", "pandas", "matplotlib", "open3d", "dask", "sklearn")
+
+
+def test_a_pool_run_leaves_the_gis_libraries_to_its_workers(data_dir, tmp_path):
+    """``citymesh-seg segment`` with two files and ``--jobs 2``: the parent never imports
+    geopandas, pyogrio or pandas (0.3-0.4 s of its start on these machines, while the
+    forkserver imports the workers' own), and the output holds both files' features."""
+    import pyogrio
+
+    nrw = data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for name in ("a.gml", "b.gml"):  # two files of one CRS: both parts are appended
+        (folder / name).symlink_to(nrw)
+    one, two = tmp_path / "one.gpkg", tmp_path / "two.gpkg"
+    code = (
+        "import sys\n"
+        "from citymesh_seg.cli import main\n"
+        "assert main(['segment', *sys.argv[1:], '--method', 'planar']) == 0\n"
+    )
+    assert not loaded_after(code, str(folder), "-o", str(two), "--jobs", "2").intersection(POOL_PARENT_FREE)
+    loaded_after(code, str(nrw), "-o", str(one), "--jobs", "1")
+    n_one = pyogrio.read_info(one, layer="segments")["features"]
+    assert n_one > 0
+    assert pyogrio.read_info(two, layer="segments")["features"] == 2 * n_one

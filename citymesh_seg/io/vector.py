@@ -398,10 +398,10 @@ def _layer_options(driver: str, crs) -> dict:
 
 def _other_layers(path, name) -> list[str]:
     """Layers other than ``name`` of an existing GeoPackage at ``path`` ([] if none or not one)."""
+    if not os.path.isfile(path):
+        return []  # (pyogrio, which imports geopandas, not needed: a pool's parent may never write)
     import pyogrio
 
-    if not os.path.isfile(path):
-        return []
     try:
         layers = pyogrio.list_layers(path)
     except Exception:  # not a GeoPackage (or unreadable): it is replaced as a whole

@@ -215,10 +215,10 @@ class _BatchedLayer(StreamWriter):
             )
 
     def _flush(self, final: bool = False) -> None:
+        if not self._batch and not (final and self._n_features == 0):
+            return  # (a pool's parent, appending parts, never needs pyogrio nor geopandas)
         import pyogrio
 
-        if not self._batch and not (final and self._n_features == 0):
-            return
         gdf = to_geodataframe(self._batch, level=self._level, to_crs=self._crs)
         self._batch, self._faces = [], 0
         first_batch = self._n_features == 0 and not self._created
