@@ -140,11 +140,14 @@ def seed_centers(X, k: int, *, seeding: str = "paper", weights=None, rng=None) -
     on a chosen centre (fewer than k distinct points with positive weight).
     """
     X = _as_features(X)
+    k = _check_k(k, len(X))
+    return _seed(X, k, _check_seeding(seeding), _as_weights(weights, len(X)), np.random.default_rng(rng))
+
+
+def _seed(X: np.ndarray, k: int, seeding: str, w: np.ndarray | None, rng: np.random.Generator) -> np.ndarray:
+    """:func:`seed_centers` of checked arguments (X (n, d) float64 C-ordered and finite,
+    1 <= k <= n, ``w`` from ``_as_weights``): ``kmeans_pp`` checks them once."""
     n = len(X)
-    k = _check_k(k, n)
-    seeding = _check_seeding(seeding)
-    w = _as_weights(weights, n)
-    rng = np.random.default_rng(rng)
     XT = np.ascontiguousarray(X.T)
 
     # Step 1: a random point (uniform, or ∝ area when weighted)
@@ -226,7 +229,7 @@ def kmeans_pp(
 
     report(progress, 0.0, "k-means++ seeding")
     if init is None:
-        centers = X[seed_centers(X, k, seeding=seeding, weights=w, rng=rng)]
+        centers = X[_seed(X, k, seeding, w, rng)]
     else:
         centers = np.array(init, dtype=np.float64)
         if centers.shape != (k, X.shape[1]) or not np.isfinite(centers).all():
