@@ -103,3 +103,48 @@ def test_broken_small_file_is_not_well_formed_rather_than_unknown_root(tmp_path)
     with pytest.raises(InputError, match="not well-formed XML") as info:
         list(cms.read(p))
     assert "line 1" in str(info.value)
+
+
+NRW = "citygml/nrw/LoD2_32_280_5657_1_NW.gml"
+
+
+@pytest.mark.parametrize(
+    "envelope",
+    [
+        "gml:boundedBy",  # CityGML 1.0 / 2.0: GML 3.1.1
+        'gml32:boundedBy xmlns:gml32="http://www.opengis.net/gml/3.2"',  # CityGML 3.0: GML 3.2
+        "boundedBy",  # the file's default namespace (CityGML core): a producer's slip, read as before
+    ],
+)
+def test_the_files_crs_comes_from_its_envelope_in_any_gml_namespace(data_dir, tmp_path, envelope):
+    """The NRW tile names its CRS only on the CityModel's Envelope. The reader takes
+    no parser events for boundedBy (the bldg:boundedBy of every thematic surface
+    would be two each); it looks among the CityModel's children before a member is
+    used, so it must find the Envelope whatever its namespace."""
+    text = (data_dir / NRW).read_text(encoding="utf-8")
+    assert text.count('srsName="') == 1 and text.count("<gml:boundedBy>") == 1
+    name = envelope.split()[0]
+    p = tmp_path / "envelope.gml"
+    p.write_text(
+        text.replace("<gml:boundedBy>", f"<{envelope}>").replace("</gml:boundedBy>", f"</{name}>"), encoding="utf-8"
+    )
+    original = list(cms.read(data_dir / NRW))
+    stream = cms.io.open_stream(str(p))
+    meshes = list(stream)
+    assert _summary(meshes) == _summary(original)
+    assert {m.source_crs for m in meshes} == {original[0].source_crs}
+    assert "UTM zone 32N" in original[0].source_crs.name
+    for a, b in zip(original, meshes):
+        np.testing.assert_array_equal(a.vertices, b.vertices)
+    assert stream.meta["crs"] == original[0].source_crs
+
+
+def test_a_city_model_with_only_an_envelope_gives_the_files_crs(data_dir, tmp_path):
+    """No member follows the Envelope: the file's CRS is still read (``info`` shows it)."""
+    text = (data_dir / NRW).read_text(encoding="utf-8")
+    head, tail = text[: text.index("<core:cityObjectMember>")], text[text.rindex("</core:CityModel>") :]
+    p = tmp_path / "empty.gml"
+    p.write_text(head + tail, encoding="utf-8")
+    stream = cms.io.open_stream(str(p))
+    assert list(stream) == []
+    assert "UTM zone 32N" in stream.meta["crs"].name

@@ -159,8 +159,11 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                 if read is None and not top:
                     continue
                 errors.check()  # before the member is used: a broken member is never read
-                if owner_root and st.srs_name is None:  # a root Building's Envelope is the file's
-                    _file_envelope(st, meta, next(el.iterchildren("{*}boundedBy"), None))
+                if st.srs_name is None:
+                    if owner_root:  # a root Building's Envelope is the file's
+                        _file_envelope(st, meta, next(el.iterchildren("{*}boundedBy"), None))
+                    else:
+                        _root_envelope(st, meta, root)
                 if read is not None:
                     try:
                         specs = list(_read_building(st, read))
@@ -181,9 +184,6 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
                         while el.getprevious() is not None:
                             del parent[0]
                         continue
-                elif name == "boundedBy":
-                    if st.srs_name is None:
-                        _file_envelope(st, meta, el)
                 elif name in ("engineeringCRS", "EngineeringCRS", "metaDataProperty"):
                     _read_local_crs(st, el)
                 el.clear()
@@ -198,6 +198,8 @@ def read_citygml(path, meta: dict, lod=None, crs=None, target_crs=None, max_gzip
             line = exc.position[0] if exc.position else getattr(exc, "lineno", None)
             raise not_well_formed(path, exc.msg, line) from None
         errors.check()
+        if root is not None and st.srs_name is None and not owner_root:
+            _root_envelope(st, meta, root)  # a CityModel with no member after its Envelope
         if root is None:
             if ctx.root is None:
                 raise InputError(path, "empty document", fix="the file is not XML")
@@ -302,6 +304,17 @@ def _file_envelope(st: _File, meta, bounded_by) -> None:
             meta["crs"] = _srs(st, st.srs_name, env).crs
 
 
+def _root_envelope(st: _File, meta, root) -> None:
+    """``_file_envelope`` of each ``boundedBy`` child of the CityModel parsed so far (in
+    any namespace; the members before the current one are already cleared), until
+    one gives the srsName: before a member is used, so its buildings have the file's
+    CRS when it is the only one they name."""
+    for bounded_by in root.iterchildren("{*}boundedBy"):
+        _file_envelope(st, meta, bounded_by)
+        if st.srs_name is not None:
+            return
+
+
 def _read_local_crs(st: _File, el):
     """Record local EngineeringCRS definitions: id -> (anchor CRS name, anchor offset)."""
     for crs_el in el.iter("{*}EngineeringCRS"):
@@ -320,7 +333,11 @@ def _read_local_crs(st: _File, el):
 
 
 #: the elements whose events the reader takes (``iterparse(tag=...)``): the roots it
-#: reads, buildings, the CityModel members it reads or clears, and the file's CRS
+#: reads, buildings, the CityModel members it reads or clears, and the file's local
+#: CRSs. Not ``boundedBy``: the thematic surfaces of every building are in a
+#: ``bldg:boundedBy`` (two events each that the reader would not act on, a tenth of
+#: the reading time of an LoD2 file); the file's Envelope is looked up among the
+#: CityModel's children instead (``_root_envelope``).
 _EVENT_TAGS = tuple(
     f"{{*}}{n}"
     for n in (
@@ -330,7 +347,6 @@ _EVENT_TAGS = tuple(
         "featureMember",
         "featureMembers",
         "appearanceMember",
-        "boundedBy",
         "engineeringCRS",
         "EngineeringCRS",
         "metaDataProperty",
