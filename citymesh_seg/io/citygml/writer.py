@@ -62,7 +62,7 @@ from ...result import Segmentation
 from .. import register_writer
 from ..atomic import atomic_output, check_output_path, input_paths
 from ..results import as_meshes
-from ..xmlids import XmlIds, xml_id
+from ..xmlids import XmlIds
 from .attribute_xml import _attribute_xml
 
 #: one logger for the format (reader and writer), named as before the split
@@ -212,28 +212,6 @@ def write_citygml(
     return path
 
 
-class _Ids(XmlIds):
-    """``XmlIds`` that remembers the last suffix of each id: the same ids, without
-    scanning ``_2``, ``_3``, ... again for every repeat of an id (a city run that
-    holds a file twice repeats every polygon id)."""
-
-    def __init__(self):
-        super().__init__()
-        self._last: dict = {}
-
-    def take(self, s) -> str:
-        base = xml_id(s)
-        n = self._last.get(base, 1)
-        t = base if n == 1 else f"{base}_{n}"
-        while t in self.used:
-            n += 1
-            t = f"{base}_{n}"
-        self.used.add(t)
-        if n > 1:
-            self._last[base] = n
-        return t
-
-
 class _Writer:
     """Serializer of one output: members go to ``out`` (the body file) as they are
     flushed; kept: their envelope, the ids and the namespace prefixes used."""
@@ -242,7 +220,7 @@ class _Writer:
         self.version, self.dia = version, _DIALECTS[version]
         self.path, self.to_crs, self.lod, self.decimals = path, to_crs, lod, decimals
         self.attributes = attributes
-        self.ids = _Ids()
+        self.ids = XmlIds()  # the last suffix of each id kept: a repeated file costs no rescans
         self.out = out  # text file the members are written to
         self.prefixes: set = set()  # optional namespace prefixes used so far
         self.lo = np.full(3, np.inf)

@@ -50,7 +50,7 @@ import numpy as np
 from ... import georef
 from ...errors import CRSError, InputError
 from ...polygons import split_rings
-from .. import as_models
+from .. import StreamWriter, as_models
 from ..atomic import atomic_output, temp_path
 from ..results import as_meshes
 from .assemble import JsonText, write_document, write_seq
@@ -80,9 +80,10 @@ def _scale(scale, geographic: bool) -> np.ndarray:
     return sc
 
 
-class CityJSONStream:
+class CityJSONStream(StreamWriter):
     """CityJSON 2.0 (``.city.json``) or CityJSONSeq (``.city.jsonl``) written building
-    by building; options and returned figures as ``write_cityjson``."""
+    by building (the ``io.StreamWriter`` protocol, its context manager inherited);
+    options and returned figures as ``write_cityjson``."""
 
     def __init__(
         self,
@@ -354,16 +355,6 @@ class CityJSONStream:
     def abort(self) -> None:
         """Remove what was written; the output path is untouched."""
         self._cleanup()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-        return False
 
     def __del__(self):
         with contextlib.suppress(Exception):
