@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/stages.py [--mb 20] [--methods planar,kmeans++,default] [--repeat 3] [FILE]
 
 For a CityGML file (default: a synthetic file of about ``--mb`` megabytes made of
-the NRW tile's buildings, ``synthetic.py``), prints in one run, per method, the
+the NRW tile's and the Berlin sample's buildings, ``synthetic.py``; ``--synthetic
+nrw``: the NRW tile's alone), prints in one run, per method, the
 best of ``--repeat`` times of each stage of what ``citymesh-seg segment FILE -o
 OUT.gpkg --jobs 1`` does, and each stage's time divided by that of
 ``lxml.etree.parse`` of the same file (measured in the same run, best kept):
@@ -38,7 +39,7 @@ from lxml import etree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from synthetic import make_city  # noqa: E402
+from synthetic import CITIES, benchmark_city  # noqa: E402
 
 from citymesh_seg import io as cio  # noqa: E402
 from citymesh_seg.batch import _prepared_groups  # noqa: E402
@@ -99,6 +100,7 @@ def main():
     ap.add_argument("--mb", type=float, default=20.0, help="size of the synthetic file")
     ap.add_argument("--methods", default="planar,kmeans++,default")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--synthetic", choices=sorted(CITIES), default="mix", help="what the synthetic file is made of")
     a = ap.parse_args()
     logging.disable(logging.WARNING)  # the NRW tile's height-system notice, once per read
     warnings.simplefilter("ignore")
@@ -107,8 +109,8 @@ def main():
         if a.file:
             path = Path(a.file)
         else:
-            path = tmp / "synthetic_nrw.gml"
-            make_city(NRW, path, a.mb)
+            path = tmp / "synthetic.gml"
+            print(benchmark_city(a.synthetic, path, a.mb))
         with cio.open_writer(str(tmp / "warm-up.gpkg")) as sink:  # warm-up: the lazy imports, GDAL
             sink.write([segment_item(m, None) for m, _ in _prepared_groups(_Meshes(cio.open_stream(str(NRW))))])
         t_xml, _ = best(lambda: etree.parse(str(path)), a.repeat)

@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/throughput.py [--mb 20] [--methods planar,kmeans++,default] [--repeat 1]
 
 For the NRW LoD2 tile, the Berlin sample and a synthetic file of about ``--mb``
-megabytes made of the NRW buildings (``synthetic.py``), prints per method and
+megabytes made of them (``synthetic.py``; ``--synthetic nrw``: of the NRW
+buildings alone, as the figures of earlier sessions), prints per method and
 jobs: buildings per second end to end (read, normalize, segment, classify,
 write a GeoPackage, exactly what ``citymesh-seg segment`` does), the time of
 ``lxml.etree.parse`` alone on the same file measured in the same run (before
@@ -36,7 +37,7 @@ from lxml import etree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from synthetic import make_city  # noqa: E402
+from synthetic import CITIES, benchmark_city  # noqa: E402
 
 import citymesh_seg as cms  # noqa: E402
 from citymesh_seg import batch  # noqa: E402
@@ -173,14 +174,15 @@ def main():
         "--methods", default="planar,kmeans++,default", help="default: no --method (kmeans++, preset=building)"
     )
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--synthetic", choices=sorted(CITIES), default="mix", help="what the synthetic file is made of")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         # the forkserver that every pool of this process uses, started once as the command
         # starts it (``batch.start_workers``), with what the workers of every method import
         _start_forkserver(a.methods.split(","), Path(tmp) / "o.gpkg")
-        synth = Path(tmp) / "synthetic_nrw.gml"
-        info = make_city(NRW, synth, a.mb)
-        files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"), (synth, f"synthetic ({info['copies']} x NRW)")]
+        synth = Path(tmp) / "synthetic.gml"
+        label = benchmark_city(a.synthetic, synth, a.mb)
+        files = [(NRW, "NRW tile"), (BERLIN, "Berlin sample"), (synth, label)]
         for method in a.methods.split(","):  # warm-up: the package imports its libraries lazily
             end_to_end(BERLIN, method, 1, Path(tmp) / "warm-up.gpkg")
         print(f"this machine's two-process ceiling now: {parallel_ceiling():.2f} (2.00 = two free cores)")
