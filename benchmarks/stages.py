@@ -116,11 +116,14 @@ def main():
         t_xml, _ = best(lambda: etree.parse(str(path)), a.repeat)
         print(f"{path.name}: {os.path.getsize(path) / 1e6:.1f} MB, lxml.etree.parse {t_xml:.3f} s (best of {a.repeat})")
         print(f"{'method':<9} " + " ".join(f"{s:>16}" for s in ("read", "prepare", "segment", "write", "sum")))
+        rows = []  # printed at the end: every ratio with the best parse of the run
         for method in a.methods.split(","):
             named = None if method == "default" else method
             t = stages(path, named, a.repeat, tmp)
             t_xml = min(t_xml, best(lambda: etree.parse(str(path)), a.repeat)[0])  # it drifts too
             t["sum"] = sum(t.values())
+            rows.append((method, t))
+        for method, t in rows:
             cells = " ".join(f"{v:7.2f} s {v / t_xml:5.1f}x" for v in t.values())
             print(f"{method:<9} {cells}", flush=True)
         print(f"(x = the stage's time / lxml.etree.parse's, best {t_xml:.3f} s; target of a whole run: <= 8x)")

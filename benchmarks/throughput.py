@@ -9,7 +9,8 @@ jobs: buildings per second end to end (read, normalize, segment, classify,
 write a GeoPackage, exactly what ``citymesh-seg segment`` does), the time of
 ``lxml.etree.parse`` alone on the same file measured in the same run (before
 each run, the best so far kept: the parse drifts with the machine too), their
-ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. Targets (issue 13):
+ratio, and the speed-up of ``--jobs 2`` over ``--jobs 1``. A file's rows are
+printed when all its runs are done, every ratio with the best parse of all of them. Targets (issue 13):
 ratio <= 8 with one job on files over 10 MB; speed-up >= 1.7 with two jobs. First it
 prints what two processes get from the machine at that moment (a pure-Python loop
 alone and two at once), and the same for this very work (two chunks of the
@@ -191,13 +192,15 @@ def main():
                 f"... on this work ({method}: chunks of the synthetic file, alone and two at once): "
                 f"{workload_ceiling(synth, method):.2f}"
             )
+        width = max(len(label) for _, label in files)
         print(
-            f"{'file':<26} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
+            f"{'file':<{width}} {'MB':>6} {'bldgs':>6} {'method':<9} {'jobs':>4} {'s':>7} {'bldg/s':>7} "
             f"{'lxml s':>7} {'ratio':>6} {'speed-up':>8} {'CLI s':>7} {'ratio':>6} {'speed-up':>8}"
         )
         for path, label in files:
             t_xml, _ = best(lambda p=path: etree.parse(str(p)), a.repeat)
             mb = os.path.getsize(path) / 1e6
+            rows = []  # printed when the file is done: every ratio with the best parse of its runs
             for method in a.methods.split(","):
                 t1 = c1 = None
                 for jobs in (1, 2):
@@ -207,13 +210,16 @@ def main():
                     t, n = best(lambda p=path, m=method, j=jobs, o=out: end_to_end(p, m, j, o), a.repeat)
                     c, _ = best(lambda p=path, m=method, j=jobs, o=out: command(p, m, j, o), a.repeat)
                     t1, c1 = (t, c) if jobs == 1 else (t1, c1)
-                    up = f"{t1 / t:8.2f}" if jobs == 2 else f"{'':>8}"
-                    cup = f"{c1 / c:8.2f}" if jobs == 2 else f"{'':>8}"
-                    print(
-                        f"{label:<26} {mb:6.1f} {n:6d} {method:<9} {jobs:4d} {t:7.2f} {n / t:7.1f} "
-                        f"{t_xml:7.3f} {t / t_xml:6.1f} {up} {c:7.2f} {c / t_xml:6.1f} {cup}",
-                        flush=True,
-                    )
+                    rows.append((method, jobs, t, n, c, t1 / t if jobs == 2 else None, c1 / c if jobs == 2 else None))
+            t_xml = min(t_xml, best(lambda p=path: etree.parse(str(p)), a.repeat)[0])
+            for method, jobs, t, n, c, up, cup in rows:
+                up = f"{up:8.2f}" if up else f"{'':>8}"
+                cup = f"{cup:8.2f}" if cup else f"{'':>8}"
+                print(
+                    f"{label:<{width}} {mb:6.1f} {n:6d} {method:<9} {jobs:4d} {t:7.2f} {n / t:7.1f} "
+                    f"{t_xml:7.3f} {t / t_xml:6.1f} {up} {c:7.2f} {c / t_xml:6.1f} {cup}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
