@@ -250,3 +250,57 @@ def test_a_pool_run_leaves_the_gis_libraries_to_its_workers(data_dir, tmp_path):
     n_one = pyogrio.read_info(one, layer="segments")["features"]
     assert n_one > 0
     assert pyogrio.read_info(two, layer="segments")["features"] == 2 * n_one
+
+
+#: the package's format modules, by the name of their file or folder under ``io``
+FORMAT_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "pointcloud", "gislayer", "vector", "segfile")
+
+
+def test_the_spelled_out_suffix_tables_are_what_the_format_modules_register():
+    """``io._READER_SUFFIXES`` / ``_WRITER_SUFFIXES`` let a lookup import one format's
+    modules: they must be exactly what those modules register (and ``_WITH`` what
+    completes a registration: the streaming classes of the GIS layers)."""
+    from citymesh_seg import io as cio
+
+    cio._load_modules()
+
+    def by_module(table):
+        out: dict = {}
+        for suffix, entry in table.items():
+            out.setdefault(entry.func.__module__.split(".")[2], set()).add(suffix)
+        return out
+
+    assert by_module(cio._READERS) == {m: set(s) for m, s in cio._READER_SUFFIXES.items()}
+    assert by_module(cio._WRITERS) == {m: set(s) for m, s in cio._WRITER_SUFFIXES.items()}
+    streams = {w.stream.__module__.split(".")[2] for w in cio._WRITERS.values() if w.stream is not None}
+    assert streams - set(cio._WRITER_SUFFIXES) == {m for ms in cio._WITH.values() for m in ms}
+
+
+@pytest.mark.parametrize(
+    "name, own",
+    [("neighbourhood.gml", "citygml"), ("neighbourhood.city.json", "cityjson"), ("neighbourhood.dae", "collada")],
+)
+def test_info_imports_only_the_format_it_reads(sample_dir, name, own):
+    """Finding a file's reader imports that format's modules alone (about 60 ms of the
+    other formats' code otherwise, on every start of ``info`` and of every worker)."""
+    code = (
+        "import contextlib, io, sys, citymesh_seg.cli as cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert cli.main(['info', sys.argv[1]]) == 0"
+    )
+    loaded = loaded_after(code, str(sample_dir / name))
+    formats = {m for m in FORMAT_MODULES if f"citymesh_seg.io.{m}" in loaded}
+    assert formats == {own}
+
+
+def test_a_layer_output_is_found_without_the_city_model_writers():
+    """The GeoPackage writer (and its streaming class) come with ``vector`` and
+    ``vector_stream`` alone."""
+    code = (
+        "from citymesh_seg import io\n"
+        "w = io.writer_for('out.gpkg')\n"
+        "assert w.format == 'GeoPackage' and w.stream.__name__ == 'GeoPackageStream', w"
+    )
+    loaded = loaded_after(code)
+    assert {m for m in FORMAT_MODULES if f"citymesh_seg.io.{m}" in loaded} == {"vector"}
+    assert "citymesh_seg.io.vector_stream" in loaded

@@ -25,11 +25,34 @@ log = logging.getLogger(__name__)
 
 _READERS: dict[str, Reader] = {}
 _WRITERS: dict[str, Writer] = {}
-#: the modules that register readers (and writers), and those that register writers only: finding a
-#: reader imports the first (``citymesh-seg info`` imports no GIS library), a writer all
+#: the modules that register readers (and writers), and those that register writers only
 _READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "pointcloud", "gislayer")
 _MODULES = _READER_MODULES + ("vector", "vector_stream", "segfile")
 _loaded: set = set()
+#: the suffixes each format module registers, spelled out so that finding the reader or
+#: writer of a file imports that format's modules alone (``citymesh-seg info`` on a
+#: CityGML file imports no CityJSON, Collada or point-cloud code, a GeoPackage output
+#: no CityGML writer); a test keeps them equal to what the modules register. A suffix
+#: that is in neither (one a caller registered itself) is looked up after importing all.
+_READER_SUFFIXES = {
+    "citygml": (".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz"),
+    "cityjson": (".json", ".city.json", ".jsonl", ".city.jsonl"),
+    "collada": (".dae",),
+    "kml": (".kml", ".kmz"),
+    "meshfile": (".obj", ".off", ".ply", ".stl"),
+    "pointcloud": (".las", ".laz", ".pcd", ".xyz"),
+    "gislayer": (".gpkg",),
+}
+_WRITER_SUFFIXES = {
+    "citygml": (".gml", ".citygml", ".xml"),
+    "cityjson": (".json", ".city.json", ".jsonl", ".city.jsonl"),
+    "collada": (".dae",),
+    "pointcloud": (".las", ".laz"),
+    "vector": (".gpkg", ".geojson", ".fgb"),
+    "segfile": (".seg",),
+}
+#: modules that complete another's registrations (the streaming classes of the GIS layers)
+_WITH = {"vector": ("vector_stream",)}
 
 
 @dataclass(frozen=True)
@@ -153,13 +176,22 @@ def _load_modules(names: tuple = _MODULES) -> None:
 
 
 def _match(path, table: dict, kind: str):
-    _load_modules(_READER_MODULES if table is _READERS else _MODULES)
     name = os.path.basename(str(path)).lower()
+    static = _READER_SUFFIXES if table is _READERS else _WRITER_SUFFIXES
+    found = max(((s, m) for m, ss in static.items() for s in ss if name.endswith(s)), key=_suffix_len, default=None)
+    if found is not None:  # the format's modules alone
+        _load_modules((found[1], *_WITH.get(found[1], ())))
+    if found is None or found[0] not in table:
+        _load_modules(_READER_MODULES if table is _READERS else _MODULES)
     best = max((s for s in table if name.endswith(s)), key=len, default=None)
     if best is None:
         known = ", ".join(sorted({s for s in table}))
         raise UnknownFormatError(path, f"no {kind} for this file type", fix=f"known suffixes: {known}")
     return table[best]
+
+
+def _suffix_len(item) -> int:
+    return len(item[0])
 
 
 def reader_for(path) -> Reader:
@@ -182,9 +214,14 @@ def reader_options() -> frozenset:
 STREAM_OPTIONS = frozenset({"default_crs"})
 
 
-def check_reader_options(options: dict, path=None) -> None:
-    """ValueError naming an option no reader takes, and the ones that exist."""
-    unknown = sorted(set(options) - reader_options() - STREAM_OPTIONS)
+def check_reader_options(options: dict, path=None, reader: Reader | None = None) -> None:
+    """ValueError naming an option no reader takes, and the ones that exist. With
+    ``reader`` (the file's), the options it takes are known without importing the
+    other formats' modules."""
+    given = set(options) - STREAM_OPTIONS - set(reader.options if reader is not None else ())
+    if not given:
+        return
+    unknown = sorted(given - reader_options())
     if unknown:
         raise ValueError(
             f"unknown reader option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}"
@@ -206,8 +243,8 @@ NAMED_ONLY = (".gpkg",)
 def readable_suffixes(in_folders: bool = False) -> tuple[str, ...]:
     """Every suffix a reader takes; ``in_folders``: those a folder's files are read by
     (without :data:`NAMED_ONLY`)."""
-    _load_modules(_READER_MODULES)
-    return tuple(sorted(s for s in _READERS if not (in_folders and s in NAMED_ONLY)))
+    known = {s for ss in _READER_SUFFIXES.values() for s in ss} | set(_READERS)  # no import
+    return tuple(sorted(s for s in known if not (in_folders and s in NAMED_ONLY)))
 
 
 class MeshStream:
@@ -226,7 +263,7 @@ class MeshStream:
         if not os.path.isfile(self.path):
             raise InputError(self.path, "no such file" if not os.path.exists(self.path) else "not a file")
         self.reader = reader_for(self.path)
-        check_reader_options(options, self.path)
+        check_reader_options(options, self.path, self.reader)
         self.meta: dict = {"format": self.reader.format, "version": None, "crs": None}
         # one run passes the same options to every file: each reader gets the ones it takes
         own = {k: v for k, v in options.items() if k in self.reader.options}
