@@ -17,6 +17,29 @@ if TYPE_CHECKING:  # scipy is imported by the graph functions: reading a mesh ne
     import scipy.sparse as sp
 
 
+def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct rows of an integer array ``a`` (n, c), in lexicographic order, as
+    ``np.unique(a, axis=0, return_index=True, return_inverse=True,
+    return_counts=True)`` gives them but without the rows themselves: (first (u,)
+    int64 index of each distinct row's first occurrence, inverse (n,) int64,
+    counts (u,) int64). One ``lexsort`` of the columns, about twice as fast as
+    ``np.unique(axis=0)`` (which sorts the rows as opaque byte strings); equal
+    results (``tests/test_features.py``)."""
+    a = np.asarray(a)
+    n = len(a)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    order = np.lexsort(a.T[::-1])  # stable: equal rows keep their order, the first leads
+    s = a[order]
+    new = np.empty(n, bool)
+    new[0] = True
+    np.any(s[1:] != s[:-1], axis=1, out=new[1:])
+    starts = np.flatnonzero(new)
+    inverse = np.empty(n, np.int64)
+    inverse[order] = new.cumsum() - 1
+    return order[starts].astype(np.int64), inverse, np.diff(np.append(starts, n)).astype(np.int64)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (k, 3) arrays: ``np.cross`` for 3-vectors, the same
     products and differences (bitwise equal results) without its axis handling,

@@ -31,14 +31,14 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .features import edge_face_incidence, face_cross, joined_meshes
+from .features import edge_face_incidence, face_cross, joined_meshes, unique_rows
 
 
 def duplicate_groups(faces: np.ndarray) -> np.ndarray:
     """Representative face of each face's group of faces on the same vertex set, (m,) int64."""
     key = np.sort(faces, axis=1)
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    return first[inv.ravel()]
+    first, inv, _ = unique_rows(key)
+    return first[inv]
 
 
 def consistent_flips(faces: np.ndarray, active: np.ndarray | None = None):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import mapbox_earcut
 import numpy as np
 
-from .features import cross
+from .features import cross, unique_rows
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,8 +163,7 @@ def _duplicates(q: np.ndarray, point_poly: np.ndarray, n: int, polys, group=None
     if group is not None:
         keys.append(np.asarray(group).astype(np.uint64))
     keys = np.stack(keys, axis=1)
-    _, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    _, inv, cnt = unique_rows(keys)
     if (cnt == 1).all():
         return out
     for g in np.flatnonzero(cnt > 1):  # only polygons that collide (rare): exact check
@@ -344,9 +343,9 @@ def triangulate_many(polygons: list[SourcePolygon], group: np.ndarray, tols) -> 
     tri = np.concatenate(t_idx).astype(np.int64)[order]
     # merge coincident points of a group: quantize to its tolerance grid (q above); the
     # group leads the sort, so each group's vertices come out as they would alone
-    _, first, inverse = np.unique(np.column_stack([pt_group, q]), axis=0, return_index=True, return_inverse=True)
+    first, inverse, _ = unique_rows(np.column_stack([pt_group, q]))
     vertices = pts[first]
-    faces = inverse.ravel()[tri]
+    faces = inverse[tri]
     face_polygon = np.searchsorted(made, t_poly)  # index into the kept candidates (made)
     # triangles whose corners merged into one another carry no area
     good = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
