@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...classes import ALIASES
+from ...features import unique_rows
 from ...mesh import SURFACE_CLASSES
 from .decode import _LOD_RE, _norm_lod
 from .encode import _jsonable
@@ -142,8 +143,8 @@ class Encoded:
 def _ring_indices(q: np.ndarray, sizes: list) -> tuple:
     """(unique vertices (V, 3), per ring its vertex indices without repeats / closing vertex, degenerate count)."""
     if len(q):
-        uniq, inv = np.unique(q, axis=0, return_inverse=True)
-        inv = inv.ravel()
+        first, inv, _ = unique_rows(q)
+        uniq = q[first]
     else:
         uniq, inv = np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
     rings, degenerate, start = [], 0, 0

@@ -34,6 +34,7 @@ import pyproj
 from ... import georef
 from ...classes import NAMES
 from ...errors import InputError
+from ...features import unique_rows
 from ...mesh import BuildingMesh
 from ...polygons import SourcePolygon, split_rings
 from .. import register_reader
@@ -64,8 +65,7 @@ def components(points: np.ndarray, sizes: np.ndarray, tol: float | None = None) 
     extent = float(np.ptp(points, axis=0).max())
     tol = max(extent * 1e-9, 1e-9) if tol is None else tol
     q = np.round((points - lo) / tol).astype(np.int64)
-    _, vid = np.unique(q, axis=0, return_inverse=True)
-    vid = vid.ravel()
+    _, vid, _ = unique_rows(q)
     poly = np.repeat(np.arange(P), sizes)
     nv = int(vid.max()) + 1
     g = coo_matrix((np.ones(len(vid)), (poly, P + vid)), shape=(P + nv, P + nv))
