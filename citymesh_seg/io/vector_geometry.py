@@ -80,6 +80,9 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     plane, overlapping, or slivers that union to nothing) is given as its triangles,
     one part each. On the real files of ../shared/data, 2 % of the split pieces are
     kept as triangles, nearly all of them slivers whose union differs by more than 10 %.
+    An invalid union is mended with buffer(0); a valid one is kept as GEOS gives it
+    (buffer(0) would only reorder its rings: on the shared files every union is
+    valid, and the buffer took a tenth of the default's GeoPackage write).
     GEOS runs once per piece (the union); everything else is one vectorized pass.
     """
     tri = mesh.vertices[mesh.faces[faces]]  # (T, 3, 3)
@@ -87,7 +90,9 @@ def _union_pieces(mesh, faces, piece, poly, n_pieces, origin, u, w, rtol: float 
     rel = tri - origin[p][:, None, :]
     uv = np.stack([(rel @ u[p][:, :, None])[..., 0], (rel @ w[p][:, :, None])[..., 0]], axis=-1)
     bounds = np.concatenate([[0], np.cumsum(np.bincount(piece, minlength=n_pieces))])
-    merged = shapely.buffer(_unions(shapely.polygons(uv), piece, bounds), 0)
+    merged = _unions(shapely.polygons(uv), piece, bounds)
+    bad = ~shapely.is_valid(merged)  # buffer(0) mends an invalid union; a valid one it only reorders
+    merged[bad] = shapely.buffer(merged[bad], 0)
     area = np.bincount(piece, mesh.face_areas[faces], minlength=n_pieces)
     ok = np.flatnonzero((area > 0) & ~(np.abs(shapely.area(merged) - area) > rtol * area))
     parts, pi = shapely.get_parts(merged[ok], return_index=True)

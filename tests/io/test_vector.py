@@ -231,3 +231,42 @@ def test_segment_layer_is_the_segmentations_parts(data_dir):
     # the geodesic azimuth on the ellipsoid: the convergence to 1e-4° (a planar
     # lon * cos(lat) approximation was up to 0.07° off)
     assert ok.sum() > 50 and np.all(np.abs(turn[ok] - gamma[ok]) < 1e-4) and np.all(gamma < -1.0)
+
+
+def test_an_invalid_union_of_a_split_polygon_is_mended(data_dir, tmp_path, monkeypatch):
+    """The triangles of each split polygon piece are unioned in the polygon's plane;
+    only an invalid union is mended with buffer(0) (a valid one it would only
+    reorder). GEOS's unions of the shared files are all valid, so here every union
+    gets a spike (invalid: the ring goes out and back along its first edge): the
+    layer must come out as it does without them."""
+    import shapely
+
+    from citymesh_seg.io import vector_geometry
+
+    meshes = list(cms.read(data_dir / "citygml/nrw/LoD2_32_280_5657_1_NW.gml"))[:25]
+    results = [cms.segment_mesh(m, random_state=0) for m in meshes]  # the default method
+    plain = tmp_path / "plain.gpkg"
+    cms.save(results, plain)
+
+    unions = vector_geometry._unions
+    spiked = []
+
+    def with_spikes(tris, piece, bounds):
+        out = unions(tris, piece, bounds)
+        for i, g in enumerate(out):
+            if g is not None and shapely.get_type_id(g) == shapely.GeometryType.POLYGON:
+                c = np.asarray(g.exterior.coords)
+                spike = c[0] - 0.5 * (c[1] - c[0])
+                out[i] = shapely.Polygon(np.vstack([c[:1], [spike], c]), g.interiors)
+                assert not out[i].is_valid
+                spiked.append(i)
+        return out
+
+    monkeypatch.setattr(vector_geometry, "_unions", with_spikes)
+    mended = tmp_path / "mended.gpkg"
+    cms.save(results, mended)
+    assert len(spiked) > 50  # the default's segments split many of the tile's polygons
+    a, b = pyogrio.read_dataframe(plain), pyogrio.read_dataframe(mended)
+    assert a.drop(columns="geometry").equals(b.drop(columns="geometry"))
+    ga, gb = np.asarray(a.geometry.values), np.asarray(b.geometry.values)
+    assert shapely.equals_exact(shapely.normalize(ga), shapely.normalize(gb), 1e-9).all()
