@@ -97,15 +97,14 @@ BERLIN = DATA / "citygml/berlin/berlin_open_data_sample_data.citygml"
 #: the benchmarks' synthetic files (``--synthetic``): "mix" is the issue's "synthetic file
 #: made of" the NRW tile and the Berlin sample; "nrw" the NRW tile alone, as in the
 #: figures of earlier sessions
-CITIES = {"mix": (NRW, BERLIN), "nrw": (NRW,)}
+CITIES = {"mix": (("NRW", NRW), ("Berlin", BERLIN)), "nrw": (("NRW", NRW),)}
 
 
 def benchmark_city(kind: str, out, megabytes: float) -> str:
     """Write the synthetic file ``kind`` (``CITIES``) of about ``megabytes`` MB to
     ``out``; its label for the tables ("synthetic (8 x NRW + 7 x Berlin)")."""
-    srcs = CITIES[kind]
+    names, srcs = zip(*CITIES[kind])
     info = make_city(srcs[0], out, megabytes, srcs[1:])
-    names = ("NRW", "Berlin")
     counts = [len(range(i, info["copies"], len(srcs))) for i in range(len(srcs))]
     return "synthetic (" + " + ".join(f"{c} x {n}" for c, n in zip(counts, names)) + ")"
 

@@ -14,6 +14,8 @@ import multiprocessing
 import os
 from typing import TYPE_CHECKING
 
+from .suffixes import FOLDER_SUFFIXES  # imports nothing: the early start imports no reader
+
 if TYPE_CHECKING:
     from .batch import Job
 
@@ -58,33 +60,6 @@ def worker_modules(job: Job) -> list[str]:
         module = entry.partition(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
         out += [module] if module.startswith("citymesh_seg.") and module not in out else []
     return out
-
-
-#: the suffixes of a folder's files that are read (``io.readable_suffixes(in_folders=True)``,
-#: spelled out so that ``start_workers`` imports no reader: a test keeps the two equal)
-FOLDER_SUFFIXES = (
-    ".city.json",
-    ".city.jsonl",
-    ".citygml",
-    ".citygml.gz",
-    ".dae",
-    ".gml",
-    ".gml.gz",
-    ".json",
-    ".jsonl",
-    ".kml",
-    ".kmz",
-    ".las",
-    ".laz",
-    ".obj",
-    ".off",
-    ".pcd",
-    ".ply",
-    ".stl",
-    ".xml",
-    ".xml.gz",
-    ".xyz",
-)
 
 
 def start_workers(paths, job: Job, jobs: int | None) -> bool:

@@ -215,8 +215,8 @@ def test_start_workers_only_where_a_pool_is_likely(tmp_path, monkeypatch):
 
 
 def test_start_workers_knows_the_suffixes_a_folder_is_read_by():
-    """``batch.FOLDER_SUFFIXES`` (spelled out, so that the early start imports no reader)
-    are the registry's."""
+    """``batch.FOLDER_SUFFIXES`` (from ``suffixes.py``, which imports nothing, so that
+    the early start imports no reader) are the registry's."""
     from citymesh_seg import batch
     from citymesh_seg.io import readable_suffixes
 

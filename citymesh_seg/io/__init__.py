@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from .. import georef
 from ..errors import CRSError, InputError, UnknownFormatError
+from ..suffixes import NAMED_ONLY, READER_SUFFIXES, WRITER_SUFFIXES
 
 log = logging.getLogger(__name__)
 
@@ -29,28 +30,12 @@ _WRITERS: dict[str, Writer] = {}
 _READER_MODULES = ("citygml", "cityjson", "collada", "kml", "meshfile", "pointcloud", "gislayer")
 _MODULES = _READER_MODULES + ("vector", "vector_stream", "segfile")
 _loaded: set = set()
-#: the suffixes each format module registers, spelled out so that finding the reader or
+#: the suffixes each format module registers (``suffixes.py``): finding the reader or
 #: writer of a file imports that format's modules alone (``citymesh-seg info`` on a
 #: CityGML file imports no CityJSON, Collada or point-cloud code, a GeoPackage output
-#: no CityGML writer); a test keeps them equal to what the modules register. A suffix
-#: that is in neither (one a caller registered itself) is looked up after importing all.
-_READER_SUFFIXES = {
-    "citygml": (".gml", ".citygml", ".xml", ".gml.gz", ".citygml.gz", ".xml.gz"),
-    "cityjson": (".json", ".city.json", ".jsonl", ".city.jsonl"),
-    "collada": (".dae",),
-    "kml": (".kml", ".kmz"),
-    "meshfile": (".obj", ".off", ".ply", ".stl"),
-    "pointcloud": (".las", ".laz", ".pcd", ".xyz"),
-    "gislayer": (".gpkg",),
-}
-_WRITER_SUFFIXES = {
-    "citygml": (".gml", ".citygml", ".xml"),
-    "cityjson": (".json", ".city.json", ".jsonl", ".city.jsonl"),
-    "collada": (".dae",),
-    "pointcloud": (".las", ".laz"),
-    "vector": (".gpkg", ".geojson", ".fgb"),
-    "segfile": (".seg",),
-}
+#: no CityGML writer). A suffix that is in neither (one a caller registered itself) is
+#: looked up after importing all.
+_READER_SUFFIXES, _WRITER_SUFFIXES = READER_SUFFIXES, WRITER_SUFFIXES
 #: modules that complete another's registrations (the streaming classes of the GIS layers)
 _WITH = {"vector": ("vector_stream",)}
 
@@ -233,11 +218,6 @@ def writers() -> tuple[Writer, ...]:
     """Every registered writer, once each."""
     _load_modules()
     return tuple({w.format: w for w in _WRITERS.values()}.values())
-
-
-#: suffixes read only when a file is named, never found in a folder (a folder's
-#: GeoPackages are outputs or footprints far more often than city models)
-NAMED_ONLY = (".gpkg",)
 
 
 def readable_suffixes(in_folders: bool = False) -> tuple[str, ...]:
